@@ -1,0 +1,327 @@
+"""The 4-DOF arm: kinematics (4), Lagrangian dynamics (17)/(33)-(42), energies (18)-(20).
+
+Every physical parameter is read from the compiled MuJoCo model (``models/arm4dof.xml``);
+nothing here repeats a number of the arm.
+
+Array convention (the one for the whole package): a configuration is the last axis of
+length 4 (radians); a trajectory is shaped ``(..., samples, 4)``. All functions are
+batched over any leading shape.
+
+Dynamics. Joint 1 turns the arm about the vertical; joints 2-4 are parallel hinges, so
+with the absolute planar angles phi_a = theta_2 + ... + theta_a (a = 2, 3, 4) the
+Lagrangian of the arm splits into a vertical-plane chain and the turn about z. The
+mass matrix is block diagonal: M_11(phi) for joint 1 and S^T (D o cos(phi_a - phi_b)) S
+for the planar joints, S the lower-triangular matrix of ones with phi = S theta_2..4.
+Lagrange's equations then give tau = M(q) qdd + h(q, qd) + g(q) in closed form, with the
+constant matrices D, E and vector G built once from the model's masses, centres of mass
+and inertias. This is the same model as the report's (33)-(42), evaluated without
+4x4 homogeneous matrices, so a population of trajectories costs a few array operations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ikbench.model import default_model_path, load_mujoco_model
+
+LINK_BODIES = ("link1", "link2", "link3", "link4")
+JOINTS = ("joint1", "joint2", "joint3", "joint4")
+POINT_SITES = ("foot", "shoulder", "elbow", "wrist", "effector")
+_STRUCTURE_TOL = 1e-9
+# q @ _PLANAR gives the absolute planar angles phi_2..phi_4 (contiguous, unlike q[..., 1:]);
+# x @ _CUMULATE is a running sum over the last axis of length 3.
+_PLANAR = np.vstack([np.zeros((1, 3)), np.triu(np.ones((3, 3)))])
+_CUMULATE = np.triu(np.ones((3, 3)))
+
+
+def cos_sin(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cos(x) and sin(x) from one tangent of the half angle, to a few ulp.
+
+    numpy's float64 cos and sin are scalar loops, about 7x slower than its vectorised
+    tan; the half-angle form needs one tan for both and stays exact at x = +-pi.
+    """
+    t = np.tan(0.5 * x)
+    t2 = t * t
+    d = 1.0 / (1.0 + t2)
+    return (1.0 - t2) * d, 2.0 * t * d
+
+
+def as_array(x: object, name: str, trailing: tuple[int | None, ...]) -> np.ndarray:
+    """``x`` as a float array whose last axes match ``trailing`` (None: any length >= 2).
+
+    Raises ValueError naming ``name``, the expected shape and what was given, or the
+    presence of non-finite values.
+    """
+    a = np.asarray(x, dtype=float)
+    want = "(..., " + ", ".join("N" if t is None else str(t) for t in trailing) + ")"
+    if a.ndim < len(trailing):
+        raise ValueError(f"{name}: expected an array shaped {want}, got shape {a.shape}")
+    for got, t in zip(a.shape[a.ndim - len(trailing) :], trailing, strict=True):
+        if (t is None and got < 2) or (t is not None and got != t):
+            raise ValueError(f"{name}: expected an array shaped {want}, got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name}: values must be finite (found NaN or infinity)")
+    return a
+
+
+@dataclass(frozen=True)
+class ArmParameters:
+    """Physical parameters of the arm, SI units, as read from a MuJoCo model."""
+
+    lengths: np.ndarray  # (4,) m: L1 (base, foot to shoulder), L2, L3, L4
+    masses: np.ndarray  # (4,) kg per link
+    com: np.ndarray  # (4,) m: centre of mass along links 2-4 from their proximal joint
+    # (link 1: distance below the shoulder)
+    inertia_axial: np.ndarray  # (4,) kg m^2 about each link's own axis, through its COM
+    inertia_joint: np.ndarray  # (4,) kg m^2 about an axis through the COM parallel to the
+    # link's joint axis (link 1: the vertical axis itself)
+    inertia_other: np.ndarray  # (4,) kg m^2 about the third principal axis
+    lower: np.ndarray  # (4,) rad joint limits
+    upper: np.ndarray  # (4,) rad
+    gravity: float  # m/s^2 along -z
+
+
+def _link_inertia_in_body(model: mujoco.MjModel, body: int) -> np.ndarray:
+    """The 3x3 inertia tensor of ``body`` about its COM, in the body frame."""
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.body_iquat[body])
+    rot = rot.reshape(3, 3)
+    return rot @ np.diag(model.body_inertia[body]) @ rot.T
+
+
+def read_parameters(model: mujoco.MjModel) -> ArmParameters:
+    """Read lengths, masses, inertias, limits and gravity from a compiled model.
+
+    Checks that the model has the structure the analytic model assumes (joint axes,
+    centres of mass on the link axes, principal axes along the link frames); raises
+    ValueError saying what differs.
+    """
+
+    def named(kind: mujoco.mjtObj, name: str) -> int:
+        i = mujoco.mj_name2id(model, kind, name)
+        if i < 0:
+            raise ValueError(f"model: no {kind.name.removeprefix('mjOBJ_').lower()} named {name!r}")
+        return i
+
+    bodies = [named(mujoco.mjtObj.mjOBJ_BODY, b) for b in LINK_BODIES]
+    joints = [named(mujoco.mjtObj.mjOBJ_JOINT, j) for j in JOINTS]
+    sites = [named(mujoco.mjtObj.mjOBJ_SITE, s) for s in POINT_SITES]
+    if model.nq != 4 or model.nv != 4:
+        raise ValueError(f"model: expected 4 hinge joints, got nq={model.nq}, nv={model.nv}")
+    axes = [(0, 0, 1), (0, -1, 0), (0, -1, 0), (0, -1, 0)]
+    for j, axis in zip(joints, axes, strict=True):
+        if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE or not np.allclose(model.jnt_axis[j], axis):
+            raise ValueError(f"model: joint {JOINTS[joints.index(j)]} must be a hinge about {axis}")
+    if not np.allclose(model.opt.gravity[:2], 0.0) or model.opt.gravity[2] >= 0:
+        raise ValueError(f"model: gravity must point along -z, got {model.opt.gravity.tolist()}")
+
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    points = data.site_xpos[sites]
+    lengths = np.linalg.norm(np.diff(points, axis=0), axis=1)
+
+    masses, com, axial, joint_axis, other = [], [], [], [], []
+    for k, b in enumerate(bodies):
+        inertia = _link_inertia_in_body(model, b)
+        ipos = model.body_ipos[b]
+        off_diagonal = inertia - np.diag(np.diag(inertia))
+        if np.abs(off_diagonal).max() > _STRUCTURE_TOL:
+            raise ValueError(f"model: {LINK_BODIES[k]} inertia must be diagonal in the link frame")
+        if k == 0:
+            if np.abs(ipos[:2]).max() > _STRUCTURE_TOL:
+                raise ValueError("model: link1 centre of mass must lie on the vertical axis")
+            com.append(-ipos[2])
+            axial.append(inertia[2, 2])
+            joint_axis.append(inertia[2, 2])
+            other.append(inertia[0, 0])
+        else:
+            if np.abs(ipos[1:]).max() > _STRUCTURE_TOL:
+                raise ValueError(f"model: {LINK_BODIES[k]} centre of mass must lie on the link axis (x)")
+            com.append(ipos[0])
+            axial.append(inertia[0, 0])
+            joint_axis.append(inertia[1, 1])
+            other.append(inertia[2, 2])
+        masses.append(model.body_mass[b])
+
+    return ArmParameters(
+        lengths=lengths,
+        masses=np.array(masses),
+        com=np.array(com),
+        inertia_axial=np.array(axial),
+        inertia_joint=np.array(joint_axis),
+        inertia_other=np.array(other),
+        lower=model.jnt_range[joints, 0].copy(),
+        upper=model.jnt_range[joints, 1].copy(),
+        gravity=float(-model.opt.gravity[2]),
+    )
+
+
+class Arm:
+    """The 4-DOF arm with batched kinematics, dynamics and energies.
+
+    Build it with :meth:`Arm.load`; its parameters come from the MuJoCo model.
+    """
+
+    def __init__(self, model: mujoco.MjModel, xml: str, path: Path | None = None) -> None:
+        self.model = model
+        self.xml = xml
+        self.path = path
+        self.params = read_parameters(model)
+        p = self.params
+        m, lc, L = p.masses[1:], p.com[1:], p.lengths[1:]
+        beyond = np.array([m[a + 1 :].sum() for a in range(3)])  # mass distal to link a
+        # G_a: first moment of everything distal to joint a about it, along link a.
+        self._G = m * lc + L * beyond
+        E = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                lo, hi = min(a, b), max(a, b)
+                E[a, b] = m[a] * lc[a] ** 2 + L[a] ** 2 * beyond[a] if a == b else L[lo] * self._G[hi]
+        self._E = E
+        self._D = E + np.diag(p.inertia_joint[1:])
+        # Rotation about z: link inertia about the vertical is Iu s^2 + Iw c^2 per link.
+        self._K = p.inertia_axial[1:] - p.inertia_other[1:]
+        self._M11_const = p.inertia_other[1:].sum() + p.inertia_joint[0]
+        self._L = L
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> Arm:
+        """The arm from an MJCF file (default: the bundled ``models/arm4dof.xml``)."""
+        path = Path(path) if path is not None else default_model_path()
+        model, xml = load_mujoco_model(path)
+        return cls(model, xml, path)
+
+    @classmethod
+    def from_xml(cls, xml: str) -> Arm:
+        """The arm from MJCF text (e.g. the model attached to a run log)."""
+        return cls(mujoco.MjModel.from_xml_string(xml), xml)
+
+    # -- parameters -------------------------------------------------------------
+    @property
+    def lengths(self) -> np.ndarray:
+        """Link lengths L1..L4 (m)."""
+        return self.params.lengths
+
+    @property
+    def masses(self) -> np.ndarray:
+        """Link masses m1..m4 (kg)."""
+        return self.params.masses
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower joint limits (rad)."""
+        return self.params.lower
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper joint limits (rad)."""
+        return self.params.upper
+
+    @property
+    def reach(self) -> float:
+        """L2 + L3 + L4 (m): the farthest the effector gets from the shoulder."""
+        return float(self._L.sum())
+
+    # -- kinematics ---------------------------------------------------------------
+    def _planar(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return cos_sin(q @ _PLANAR)
+
+    def joint_positions(self, q: object) -> np.ndarray:
+        """Foot, shoulder, elbow, wrist, effector positions (m), ``(..., 4)`` -> ``(..., 5, 3)``."""
+        q = as_array(q, "q", (4,))
+        c, s = self._planar(q)
+        rho = np.concatenate([np.zeros((*q.shape[:-1], 2)), (self._L * c) @ _CUMULATE], axis=-1)
+        z = np.concatenate(
+            [np.full((*q.shape[:-1], 1), -self.lengths[0]), np.zeros((*q.shape[:-1], 1)), (self._L * s) @ _CUMULATE],
+            axis=-1,
+        )
+        c1, s1 = np.cos(q[..., :1]), np.sin(q[..., :1])
+        return np.stack([c1 * rho, s1 * rho, z], axis=-1)
+
+    def effector(self, q: object) -> np.ndarray:
+        """Effector position (m) by (4): ``(..., 4)`` rad -> ``(..., 3)``."""
+        q = as_array(q, "q", (4,))
+        c, s = self._planar(q)
+        r = c @ self._L
+        return np.stack([np.cos(q[..., 0]) * r, np.sin(q[..., 0]) * r, s @ self._L], axis=-1)
+
+    # -- dynamics -------------------------------------------------------------------
+    def mass_matrix(self, q: object) -> np.ndarray:
+        """Joint-space inertia matrix M(q) (kg m^2), ``(..., 4)`` -> ``(..., 4, 4)``."""
+        q = as_array(q, "q", (4,))
+        c, s = self._planar(q)
+        M = np.zeros((*q.shape[:-1], 4, 4))
+        M[..., 0, 0] = self._m11(c, s)
+        cos_ab = c[..., :, None] * c[..., None, :] + s[..., :, None] * s[..., None, :]
+        S = np.tril(np.ones((3, 3)))
+        M[..., 1:, 1:] = S.T @ (self._D * cos_ab) @ S
+        return M
+
+    def _m11(self, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+        return np.einsum("...a,ab,...b->...", c, self._E, c) + (self._K * s * s).sum(-1) + self._M11_const
+
+    def torques(self, q: object, qd: object, qdd: object) -> np.ndarray:
+        """Joint torques (N m), tau = M(q) qdd + h(q, qd) + g(q): each ``(..., 4)`` -> ``(..., 4)``."""
+        q = as_array(q, "q", (4,))
+        qd = as_array(qd, "qd", (4,))
+        qdd = as_array(qdd, "qdd", (4,))
+        if not (q.shape == qd.shape == qdd.shape):
+            raise ValueError(f"q, qd, qdd must have one shape, got {q.shape}, {qd.shape}, {qdd.shape}")
+        return self._torques(q, qd, qdd)
+
+    def _torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        c, s = self._planar(q)
+        w = qd @ _PLANAR  # absolute planar rates
+        a = qdd @ _PLANAR
+        w1, a1 = qd[..., 0], qdd[..., 0]
+        w2 = w * w
+        # One product with D for the four vectors of the planar equations.
+        X = np.stack([c * a, s * a, c * w2, s * w2], axis=-2) @ self._D
+        Ec = c @ self._E
+        dM11 = 2.0 * s * (self._K * c - Ec)  # dM11/dphi_a
+        Q = (
+            c * X[..., 0, :]
+            + s * X[..., 1, :]
+            + s * X[..., 2, :]
+            - c * X[..., 3, :]
+            - 0.5 * (w1 * w1)[..., None] * dM11
+            + self.params.gravity * self._G * c
+        )
+        tau = np.empty(q.shape)
+        tau[..., 0] = self._m11(c, s) * a1 + w1 * (dM11 * w).sum(-1)
+        tau[..., 1:] = Q @ _CUMULATE.T  # tau_a = sum of Q_b for b >= a
+        return tau
+
+    # -- energies -----------------------------------------------------------------------
+    def simple_energy(self, q: object, qd: object) -> np.ndarray:
+        """Simple energy (20): sum over samples and links 2-4 of m_i |v_i(t_k+1)^2 - v_i(t_k)^2|.
+
+        v_i is the speed (m/s) of the distal end of link i (elbow, wrist, effector).
+        ``(..., N, 4)`` -> ``(...)``, in J x 2 (i.e. 2 sum |dK_i|).
+        """
+        q = as_array(q, "q", (None, 4))
+        qd = as_array(qd, "qd", (None, 4))
+        if q.shape != qd.shape:
+            raise ValueError(f"q and qd must have one shape, got {q.shape} and {qd.shape}")
+        return self._simple_energy(q, qd)
+
+    def _simple_energy(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        c, s = self._planar(q)
+        w = qd @ _PLANAR
+        cL = c * self._L
+        rho = cL @ _CUMULATE
+        rho_dot = (s * self._L * w) @ _CUMULATE  # sign dropped: only its square is used
+        z_dot = (cL * w) @ _CUMULATE
+        w1 = qd[..., 0:1]
+        v2 = rho_dot * rho_dot + z_dot * z_dot + rho * rho * (w1 * w1)
+        return (np.abs(np.diff(v2, axis=-2)) @ self.params.masses[1:]).sum(-1)
+
+    def torque_rms(self, q: object, qd: object, qdd: object) -> np.ndarray:
+        """Torque RMS (18) (N m): sqrt(sum_i mean_k tau_i(t_k)^2), ``(..., N, 4)`` -> ``(...)``."""
+        q = as_array(q, "q", (None, 4))
+        tau = self.torques(q, qd, qdd)
+        return np.sqrt((tau * tau).mean(axis=-2).sum(axis=-1))

@@ -1,0 +1,68 @@
+"""Speed benchmarks behind ``ikbench bench``: figures, not pass/fail."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import mujoco
+import numpy as np
+
+from ikbench.arm import Arm
+
+
+def _best_time(fn: Callable[[], object], repeats: int) -> float:
+    """Smallest wall time (s) of ``repeats`` calls of ``fn`` after one warm-up call."""
+    fn()
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def random_states(arm: Arm, shape: tuple[int, ...], seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random (q, qd, qdd) within the joint limits, each ``shape + (4,)``."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(arm.lower, arm.upper, (*shape, 4))
+    return q, rng.normal(0.0, 2.0, (*shape, 4)), rng.normal(0.0, 10.0, (*shape, 4))
+
+
+def bench_dynamics(arm: Arm, population: int = 300, samples: int = 20, repeats: int = 20) -> dict:
+    """Torques and simple energy on a population x samples batch, next to a mj_inverse loop.
+
+    Returns microseconds per sample for ``arm.torques`` and for a Python loop of
+    ``mujoco.mj_inverse`` over the same samples, their ratio, and microseconds per
+    individual for ``arm.simple_energy`` and ``arm.torque_rms``.
+    """
+    q, qd, qdd = random_states(arm, (population, samples))
+    n = population * samples
+    t_torques = _best_time(lambda: arm.torques(q, qd, qdd), repeats)
+    t_energy = _best_time(lambda: arm.simple_energy(q, qd), repeats)
+    t_rms = _best_time(lambda: arm.torque_rms(q, qd, qdd), repeats)
+
+    model = arm.model
+    data = mujoco.MjData(model)
+    flat = [a.reshape(-1, 4) for a in (q, qd, qdd)]
+    out = np.empty((n, 4))
+
+    def loop() -> None:
+        for k in range(n):
+            data.qpos[:] = flat[0][k]
+            data.qvel[:] = flat[1][k]
+            data.qacc[:] = flat[2][k]
+            mujoco.mj_inverse(model, data)
+            out[k] = data.qfrc_inverse
+
+    t_mujoco = _best_time(loop, max(2, repeats // 10))
+    agreement = float(np.abs(out - arm.torques(*flat)).max() / np.abs(out).max())
+    return {
+        "batch": [population, samples],
+        "torques_us_per_sample": t_torques / n * 1e6,
+        "mj_inverse_loop_us_per_sample": t_mujoco / n * 1e6,
+        "torques_speedup_vs_mj_inverse": t_mujoco / t_torques,
+        "torques_max_relative_difference_vs_mujoco": agreement,
+        "simple_energy_us_per_individual": t_energy / population * 1e6,
+        "torque_rms_us_per_individual": t_rms / population * 1e6,
+    }

@@ -1,0 +1,38 @@
+"""Finding and loading the MuJoCo model file: the one source of the arm's parameters."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import mujoco
+
+MODEL_NAME = "arm4dof.xml"
+
+
+def default_model_path() -> Path:
+    """Path of the bundled ``arm4dof.xml``.
+
+    An installed wheel carries it as ``ikbench/models/arm4dof.xml``; a clone (or an
+    editable install) has it at ``models/arm4dof.xml`` beside the package.
+    """
+    packaged = resources.files("ikbench") / "models" / MODEL_NAME
+    if packaged.is_file():
+        return Path(str(packaged))
+    clone = Path(__file__).resolve().parent.parent / "models" / MODEL_NAME
+    if clone.is_file():
+        return clone
+    raise FileNotFoundError(f"bundled model {MODEL_NAME} not found (looked at {packaged} and {clone})")
+
+
+def load_mujoco_model(path: str | Path) -> tuple[mujoco.MjModel, str]:
+    """Compile the MJCF file at ``path``; return the model and the exact XML text used."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"model file not found: {path}")
+    xml = path.read_text()
+    try:
+        model = mujoco.MjModel.from_xml_string(xml)
+    except ValueError as exc:
+        raise ValueError(f"model file {path} is not a valid MJCF model: {exc}") from exc
+    return model, xml

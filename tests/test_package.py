@@ -1,0 +1,32 @@
+"""The installed package finds its model and its console script runs from any folder."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+
+def test_model_is_found_from_another_folder(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-c", "from ikbench.model import default_model_path; print(default_model_path())"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    path = Path(out.stdout.strip())
+    assert path.is_file() and path.name == "arm4dof.xml"
+
+
+def test_bench_prints_one_json_object(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "ikbench.cli", "bench", "--json", "--quick"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    figures = json.loads(out.stdout)
+    dyn = figures["dynamics"]
+    assert dyn["torques_max_relative_difference_vs_mujoco"] < 1e-9
+    assert dyn["torques_us_per_sample"] > 0 and dyn["mj_inverse_loop_us_per_sample"] > 0
