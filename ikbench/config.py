@@ -1,0 +1,194 @@
+"""Run settings: the defaults of the report's experiments, checking, TOML files.
+
+Angles in settings people read and write (``start``) are degrees; everything else is
+SI. :class:`RunConfig` is immutable; :func:`make_config` builds one from a mapping of
+setting names (the long option names with ``_`` for ``-``) and checks every value
+before any work starts, raising :class:`~ikbench.errors.InputError`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ikbench.arm import Arm
+from ikbench.errors import InputError
+
+ALGORITHMS = ("cga", "poly")
+FITNESSES = ("mse", "inverse", "correntropy")
+ENERGIES = ("simple", "torque-rms")
+INITS = ("gauss", "tanh")
+DEFAULT_GENERATIONS = {"cga": 50, "poly": 70}
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Every setting of one evolve run (report defaults)."""
+
+    algorithm: str = "cga"
+    fitness: str = "mse"
+    energy: str = "simple"
+    target: tuple[float, float, float] = (1.0, 1.0, 2.0)  # m, world frame (origin at the shoulder)
+    start: tuple[float, float, float, float] = (90.0, -30.0, 30.0, -20.0)  # degrees
+    lambda_: float = 0.001  # weight of the energy term, (21)
+    population: int = 300
+    generations: int | None = None  # None: 50 for the CGA, 70 for the polynomial GA
+    samples: int = 20
+    duration: float = 1.0  # s
+    pci: float = 0.9  # probability that a pair crosses
+    pcc: float = 0.9  # probability that a row (CGA) or gene (poly) of a crossing pair crosses
+    pmi: float = 0.5  # probability that an individual mutates
+    pmc: float = 0.1  # probability that a row (CGA) or gene (poly) of a mutating individual mutates
+    coefficients: int = 10  # N_T, polynomial degree (27)
+    sigma_mut: float = 0.1  # Gaussian mutation sigma of the polynomial GA
+    eta: float = 2.0  # SBX distribution index
+    sigma_error: float = 5.0  # sigma_1 of (24)
+    sigma_energy: float = 100.0  # sigma_2 of (24)
+    init: str = "gauss"  # CGA initial curves: (6) modified Gaussian or (7) tanh
+    seed: int = 0
+    boundary: str = field(default="free", repr=False)  # end conditions of q(t), see trajectory.py
+
+    @property
+    def n_generations(self) -> int:
+        """Generations to run (the algorithm's default when not set)."""
+        return self.generations if self.generations is not None else DEFAULT_GENERATIONS[self.algorithm]
+
+    @property
+    def start_rad(self) -> np.ndarray:
+        """The start configuration in radians, ``(4,)``."""
+        return np.radians(np.asarray(self.start, dtype=float))
+
+    def to_dict(self) -> dict:
+        """Every setting by its file/option name (``lambda``, not ``lambda_``); generations resolved."""
+        d = dataclasses.asdict(self)
+        d["lambda"] = d.pop("lambda_")
+        d["generations"] = self.n_generations
+        d["target"] = list(self.target)
+        d["start"] = list(self.start)
+        return d
+
+
+SETTING_NAMES: tuple[str, ...] = tuple(
+    "lambda" if f.name == "lambda_" else f.name for f in dataclasses.fields(RunConfig)
+)
+
+
+def _number(name: str, value: object, *, integer: bool = False) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise InputError(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(float(value)):
+        raise InputError(f"{name} must be finite, got {value!r}")
+    if integer:
+        if float(value) != int(value):
+            raise InputError(f"{name} must be a whole number, got {value!r}")
+        return int(value)
+    return float(value)
+
+
+def _vector(name: str, value: object, n: int) -> tuple[float, ...]:
+    if isinstance(value, str) or not hasattr(value, "__len__") or len(value) != n:
+        raise InputError(f"{name} must be {n} numbers, got {value!r}")
+    return tuple(_number(f"{name}[{i}]", v) for i, v in enumerate(value))
+
+
+def _choice(name: str, value: object, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise InputError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+    return str(value)
+
+
+def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunConfig:
+    """A checked :class:`RunConfig` from setting names to values (missing: defaults).
+
+    Raises InputError naming the bad key or value and what is allowed: unknown keys,
+    non-finite numbers, probabilities outside [0, 1], lambda outside (0, 1), population
+    < 2, generations < 1, samples < 4, a start outside the joint limits, a target out
+    of reach (farther than L2 + L3 + L4 from the shoulder) or below the foot of the base.
+    """
+    unknown = sorted(set(settings) - set(SETTING_NAMES))
+    if unknown:
+        raise InputError(f"unknown setting(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(SETTING_NAMES)}")
+    arm = arm or Arm.load()
+    s = dict(settings)
+    kw: dict[str, object] = {}
+    if "algorithm" in s:
+        kw["algorithm"] = _choice("algorithm", s["algorithm"], ALGORITHMS)
+    if "fitness" in s:
+        kw["fitness"] = _choice("fitness", s["fitness"], FITNESSES)
+    if "energy" in s:
+        kw["energy"] = _choice("energy", s["energy"], ENERGIES)
+    if "init" in s:
+        kw["init"] = _choice("init", s["init"], INITS)
+    if "boundary" in s:
+        kw["boundary"] = _choice("boundary", s["boundary"], ("free",))
+    if "target" in s:
+        kw["target"] = _vector("target", s["target"], 3)
+    if "start" in s:
+        kw["start"] = _vector("start", s["start"], 4)
+    for name in ("lambda", "duration", "pci", "pcc", "pmi", "pmc", "sigma_mut", "eta", "sigma_error", "sigma_energy"):
+        if name in s:
+            kw["lambda_" if name == "lambda" else name] = _number(name, s[name])
+    for name in ("population", "samples", "coefficients", "seed"):
+        if name in s:
+            kw[name] = _number(name, s[name], integer=True)
+    if s.get("generations") is not None:
+        kw["generations"] = _number("generations", s["generations"], integer=True)
+    cfg = RunConfig(**kw)
+    _check_ranges(cfg, arm)
+    return cfg
+
+
+def _check_ranges(cfg: RunConfig, arm: Arm) -> None:
+    if not 0.0 < cfg.lambda_ < 1.0:
+        raise InputError(f"lambda must be in (0, 1), got {cfg.lambda_}")
+    for name in ("pci", "pcc", "pmi", "pmc"):
+        value = getattr(cfg, name)
+        if not 0.0 <= value <= 1.0:
+            raise InputError(f"{name} is a probability and must be in [0, 1], got {value}")
+    if cfg.population < 2:
+        raise InputError(f"population must be >= 2, got {cfg.population}")
+    if cfg.n_generations < 1:
+        raise InputError(f"generations must be >= 1, got {cfg.n_generations}")
+    if cfg.samples < 4:
+        raise InputError(f"samples must be >= 4, got {cfg.samples}")
+    if cfg.coefficients < 1:
+        raise InputError(f"coefficients must be >= 1, got {cfg.coefficients}")
+    for name in ("duration", "sigma_mut", "eta", "sigma_error", "sigma_energy"):
+        if getattr(cfg, name) <= 0:
+            raise InputError(f"{name} must be > 0, got {getattr(cfg, name)}")
+    if cfg.seed < 0:
+        raise InputError(f"seed must be >= 0, got {cfg.seed}")
+    lo, hi = np.degrees(arm.lower), np.degrees(arm.upper)
+    for i, (v, a, b) in enumerate(zip(cfg.start, lo, hi, strict=True)):
+        if not a - 1e-9 <= v <= b + 1e-9:
+            raise InputError(f"start angle {i + 1} = {v} deg is outside the joint limits [{a:g}, {b:g}] deg")
+    target = np.asarray(cfg.target)
+    distance = float(np.linalg.norm(target))
+    if distance > arm.reach + 1e-12:
+        raise InputError(
+            f"target {list(cfg.target)} is {distance:.4g} m from the shoulder; the arm reaches {arm.reach:g} m (L2+L3+L4)"
+        )
+    if target[2] < -arm.lengths[0]:
+        raise InputError(f"target z = {target[2]:g} m is below the foot of the base (z >= {-arm.lengths[0]:g} m)")
+
+
+def read_toml(path: str | Path) -> dict:
+    """The flat table of settings in a TOML file (InputError if missing or malformed)."""
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise InputError(f"config file not found: {path}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"config file {path} is not valid TOML: {exc}") from None
+    nested = [k for k, v in data.items() if isinstance(v, dict)]
+    if nested:
+        raise InputError(f"config file {path}: settings must be a flat table; found table(s) {', '.join(nested)}")
+    return data

@@ -1,0 +1,154 @@
+"""Genetic operators: pure functions over whole populations with an explicit Generator.
+
+CGA genomes are sampled trajectories ``(P, N, 4)`` (the public convention; the report's
+row h of (5) is column h here). Polynomial genomes are flat gene arrays ``(P, D)`` for
+SBX and Gaussian mutation, and coefficient arrays ``(P, N_T, 4)`` for regularisation.
+
+Pairs for crossover are consecutive individuals (0, 1), (2, 3), ...; with an odd
+population the last individual passes through unchanged. Sample indices in the
+report's formulas run i = 1..N.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _bump_parameters(rng: np.random.Generator, shape: tuple[int, ...], samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """mu in [2, N] and sigma in [1, max(1, N/6)] per row, as (6), (7), (10), (13) draw them."""
+    mu = rng.uniform(2.0, samples, shape)
+    sigma = rng.uniform(1.0, max(1.0, samples / 6.0), shape)
+    return mu, sigma
+
+
+def _index(samples: int) -> np.ndarray:
+    """The report's sample index i = 1..N, shaped to broadcast against ``(P, N, 4)``."""
+    return np.arange(1, samples + 1, dtype=float)[None, :, None]
+
+
+def tanh_step(i: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """W = (1 + tanh((i - mu) / (2 sigma^2))) / 2, (7) and (10); mu, sigma ``(P, 4)``."""
+    return 0.5 * (1.0 + np.tanh((i - mu[:, None, :]) / (2.0 * sigma[:, None, :] ** 2)))
+
+
+def gaussian_bump(i: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """exp(-(i - mu)^2 / (2 sigma^2)), (6) and (13); mu, sigma ``(P, 4)``."""
+    return np.exp(-((i - mu[:, None, :]) ** 2) / (2.0 * sigma[:, None, :] ** 2))
+
+
+def repair(
+    genome: np.ndarray, lower: np.ndarray, upper: np.ndarray, fixed: np.ndarray, values: np.ndarray
+) -> np.ndarray:
+    """Saturation (26) to the joint limits, then the fixed entries restored.
+
+    ``fixed`` ``(N, 4)`` bool marks entries that never change (the start sample, theta_1's
+    final sample); ``values`` ``(N, 4)`` holds them.
+    """
+    return np.where(fixed, values, np.clip(genome, lower, upper))
+
+
+def cga_initialize(
+    rng: np.random.Generator,
+    population: int,
+    start: np.ndarray,
+    final: np.ndarray,
+    free_final: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    samples: int,
+    shape: str = "gauss",
+) -> np.ndarray:
+    """Smooth random curves from ``start`` ``(4,)``: (6) modified Gaussian or (7) tanh.
+
+    Final angles of joints marked in ``free_final`` ``(4,)`` bool are drawn uniformly in
+    the limits; the others end at ``final``. A in [-3|D|, 3|D|], D = final - start.
+    Returns ``(P, N, 4)`` rad, before :func:`repair`.
+    """
+    end = np.where(free_final, rng.uniform(lower, upper, (population, 4)), final)
+    delta = end - start
+    amplitude = rng.uniform(-3.0, 3.0, (population, 4)) * np.abs(delta)
+    mu, sigma = _bump_parameters(rng, (population, 4), samples)
+    i = _index(samples)
+    if shape == "gauss":
+        ramp = start + delta[:, None, :] * (i - 1.0) / (samples - 1.0)
+        return ramp + amplitude[:, None, :] * gaussian_bump(i, mu, sigma)
+    if shape == "tanh":
+        return start + delta[:, None, :] * tanh_step(i, mu, sigma)
+    raise ValueError(f"init must be 'gauss' or 'tanh', got {shape!r}")
+
+
+def cga_crossover(rng: np.random.Generator, parents: np.ndarray, pci: float, pcc: float) -> np.ndarray:
+    """(8)-(10): each pair crosses with ``pci``, each row of it with ``pcc``.
+
+    Children C1 = W P1 + (1 - W) P2, C2 = (1 - W) P1 + W P2 with a tanh step W per row.
+    """
+    pop, samples, joints = parents.shape
+    pairs = pop // 2
+    a, b = parents[0 : 2 * pairs : 2], parents[1 : 2 * pairs : 2]
+    crossing = (rng.random(pairs) < pci)[:, None] & (rng.random((pairs, joints)) < pcc)
+    mu, sigma = _bump_parameters(rng, (pairs, joints), samples)
+    w = np.where(crossing[:, None, :], tanh_step(_index(samples), mu, sigma), 1.0)
+    children = parents.copy()
+    children[0 : 2 * pairs : 2] = w * a + (1.0 - w) * b
+    children[1 : 2 * pairs : 2] = (1.0 - w) * a + w * b
+    return children
+
+
+def cga_mutate(rng: np.random.Generator, genome: np.ndarray, pmi: float, pmc: float) -> np.ndarray:
+    """(11)-(13): an individual mutates with ``pmi``, each row with ``pmc``: C + alpha M.
+
+    alpha in [-range(h), range(h)], range(h) = max - min of that row; M a Gaussian bump.
+    """
+    pop, samples, joints = genome.shape
+    mutating = (rng.random(pop) < pmi)[:, None] & (rng.random((pop, joints)) < pmc)
+    spread = genome.max(axis=1) - genome.min(axis=1)
+    alpha = rng.uniform(-1.0, 1.0, (pop, joints)) * spread * mutating
+    mu, sigma = _bump_parameters(rng, (pop, joints), samples)
+    return genome + alpha[:, None, :] * gaussian_bump(_index(samples), mu, sigma)
+
+
+def sbx_crossover(rng: np.random.Generator, parents: np.ndarray, pci: float, pcc: float, eta: float) -> np.ndarray:
+    """Simulated binary crossover (Deb & Agrawal) on genes ``(P, D)``, unbounded.
+
+    Each pair crosses with ``pci``; each gene of a crossing pair with ``pcc``. With
+    u ~ U(0, 1), beta = (2u)^(1/(eta+1)) for u <= 1/2, else (1/(2(1-u)))^(1/(eta+1));
+    c1,2 = ((1 +- beta) x1 + (1 -+ beta) x2) / 2. Identical parents give themselves.
+    """
+    pop, genes = parents.shape
+    pairs = pop // 2
+    x1, x2 = parents[0 : 2 * pairs : 2], parents[1 : 2 * pairs : 2]
+    crossing = (rng.random(pairs) < pci)[:, None] & (rng.random((pairs, genes)) < pcc)
+    u = rng.random((pairs, genes))
+    beta = np.where(u <= 0.5, (2.0 * u) ** (1.0 / (eta + 1.0)), (0.5 / (1.0 - u)) ** (1.0 / (eta + 1.0)))
+    beta = np.where(crossing, beta, 1.0)
+    children = parents.copy()
+    children[0 : 2 * pairs : 2] = 0.5 * ((1.0 + beta) * x1 + (1.0 - beta) * x2)
+    children[1 : 2 * pairs : 2] = 0.5 * ((1.0 - beta) * x1 + (1.0 + beta) * x2)
+    return children
+
+
+def gaussian_mutation(rng: np.random.Generator, genes: np.ndarray, pmi: float, pmc: float, sigma: float) -> np.ndarray:
+    """Add N(0, sigma^2) to each gene with ``pmc``, in individuals chosen with ``pmi``."""
+    pop, n = genes.shape
+    mutating = (rng.random(pop) < pmi)[:, None] & (rng.random((pop, n)) < pmc)
+    return genes + np.where(mutating, rng.normal(0.0, sigma, (pop, n)), 0.0)
+
+
+def regularize(
+    coefficients: np.ndarray, start: np.ndarray, basis: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> np.ndarray:
+    """(31)-(32): scale each joint's coefficients so its curve stays within the limits.
+
+    ``coefficients`` ``(P, N_T, 4)`` are a_h1..a_hNT; ``basis`` ``(N, N_T)`` holds t_i^m
+    (m = 1..N_T) at the sample times; ``start`` ``(4,)`` is theta_h(0). Per joint the
+    smallest alpha_h(i) over the samples scales a_hm; in-limit curves are left alone.
+    """
+    offset = basis @ coefficients  # theta_h(i) - theta_h(0), (P, N, 4)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = np.where(
+            start + offset > upper,
+            (upper - start) / offset,
+            np.where(start + offset < lower, (lower - start) / offset, 1.0),
+        )
+    scale = alpha.min(axis=1)  # (P, 4)
+    return coefficients * scale[:, None, :]

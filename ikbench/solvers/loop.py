@@ -1,0 +1,180 @@
+"""The generational loop shared by both GAs, on DEAP.
+
+DEAP supplies the fitness types (weight -1 for ``mse``, +1 for the maximised fitnesses),
+tournament selection, the hall of fame (the elite) and the logbook; the solver supplies
+initialisation and variation as whole-population array operations, and the objective
+scores the whole population in one call. Python's ``random`` (DEAP's tournaments) and a
+numpy Generator (the operators) are both seeded from the run's seed.
+"""
+
+from __future__ import annotations
+
+import random
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from deap import base, creator, tools
+
+from ikbench.arm import Arm
+from ikbench.fitness import Objective
+from ikbench.trajectory import Trajectory
+
+
+class Solver(Protocol):
+    """What the loop needs of a GA: genomes in, sampled trajectories out."""
+
+    name: str
+
+    def initialize(self, rng: np.random.Generator) -> np.ndarray: ...
+    def vary(self, parents: np.ndarray, rng: np.random.Generator) -> np.ndarray: ...
+    def trajectories(self, genome: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+    def representation(self, individual: np.ndarray) -> Trajectory: ...
+
+
+def _deap_types(weight: float) -> tuple[type, type]:
+    """DEAP fitness and individual classes for one optimisation sense (created once)."""
+    suffix = "Max" if weight > 0 else "Min"
+    if not hasattr(creator, f"IkFitness{suffix}"):
+        creator.create(f"IkFitness{suffix}", base.Fitness, weights=(weight,))
+        creator.create(f"IkIndividual{suffix}", list, fitness=getattr(creator, f"IkFitness{suffix}"))
+    return getattr(creator, f"IkFitness{suffix}"), getattr(creator, f"IkIndividual{suffix}")
+
+
+@dataclass
+class Best:
+    """The best individual of a generation, with both energies."""
+
+    trajectory: Trajectory
+    q: np.ndarray  # (N, 4) rad at the sample times
+    qd: np.ndarray
+    qdd: np.ndarray
+    fitness: float
+    error: float  # m^2
+    energy: float  # the optimised energy
+    simple_energy: float
+    torque_rms: float  # N m
+
+
+@dataclass
+class Generation:
+    """One generation's figures (``ikbench.Generation`` in the run log)."""
+
+    index: int
+    evaluations: int
+    best_fitness: float
+    mean_fitness: float
+    worst_fitness: float
+    best_error: float
+    best_energy: float
+    best_simple_energy: float
+    best_torque_rms: float
+    elapsed_s: float
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class Outcome:
+    """What a finished (or interrupted) run returns."""
+
+    status: str  # "completed" | "interrupted"
+    best: Best
+    generations: int  # generations of variation completed
+    evaluations: int
+    elapsed_s: float
+    logbook: tools.Logbook = field(repr=False)
+
+
+def run_ga(
+    solver: Solver,
+    objective: Objective,
+    arm: Arm,
+    generations: int,
+    seed: int,
+    on_generation: Callable[[Generation, Best], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> Outcome:
+    """Evolve for ``generations`` generations after the initial population.
+
+    Each generation: tournament of 3, variation, the elite (best so far) replacing
+    the first offspring, one batched evaluation. ``on_generation`` sees every
+    generation (0 = the initial population); ``should_stop`` is asked after each and
+    ends the run early as "interrupted".
+    """
+    random.seed(seed)
+    rng = np.random.default_rng(seed)
+    _, individual_type = _deap_types(objective.weight)
+    hall = tools.HallOfFame(1, similar=lambda a, b: np.array_equal(a.genome, b.genome))
+    logbook = tools.Logbook()
+    logbook.header = ["gen", "evals", "best", "mean", "worst", "error", "energy"]
+
+    t0 = time.perf_counter()
+    genome = solver.initialize(rng)
+    evaluations = 0
+    status = "completed"
+    done = 0
+    best: Best | None = None
+    for gen in range(generations + 1):
+        if gen > 0:
+            chosen = tools.selTournament(population, k=len(population), tournsize=3)
+            genome = solver.vary(genome[[ind[0] for ind in chosen]], rng)
+            genome[0] = hall[0].genome
+        q, qd, qdd = solver.trajectories(genome)
+        scores = objective.evaluate(arm, q, qd, qdd)
+        evaluations += len(genome)
+        population = []
+        for i, value in enumerate(scores.fitness.tolist()):
+            ind = individual_type([i])
+            ind.fitness.values = (value,)
+            ind.genome = genome[i]
+            population.append(ind)
+        hall.update(population)
+        k = objective.best_index(scores.fitness)
+        best = _best(solver, arm, genome[k], q[k], qd[k], qdd[k], scores.fitness[k], scores.error[k], scores.energy[k])
+        record = Generation(
+            index=gen,
+            evaluations=evaluations,
+            best_fitness=best.fitness,
+            mean_fitness=float(scores.fitness.mean()),
+            worst_fitness=float(scores.fitness.min() if objective.maximise else scores.fitness.max()),
+            best_error=best.error,
+            best_energy=best.energy,
+            best_simple_energy=best.simple_energy,
+            best_torque_rms=best.torque_rms,
+            elapsed_s=time.perf_counter() - t0,
+        )
+        logbook.record(
+            gen=gen,
+            evals=evaluations,
+            best=record.best_fitness,
+            mean=record.mean_fitness,
+            worst=record.worst_fitness,
+            error=record.best_error,
+            energy=record.best_energy,
+        )
+        done = gen
+        if on_generation is not None:
+            on_generation(record, best)
+        if should_stop is not None and should_stop() and gen < generations:
+            status = "interrupted"
+            break
+    assert best is not None
+    return Outcome(status, best, done, evaluations, time.perf_counter() - t0, logbook)
+
+
+def _best(solver: Solver, arm: Arm, genome: np.ndarray, q, qd, qdd, fitness, error, energy) -> Best:
+    return Best(
+        trajectory=solver.representation(genome),
+        q=q.copy(),
+        qd=qd.copy(),
+        qdd=qdd.copy(),
+        fitness=float(fitness),
+        error=float(error),
+        energy=float(energy),
+        simple_energy=float(arm.simple_energy(q, qd)),
+        torque_rms=float(arm.torque_rms(q, qd, qdd)),
+    )
