@@ -172,7 +172,8 @@ def _check_ranges(cfg: RunConfig, arm: Arm) -> None:
     distance = float(np.linalg.norm(target))
     if distance > arm.reach + 1e-12:
         raise InputError(
-            f"target {list(cfg.target)} is {distance:.4g} m from the shoulder; the arm reaches {arm.reach:g} m (L2+L3+L4)"
+            f"target {list(cfg.target)} is {distance:.4g} m from the shoulder; "
+            f"the arm reaches {arm.reach:g} m (L2+L3+L4)"
         )
     if target[2] < -arm.lengths[0]:
         raise InputError(f"target z = {target[2]:g} m is below the foot of the base (z >= {-arm.lengths[0]:g} m)")

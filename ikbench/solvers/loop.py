@@ -118,6 +118,7 @@ def run_ga(
     status = "completed"
     done = 0
     best: Best | None = None
+    population: list = []
     for gen in range(generations + 1):
         if gen > 0:
             chosen = tools.selTournament(population, k=len(population), tournsize=3)
