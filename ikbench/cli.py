@@ -4,9 +4,113 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+from pathlib import Path
 
 from ikbench.errors import InputError
+
+# evolve option -> (setting name, argparse keyword arguments)
+EVOLVE_OPTIONS: dict[str, tuple[str, dict]] = {
+    "--algorithm": ("algorithm", {"choices": ["cga", "poly"]}),
+    "--fitness": ("fitness", {"choices": ["mse", "inverse", "correntropy"]}),
+    "--energy": ("energy", {"choices": ["simple", "torque-rms"]}),
+    "--target": ("target", {"nargs": 3, "type": float, "metavar": ("X", "Y", "Z"), "help": "m"}),
+    "--start": ("start", {"nargs": 4, "type": float, "metavar": ("D1", "D2", "D3", "D4"), "help": "degrees"}),
+    "--lambda": ("lambda", {"type": float, "help": "energy weight in (0, 1)"}),
+    "--population": ("population", {"type": int}),
+    "--generations": ("generations", {"type": int}),
+    "--samples": ("samples", {"type": int}),
+    "--duration": ("duration", {"type": float, "help": "s"}),
+    "--pci": ("pci", {"type": float}),
+    "--pcc": ("pcc", {"type": float}),
+    "--pmi": ("pmi", {"type": float}),
+    "--pmc": ("pmc", {"type": float}),
+    "--coefficients": ("coefficients", {"type": int, "help": "polynomial degree N_T"}),
+    "--sigma-mut": ("sigma_mut", {"type": float}),
+    "--eta": ("eta", {"type": float}),
+    "--sigma-error": ("sigma_error", {"type": float}),
+    "--sigma-energy": ("sigma_energy", {"type": float}),
+    "--init": ("init", {"choices": ["gauss", "tanh"]}),
+    "--seed": ("seed", {"type": int}),
+}
+
+
+class _StopFlag:
+    """SIGINT sets the flag (the GA stops after the current generation); a second one kills."""
+
+    def __init__(self) -> None:
+        self.stop = False
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.stop = True
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        print("\ninterrupt: finishing the current generation and closing the log", file=sys.stderr)
+
+
+def _progress(total: int):
+    def show(record) -> None:
+        print(
+            f"\rgen {record.index:4d}/{total}  best {record.best_fitness:.5g}  "
+            f"e {record.best_error:.3e} m^2  energy {record.best_energy:.4g}",
+            end="",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    return show
+
+
+def _print_table(rows: dict) -> None:
+    width = max(map(len, rows))
+    for key, value in rows.items():
+        if isinstance(value, float):
+            value = f"{value:.6g}"
+        elif isinstance(value, list):
+            value = "[" + ", ".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in value) + "]"
+        print(f"{key:<{width}}  {value}")
+
+
+def _cmd_evolve(args: argparse.Namespace) -> int:
+    from ikbench.arm import Arm
+    from ikbench.config import make_config, read_toml
+    from ikbench.evolve import evolve
+
+    settings = read_toml(args.config) if args.config else {}
+    for option, (name, _) in EVOLVE_OPTIONS.items():
+        value = getattr(args, option.lstrip("-").replace("-", "_"))
+        if value is not None:
+            settings[name] = value
+    arm = Arm.load()
+    cfg = make_config(settings, arm)
+    flag = _StopFlag()
+    previous = signal.signal(signal.SIGINT, flag)
+    try:
+        summary = evolve(
+            cfg,
+            args.out,
+            arm,
+            command_line=["ikbench", *sys.argv[1:]],
+            progress=_progress(cfg.n_generations) if sys.stderr.isatty() else None,
+            should_stop=lambda: flag.stop,
+        )
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if sys.stderr.isatty():
+        print(file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_table(summary)
+    return 130 if summary["status"] == "interrupted" else 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from ikbench.plot import plot_run
+
+    for path in plot_run(args.log, args.out):
+        print(path)
+    return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -28,6 +132,19 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser for every subcommand."""
     parser = argparse.ArgumentParser(prog="ikbench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
+
+    evolve = sub.add_parser("evolve", help="plan a motion with a genetic algorithm and log it to MCAP")
+    evolve.add_argument("--config", type=Path, help="TOML file of settings (flags override it)")
+    for option, (_, kwargs) in EVOLVE_OPTIONS.items():
+        evolve.add_argument(option, default=None, **kwargs)
+    evolve.add_argument("--out", type=Path, help="output folder (default runs/<UTC time>-<algorithm>-s<seed>/)")
+    evolve.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    evolve.set_defaults(func=_cmd_evolve)
+
+    plot = sub.add_parser("plot", help="redraw a run's figures from its log")
+    plot.add_argument("log", type=Path, metavar="RUN.mcap")
+    plot.add_argument("--out", type=Path, help="output folder (default: beside the log)")
+    plot.set_defaults(func=_cmd_plot)
     bench = sub.add_parser("bench", help="speed benchmarks")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--quick", action="store_true", help="fewer repeats, no GA runs (a smoke test)")

@@ -1,0 +1,136 @@
+"""Figures of a run, drawn from its log alone (``ikbench plot RUN.mcap``).
+
+- ``joints.png``: joint angles (deg) over time, dense q(t) and the samples, with limits.
+- ``arm.png``: the arm at the start and at the end with the target, side and top views
+  (like the report's figures 4.2-4.4).
+- ``convergence.png``: best and mean fitness per generation; best error and energy.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from ikbench.arm import Arm
+from ikbench.errors import InputError
+from ikbench.runlog import RunLog, read_run
+from ikbench.trajectory import trajectory_from_dict
+
+JOINT_COLORS = ("tab:blue", "tab:green", "tab:red", "tab:purple")
+
+
+def final_trajectory(run: RunLog) -> dict:
+    """The result's trajectory message, or the last best of an incomplete run."""
+    msg = run.result or (run.bests[-1] if run.bests else None)
+    if msg is None:
+        raise InputError(f"{run.path} has no trajectory yet (no /ikbench/result or /ikbench/best message)")
+    return msg
+
+
+def plot_joints(run: RunLog, arm: Arm, path: Path) -> Path:
+    """Joint angles in degrees over time, with the joint limits."""
+    msg = final_trajectory(run)
+    traj = trajectory_from_dict(msg["representation"])
+    t = np.linspace(0.0, traj.duration, 400)
+    q = np.degrees(traj.evaluate(t)[0])
+    ts, qs = np.asarray(msg["t"]), np.degrees(np.asarray(msg["q"]))
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
+    for j, ax in enumerate(axes.flat):
+        ax.plot(t, q[:, j], color=JOINT_COLORS[j], label="q(t)")
+        ax.plot(ts, qs[:, j], "o", ms=3, color=JOINT_COLORS[j], label="samples")
+        for limit in (arm.lower[j], arm.upper[j]):
+            ax.axhline(np.degrees(limit), color="0.5", ls="--", lw=0.8)
+        ax.set_title(f"θ{j + 1}")
+        ax.set_ylabel("deg")
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(loc="best", fontsize=8)
+    fig.suptitle(f"Joint trajectories ({run.config['algorithm']}, seed {run.config['seed']})")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _in_plane(points: np.ndarray, theta1: float | np.ndarray) -> np.ndarray:
+    """Signed horizontal distance of ``points`` ``(..., 3)`` along the direction theta1."""
+    return points[..., 0] * np.cos(theta1) + points[..., 1] * np.sin(theta1)
+
+
+def plot_arm(run: RunLog, arm: Arm, path: Path) -> Path:
+    """Side view (horizontal reach r vs z) and top view (x vs y) at start and end, with the target."""
+    msg = final_trajectory(run)
+    q = np.asarray(msg["q"])
+    target = np.asarray(run.config["target"], dtype=float)
+    effector_path = arm.effector(q)
+    fig, (side, top) = plt.subplots(1, 2, figsize=(11, 5), constrained_layout=True)
+    for label, qk, style in (("start", q[0], "--"), ("end", q[-1], "-")):
+        pts = arm.joint_positions(qk)
+        side.plot(_in_plane(pts, qk[0]), pts[:, 2], style, marker="o", label=f"arm at {label}")
+        top.plot(pts[:, 0], pts[:, 1], style, marker="o", label=f"arm at {label}")
+    side.plot(_in_plane(effector_path, q[:, 0]), effector_path[:, 2], ":", color="0.4", label="effector path")
+    top.plot(effector_path[:, 0], effector_path[:, 1], ":", color="0.4", label="effector path")
+    side.plot(_in_plane(target, q[-1, 0]), target[2], "s", color="tab:purple", ms=10, label="target")
+    top.plot(target[0], target[1], "s", color="tab:purple", ms=10, label="target")
+    side.set_xlabel("r: horizontal distance along the arm's plane [m]")
+    side.set_ylabel("z [m]")
+    side.set_title("side view (in the arm's plane)")
+    top.set_xlabel("x [m]")
+    top.set_ylabel("y [m]")
+    top.set_title("top view")
+    for ax in (side, top):
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    distance = np.sqrt(msg["error"]) * 1000.0
+    fig.suptitle(f"Arm at start and end — final distance to target {distance:.1f} mm")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_convergence(run: RunLog, path: Path) -> Path:
+    """Best and mean fitness per generation, and the best individual's error and energy (log scales)."""
+    gens = run.generations
+    if not gens:
+        raise InputError(f"{run.path} has no /ikbench/generation messages to plot")
+    g = np.array([r["index"] for r in gens])
+    fig, (fit, parts) = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
+    best = np.array([r["best_fitness"] for r in gens])
+    mean = np.array([r["mean_fitness"] for r in gens])
+    fit.plot(g, best, label="best fitness")
+    fit.plot(g, mean, label="mean fitness")
+    if (best > 0).all() and (mean > 0).all():
+        fit.set_yscale("log")
+    fit.set_xlabel("generation")
+    fit.set_title(f"fitness ({run.config['fitness']})")
+    parts.semilogy(g, np.maximum([r["best_error"] for r in gens], 1e-300), label="best: error e [m²]")
+    parts.semilogy(g, [r["best_simple_energy"] for r in gens], label="best: simple energy")
+    parts.semilogy(g, [r["best_torque_rms"] for r in gens], label="best: torque RMS [N m]")
+    parts.set_xlabel("generation")
+    parts.set_title("best individual")
+    for ax in (fit, parts):
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(loc="best", fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_run(log: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+    """Draw ``joints.png``, ``arm.png`` and ``convergence.png`` from a run log into ``out_dir``
+    (default: beside the log); returns their paths."""
+    run = read_run(log)
+    out = Path(out_dir) if out_dir is not None else run.path.parent
+    out.mkdir(parents=True, exist_ok=True)
+    arm = Arm.from_xml(run.model_xml)
+    return [
+        plot_joints(run, arm, out / "joints.png"),
+        plot_arm(run, arm, out / "arm.png"),
+        plot_convergence(run, out / "convergence.png"),
+    ]
