@@ -9,6 +9,10 @@ import mujoco
 import numpy as np
 
 from ikbench.arm import Arm
+from ikbench.config import make_config
+from ikbench.evolve import objective_of
+from ikbench.reference import report_row
+from ikbench.solvers import Outcome, make_solver, run_ga
 
 
 def _best_time(fn: Callable[[], object], repeats: int) -> float:
@@ -66,3 +70,48 @@ def bench_dynamics(arm: Arm, population: int = 300, samples: int = 20, repeats: 
         "simple_energy_us_per_individual": t_energy / population * 1e6,
         "torque_rms_us_per_individual": t_rms / population * 1e6,
     }
+
+
+def _run(arm: Arm, settings: dict) -> Outcome:
+    cfg = make_config(settings, arm)
+    return run_ga(make_solver(cfg, arm), objective_of(cfg), arm, cfg.n_generations, cfg.seed)
+
+
+def bench_ga_speed(arm: Arm) -> dict:
+    """GA loop wall time (s) of default runs: CGA with each energy, the polynomial GA."""
+    cases = {
+        "cga_simple_s": {"algorithm": "cga"},
+        "cga_torque_rms_s": {"algorithm": "cga", "energy": "torque-rms"},
+        "poly_simple_s": {"algorithm": "poly"},
+        "poly_torque_rms_s": {"algorithm": "poly", "energy": "torque-rms"},
+    }
+    return {name: min(_run(arm, s).elapsed_s for _ in range(2)) for name, s in cases.items()}
+
+
+# The report's rows the quality benchmark is held against (Tables 4.2 and 4.1).
+QUALITY_CASES = {
+    "cga_lambda0.001_pmc0.1": ({"algorithm": "cga", "lambda": 0.001, "pmc": 0.1}, "4.2"),
+    "poly_lambda0.01_pmc0.1": ({"algorithm": "poly", "lambda": 0.01, "pmc": 0.1}, "4.1"),
+}
+
+
+def bench_quality(arm: Arm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
+    """Mean and std over ``seeds`` of the final error e (m^2) and simple energy, beside the report."""
+    out = {}
+    for name, (settings, table) in QUALITY_CASES.items():
+        outcomes = [_run(arm, {**settings, "seed": s}) for s in seeds]
+        error = np.array([o.best.error for o in outcomes])
+        energy = np.array([o.best.simple_energy for o in outcomes])
+        report = report_row(table, settings["lambda"], settings["pmc"])
+        out[name] = {
+            "seeds": list(seeds),
+            "error_mean": float(error.mean()),
+            "error_std": float(error.std(ddof=1)),
+            "simple_energy_mean": float(energy.mean()),
+            "simple_energy_std": float(energy.std(ddof=1)),
+            "report_table": table,
+            "report_error_mean": report["error_mean"],
+            "report_energy_mean": report["energy_mean"],
+            "meets_report": bool(error.mean() <= report["error_mean"] and energy.mean() <= report["energy_mean"]),
+        }
+    return out

@@ -71,6 +71,15 @@ def _print_table(rows: dict) -> None:
         print(f"{key:<{width}}  {value}")
 
 
+def _print_sections(figures: dict, indent: str = "") -> None:
+    for key, value in figures.items():
+        if isinstance(value, dict):
+            print(f"{indent}[{key}]")
+            _print_sections(value, indent + "  ")
+        else:
+            print(f"{indent}{key:42s} {value:.4g}" if isinstance(value, float) else f"{indent}{key:42s} {value}")
+
+
 def _cmd_evolve(args: argparse.Namespace) -> int:
     from ikbench.arm import Arm
     from ikbench.config import make_config, read_toml
@@ -115,16 +124,17 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from ikbench.arm import Arm
-    from ikbench.bench import bench_dynamics
+    from ikbench.bench import bench_dynamics, bench_ga_speed, bench_quality
 
-    figures = {"dynamics": bench_dynamics(Arm.load(), repeats=3 if args.quick else 20)}
+    arm = Arm.load()
+    figures: dict = {"dynamics": bench_dynamics(arm, repeats=3 if args.quick else 20)}
+    if not args.quick:
+        figures["ga_loop_seconds"] = bench_ga_speed(arm)
+        figures["quality_seeds_1_4"] = bench_quality(arm)
     if args.json:
         print(json.dumps(figures))
     else:
-        for section, values in figures.items():
-            print(f"[{section}]")
-            for key, value in values.items():
-                print(f"  {key:45s} {value:.4g}" if isinstance(value, float) else f"  {key:45s} {value}")
+        _print_sections(figures)
     return 0
 
 

@@ -52,7 +52,7 @@ def trajectory_message(best: Best, cfg: RunConfig, generation: int | None = None
         "q": best.q,
         "qd": best.qd,
         "qdd": best.qdd,
-        "fitness": best.fitness,
+        "fitness_value": best.fitness,
         "error": best.error,
         "simple_energy": best.simple_energy,
         "torque_rms": best.torque_rms,

@@ -120,12 +120,12 @@ class McapLog:
 
         ``effector`` (q -> position) adds the effector's path to the scene.
         """
-        t = np.linspace(0.0, trajectory.duration, int(round(trajectory.duration * PLAYBACK_RATE_HZ)) + 1)
+        t = np.linspace(0.0, trajectory.duration, round(trajectory.duration * PLAYBACK_RATE_HZ) + 1)
         q = trajectory.evaluate(t)[0]
         path = effector(q) if effector is not None else None
         self.write(TOPIC_SCENE, "foxglove.SceneUpdate", scene.scene(target, start_ns, prefix, path=path), start_ns)
         for tk, qk in zip(t, q, strict=True):
-            ns = start_ns + int(round(tk * 1e9))
+            ns = start_ns + round(tk * 1e9)
             self.write(TOPIC_TF, "foxglove.FrameTransforms", scene.transforms(qk, ns), ns)
 
     def close(self) -> None:
