@@ -107,11 +107,33 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGINT, previous)
     if sys.stderr.isatty():
         print(file=sys.stderr)
+    code = 130 if summary["status"] == "interrupted" else 0
+    if args.validate:
+        from ikbench.validate import validate
+
+        summary["validation"] = validate(summary["log"])
+        if not summary["validation"]["passed"] and code == 0:
+            code = 1
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_table({k: v for k, v in summary.items() if k != "validation"})
+        if args.validate:
+            print("\nvalidation in MuJoCo:")
+            _print_table(summary["validation"])
+    return code
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from ikbench.validate import validate
+
+    summary = validate(args.log, args.out, args.tolerance, args.kp, args.kd, args.render)
     if args.json:
         print(json.dumps(summary))
     else:
         _print_table(summary)
-    return 130 if summary["status"] == "interrupted" else 0
+        print("PASSED" if summary["passed"] else "FAILED: MuJoCo's torque RMS differs beyond the tolerance")
+    return 0 if summary["passed"] else 1
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
@@ -149,7 +171,18 @@ def build_parser() -> argparse.ArgumentParser:
         evolve.add_argument(option, default=None, **kwargs)
     evolve.add_argument("--out", type=Path, help="output folder (default runs/<UTC time>-<algorithm>-s<seed>/)")
     evolve.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    evolve.add_argument("--validate", action="store_true", help="validate the result in MuJoCo right after")
     evolve.set_defaults(func=_cmd_evolve)
+
+    validate = sub.add_parser("validate", help="replay a run's best trajectory in MuJoCo and check the torques")
+    validate.add_argument("log", type=Path, metavar="RUN.mcap")
+    validate.add_argument("--tolerance", type=float, default=1e-9, help="relative torque-RMS tolerance (1e-9)")
+    validate.add_argument("--kp", type=float, default=400.0, help="PD proportional gain, N m/rad (400)")
+    validate.add_argument("--kd", type=float, default=40.0, help="PD derivative gain, N m s/rad (40)")
+    validate.add_argument("--render", type=Path, metavar="FILE.gif", help="animation by MuJoCo's renderer")
+    validate.add_argument("--out", type=Path, help="output folder (default: beside the run)")
+    validate.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    validate.set_defaults(func=_cmd_validate)
 
     plot = sub.add_parser("plot", help="redraw a run's figures from its log")
     plot.add_argument("log", type=Path, metavar="RUN.mcap")

@@ -14,6 +14,7 @@ from ikbench.config import RunConfig
 from ikbench.errors import InputError
 from ikbench.fitness import Objective
 from ikbench.runlog import (
+    PLAYBACK_RATE_HZ,
     TOPIC_BEST,
     TOPIC_CONFIG,
     TOPIC_GENERATION,
@@ -120,7 +121,9 @@ def evolve(
             "log": str(log_path),
         }
         log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg)})
-        log.playback(ArmScene(arm.model), best.trajectory, np.asarray(cfg.target), t0, arm.effector)
+        t = np.linspace(0.0, cfg.duration, round(cfg.duration * PLAYBACK_RATE_HZ) + 1)
+        q = best.trajectory.evaluate(t)[0]
+        log.playback(ArmScene(arm.model), t, q, np.asarray(cfg.target), t0, path=arm.effector(q))
     finally:
         log.close()
     if figures:

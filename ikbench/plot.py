@@ -134,3 +134,51 @@ def plot_run(log: str | Path, out_dir: str | Path | None = None) -> list[Path]:
         plot_arm(run, arm, out / "arm.png"),
         plot_convergence(run, out / "convergence.png"),
     ]
+
+
+def plot_torques(
+    path: Path,
+    ts: np.ndarray,
+    tau_analytic: np.ndarray,
+    tau_mujoco: np.ndarray,
+    t_dense: np.ndarray,
+    tau_dense: np.ndarray,
+) -> Path:
+    """Analytic (ours, at the samples) vs MuJoCo (dense curve and samples) torques per joint."""
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
+    for j, ax in enumerate(axes.flat):
+        ax.plot(t_dense, tau_dense[:, j], color=JOINT_COLORS[j], lw=1, label="MuJoCo, dense")
+        ax.plot(ts, tau_mujoco[:, j], "o", ms=6, mfc="none", color="k", label="MuJoCo, samples")
+        ax.plot(ts, tau_analytic[:, j], "x", ms=5, color=JOINT_COLORS[j], label="analytic (17), samples")
+        ax.set_title(f"joint {j + 1}")
+        ax.set_ylabel("τ [N m]")
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(loc="best", fontsize=8)
+    fig.suptitle("Joint torques: Lagrangian model vs MuJoCo inverse dynamics")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_tracking(
+    path: Path, t: np.ndarray, q_plan: np.ndarray, q_sim: np.ndarray, lower_deg: np.ndarray, upper_deg: np.ndarray
+) -> Path:
+    """Planned vs simulated joint angles (deg) over time."""
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
+    for j, ax in enumerate(axes.flat):
+        ax.plot(t, np.degrees(q_plan[:, j]), color=JOINT_COLORS[j], label="planned")
+        ax.plot(t, np.degrees(q_sim[:, j]), "--", color="k", lw=1, label="simulated (MuJoCo)")
+        for limit in (lower_deg[j], upper_deg[j]):
+            ax.axhline(limit, color="0.5", ls=":", lw=0.8)
+        ax.set_title(f"θ{j + 1}")
+        ax.set_ylabel("deg")
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(loc="best", fontsize=8)
+    fig.suptitle("Tracking: planned vs forward-simulated motion")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

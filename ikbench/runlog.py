@@ -13,7 +13,6 @@ import json
 import platform
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -24,7 +23,6 @@ from mcap.writer import CompressionType, Writer
 
 from ikbench.errors import InputError
 from ikbench.scene import FRAME_TRANSFORMS_SCHEMA, SCENE_UPDATE_SCHEMA, ArmScene
-from ikbench.trajectory import Trajectory
 
 MODEL_ATTACHMENT = "models/arm4dof.xml"
 METADATA_NAME = "ikbench"
@@ -34,7 +32,7 @@ TOPIC_BEST = "/ikbench/best"
 TOPIC_RESULT = "/ikbench/result"
 TOPIC_TF = "/tf"
 TOPIC_SCENE = "/scene"
-PLAYBACK_RATE_HZ = 100.0
+PLAYBACK_RATE_HZ = 100.0  # /tf messages per second of trajectory time
 
 
 def _ikbench_schema(title: str, description: str) -> dict:
@@ -110,22 +108,20 @@ class McapLog:
     def playback(
         self,
         scene: ArmScene,
-        trajectory: Trajectory,
+        t: np.ndarray,
+        q: np.ndarray,
         target: np.ndarray,
         start_ns: int,
-        effector: Callable[[np.ndarray], np.ndarray] | None = None,
+        path: np.ndarray | None = None,
         prefix: str = "arm",
     ) -> None:
-        """/scene once and /tf at :data:`PLAYBACK_RATE_HZ` for q(t) over [0, T] from ``start_ns``.
+        """/scene once, then /tf for configurations ``q`` ``(K, 4)`` at times ``t`` (s) from ``start_ns``.
 
-        ``effector`` (q -> position) adds the effector's path to the scene.
+        ``path`` ``(K', 3)`` m, if given, is drawn as the effector's path.
         """
-        t = np.linspace(0.0, trajectory.duration, round(trajectory.duration * PLAYBACK_RATE_HZ) + 1)
-        q = trajectory.evaluate(t)[0]
-        path = effector(q) if effector is not None else None
         self.write(TOPIC_SCENE, "foxglove.SceneUpdate", scene.scene(target, start_ns, prefix, path=path), start_ns)
         for tk, qk in zip(t, q, strict=True):
-            ns = start_ns + round(tk * 1e9)
+            ns = start_ns + round(float(tk) * 1e9)
             self.write(TOPIC_TF, "foxglove.FrameTransforms", scene.transforms(qk, ns), ns)
 
     def close(self) -> None:

@@ -1,0 +1,255 @@
+"""Replay a run's best trajectory in MuJoCo: the physics check behind "MuJoCo-validated".
+
+From the run log alone (config, attached model, result):
+
+1. Inverse dynamics: ``mujoco.mj_inverse`` at every logged sample (q, qd, qdd) on the
+   attached model -> MuJoCo's torques and torque RMS (18), compared with the torque RMS
+   the GA recorded. Pass when the relative difference is <= ``tolerance``.
+2. Dense check: q(t) rebuilt from the logged representation at the model's timestep;
+   the integral form of (18) vs the sampled figure (information: were N_s samples enough?).
+3. Forward simulation with the model's integrator from (q(0), qd(0)), driven by the
+   inverse-dynamics torques along q(t) plus a PD correction; and once open loop.
+
+MuJoCo treats joint limits as constraints. The plan is a rigid-body motion, so the
+constraint solver is disabled in both checks: MuJoCo's torques are then pure rigid-body
+torques, as the SPEC asks of the model, even where q(t) touches a limit between samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ikbench.arm import Arm
+from ikbench.errors import InputError
+from ikbench.runlog import PLAYBACK_RATE_HZ, McapLog, RunLog, read_run
+from ikbench.scene import ArmScene
+from ikbench.trajectory import Trajectory, trajectory_from_dict
+
+VALIDATION_LOG_NAME = "validation.mcap"
+DEFAULT_KP = 400.0  # N m / rad
+DEFAULT_KD = 40.0  # N m s / rad
+
+
+def rigid_body_model(xml: str) -> mujoco.MjModel:
+    """The attached model compiled with its constraint solver (joint limits) disabled."""
+    model = mujoco.MjModel.from_xml_string(xml)
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    return model
+
+
+def inverse_dynamics(model: mujoco.MjModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    """``qfrc_inverse`` (N m) at each state, ``(K, 4)`` each -> ``(K, 4)``."""
+    data = mujoco.MjData(model)
+    out = np.empty_like(q)
+    for k in range(len(q)):
+        data.qpos[:], data.qvel[:], data.qacc[:] = q[k], qd[k], qdd[k]
+        mujoco.mj_inverse(model, data)
+        out[k] = data.qfrc_inverse
+    return out
+
+
+def sampled_rms(tau: np.ndarray) -> float:
+    """Torque RMS (18) from torques at the samples ``(N, 4)``."""
+    return float(np.sqrt((tau * tau).mean(axis=0).sum()))
+
+
+def integral_rms(t: np.ndarray, tau: np.ndarray) -> float:
+    """Integral form of (18): sqrt(sum_i (1/T) int tau_i^2 dt), trapezoidal rule."""
+    return float(np.sqrt(np.trapezoid((tau * tau).sum(axis=1), t) / (t[-1] - t[0])))
+
+
+@dataclass
+class Simulation:
+    """A forward simulation of the plan: times, states and the torques applied."""
+
+    t: np.ndarray  # (K,) s
+    q: np.ndarray  # (K, 4) rad
+    qd: np.ndarray
+    feedforward: np.ndarray  # (K-1, 4) N m applied on each step
+    feedback: np.ndarray  # (K-1, 4) N m
+    effector: np.ndarray  # (3,) m at the end
+
+
+def simulate(
+    model: mujoco.MjModel,
+    t: np.ndarray,
+    q_ref: np.ndarray,
+    qd_ref: np.ndarray,
+    feedforward: np.ndarray,
+    kp: float,
+    kd: float,
+) -> Simulation:
+    """MuJoCo forward dynamics at the model's timestep from (q_ref[0], qd_ref[0]).
+
+    On the step from t_k the motors apply feedforward[k] + kp (q_ref - q) + kd (qd_ref - qd),
+    held over the step by the model's integrator. ``t`` ``(K,)`` must be the timestep grid;
+    ``feedforward`` is ``(K-1, 4)``, one torque per step.
+    """
+    data = mujoco.MjData(model)
+    data.qpos[:], data.qvel[:] = q_ref[0], qd_ref[0]
+    mujoco.mj_forward(model, data)
+    n = len(t)
+    q, qd = np.empty((n, 4)), np.empty((n, 4))
+    q[0], qd[0] = data.qpos, data.qvel
+    fb = np.zeros((n - 1, 4))
+    for k in range(n - 1):
+        fb[k] = kp * (q_ref[k] - data.qpos) + kd * (qd_ref[k] - data.qvel)
+        data.ctrl[:] = feedforward[k] + fb[k]
+        mujoco.mj_step(model, data)
+        q[k + 1], qd[k + 1] = data.qpos, data.qvel
+    mujoco.mj_kinematics(model, data)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "effector")
+    return Simulation(t, q, qd, feedforward.copy(), fb, data.site_xpos[site].copy())
+
+
+def _plan(run: RunLog) -> tuple[dict, str]:
+    """The trajectory message to validate and the run's status."""
+    if run.result is not None:
+        return run.result, run.result["status"]
+    if run.bests:
+        return run.bests[-1], "incomplete"
+    raise InputError(f"{run.path} has no /ikbench/result or /ikbench/best message: nothing to validate")
+
+
+def validate(
+    log: str | Path,
+    out_dir: str | Path | None = None,
+    tolerance: float = 1e-9,
+    kp: float = DEFAULT_KP,
+    kd: float = DEFAULT_KD,
+    render: str | Path | None = None,
+    figures: bool = True,
+) -> dict:
+    """Validate ``log`` (a run.mcap) in MuJoCo; write validation.mcap and figures; return the summary."""
+    if not (np.isfinite(tolerance) and tolerance > 0):
+        raise InputError(f"tolerance must be a positive number, got {tolerance}")
+    for name, gain in (("kp", kp), ("kd", kd)):
+        if not (np.isfinite(gain) and gain >= 0):
+            raise InputError(f"{name} must be a number >= 0, got {gain}")
+    run = read_run(log)
+    plan, run_status = _plan(run)
+    try:
+        traj: Trajectory = trajectory_from_dict(plan["representation"])
+        ts, qs, qds, qdds = (np.asarray(plan[k], dtype=float) for k in ("t", "q", "qd", "qdd"))
+        logged_rms = float(plan["torque_rms"])
+        target = np.asarray(run.config["target"], dtype=float)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{run.path}: the logged trajectory is malformed ({exc})") from None
+    model = rigid_body_model(run.model_xml)
+    arm = Arm.from_xml(run.model_xml)
+
+    # 1. inverse dynamics at the samples
+    tau_mj = inverse_dynamics(model, qs, qds, qdds)
+    tau_an = arm.torques(qs, qds, qdds)
+    mujoco_rms = sampled_rms(tau_mj)
+    relative = abs(mujoco_rms - logged_rms) / max(abs(mujoco_rms), 1e-300)
+    q_rebuilt = traj.evaluate(ts)[0]
+
+    # 2. dense check at the model's timestep
+    dt = float(model.opt.timestep)
+    steps = round(traj.duration / dt)
+    td = np.linspace(0.0, traj.duration, steps + 1)
+    q_dense, qd_dense, qdd_dense = traj.evaluate(td)
+    tau_dense = inverse_dynamics(model, q_dense, qd_dense, qdd_dense)
+    dense_rms = integral_rms(td, tau_dense)
+
+    # 3. forward simulation, closed and open loop. The torque is held over each step, so
+    # the feedforward is the plan's torque at the step's midpoint (second-order accurate).
+    feedforward = inverse_dynamics(model, *traj.evaluate(td[:-1] + 0.5 * dt))
+    closed = simulate(model, td, q_dense, qd_dense, feedforward, kp, kd)
+    opened = simulate(model, td, q_dense, qd_dense, feedforward, 0.0, 0.0)
+    planned_end = arm.effector(q_dense[-1])
+    applied = closed.feedforward + closed.feedback
+    feedback_share = float(np.linalg.norm(closed.feedback) / max(np.linalg.norm(applied), 1e-300))
+
+    passed = bool(relative <= tolerance)
+    out = Path(out_dir) if out_dir is not None else run.path.parent
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {
+        "passed": passed,
+        "tolerance": tolerance,
+        "run_status": run_status,
+        "validated": "best-so-far trajectory of an unfinished run" if run_status != "completed" else "final result",
+        "algorithm": run.config.get("algorithm"),
+        "energy": run.config.get("energy"),
+        "torque_rms_logged": logged_rms,
+        "torque_rms_mujoco": mujoco_rms,
+        "relative_difference": relative,
+        "max_abs_torque_difference": float(np.abs(tau_mj - tau_an).max()),
+        "max_abs_torque_difference_per_joint": np.abs(tau_mj - tau_an).max(axis=0).tolist(),
+        "samples_rebuilt_max_difference": float(np.abs(q_rebuilt - qs).max()),
+        "torque_rms_dense": dense_rms,
+        "discretization_gap_percent": (mujoco_rms - dense_rms) / dense_rms * 100.0,
+        "timestep_s": dt,
+        "kp": kp,
+        "kd": kd,
+        "tracking_rms_deg": float(np.degrees(np.sqrt(np.mean((closed.q - q_dense) ** 2)))),
+        "final_effector": closed.effector.tolist(),
+        "final_distance_to_plan_mm": float(np.linalg.norm(closed.effector - planned_end) * 1000),
+        "final_distance_to_target_mm": float(np.linalg.norm(closed.effector - target) * 1000),
+        "feedback_share": feedback_share,
+        "open_loop_final_distance_mm": float(np.linalg.norm(opened.effector - planned_end) * 1000),
+        "run_log": str(run.path),
+        "log": str(out / VALIDATION_LOG_NAME),
+    }
+    _write_log(out / VALIDATION_LOG_NAME, run, arm, summary, ts, tau_an, tau_mj, closed, target)
+    if figures:
+        from ikbench.plot import plot_torques, plot_tracking
+
+        summary["figures"] = [
+            str(plot_torques(out / "torques.png", ts, tau_an, tau_mj, td, tau_dense)),
+            str(
+                plot_tracking(out / "tracking.png", td, q_dense, closed.q, np.degrees(arm.lower), np.degrees(arm.upper))
+            ),
+        ]
+    if render is not None:
+        from ikbench.render import render_motion
+
+        summary["render"] = str(render_motion(run.model_xml, closed.t, closed.q, target, render))
+    return summary
+
+
+def _write_log(
+    path: Path,
+    run: RunLog,
+    arm: Arm,
+    summary: dict,
+    ts: np.ndarray,
+    tau_an: np.ndarray,
+    tau_mj: np.ndarray,
+    sim: Simulation,
+    target: np.ndarray,
+) -> None:
+    log = McapLog(path, run.model_xml)
+    try:
+        t0 = run.contents.log_times.get("/ikbench/config", [0])[0]
+        log.write("/validation/summary", "ikbench.ValidationSummary", summary, t0)
+        for tk, a, m in zip(ts, tau_an, tau_mj, strict=True):
+            log.write(
+                "/validation/torques",
+                "ikbench.TorqueSample",
+                {"t": tk, "analytic": a, "mujoco": m, "difference": m - a},
+                t0 + round(float(tk) * 1e9),
+            )
+        stride = max(1, round(1.0 / (PLAYBACK_RATE_HZ * (sim.t[1] - sim.t[0]))))
+        for k in range(0, len(sim.t), stride):
+            ns = t0 + round(float(sim.t[k]) * 1e9)
+            log.write(
+                "/validation/simulated", "ikbench.SimulatedState", {"t": sim.t[k], "q": sim.q[k], "qd": sim.qd[k]}, ns
+            )
+        arm = Arm.from_xml(run.model_xml)
+        log.playback(
+            ArmScene(arm.model),
+            sim.t[::stride],
+            sim.q[::stride],
+            target,
+            t0,
+            path=arm.effector(sim.q[::stride]),
+            prefix="simulated",
+        )
+    finally:
+        log.close()

@@ -1,0 +1,162 @@
+"""ikbench validate: MuJoCo replays the winner; the check passes on real runs and fails on doctored ones."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ikbench.config import make_config
+from ikbench.evolve import evolve
+from ikbench.runlog import MODEL_ATTACHMENT, McapLog, read_log, read_run
+from ikbench.validate import validate
+
+SMALL = {"population": 30, "generations": 5, "samples": 10}
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ikbench.cli", *args], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    from ikbench import Arm
+
+    arm = Arm.load()
+    root = tmp_path_factory.mktemp("runs")
+    out = {}
+    for algorithm in ("cga", "poly"):
+        for energy in ("simple", "torque-rms"):
+            cfg = make_config({**SMALL, "algorithm": algorithm, "energy": energy, "seed": 2}, arm)
+            out[algorithm, energy] = Path(evolve(cfg, root / f"{algorithm}-{energy}", arm, figures=False)["log"])
+    return out
+
+
+@pytest.mark.parametrize("algorithm", ["cga", "poly"])
+@pytest.mark.parametrize("energy", ["simple", "torque-rms"])
+def test_real_runs_pass_and_the_simulation_tracks_the_plan(runs, tmp_path, algorithm, energy):
+    summary = validate(runs[algorithm, energy], tmp_path, figures=False)
+    assert summary["passed"]
+    assert summary["relative_difference"] <= 1e-9
+    assert summary["max_abs_torque_difference"] <= 1e-9 * max(summary["torque_rms_mujoco"], 1)
+    assert summary["final_distance_to_plan_mm"] < 1.0
+    assert summary["tracking_rms_deg"] < 0.1
+    assert 0 <= summary["feedback_share"] < 0.05
+    assert summary["open_loop_final_distance_mm"] >= 0
+    assert np.isfinite(summary["discretization_gap_percent"])
+    log = read_log(summary["log"])
+    for topic in ("/validation/summary", "/validation/torques", "/validation/simulated", "/tf", "/scene"):
+        assert topic in log.messages, topic
+    assert len(log.messages["/validation/torques"]) == 10
+    assert log.one("/validation/summary")["passed"] is True
+
+
+def _doctor(src: Path, dst: Path, *, rms_factor: float = 1.0, heavier: bool = False) -> Path:
+    """Copy a run log, changing the recorded torque RMS or the attached model."""
+    run = read_run(src)
+    xml = run.model_xml
+    if heavier:
+        xml = xml.replace(
+            '<geom name="link3" fromto="0 0 0 1.0 0 0"/>', '<geom name="link3" fromto="0 0 0 1.0 0 0" mass="1.5"/>'
+        )
+        assert xml != run.model_xml
+    log = McapLog(dst, xml)
+    topics = run.contents
+    for topic, msgs in topics.messages.items():
+        for msg, ns in zip(msgs, topics.log_times[topic], strict=True):
+            if topic == "/ikbench/result":
+                msg = {**msg, "torque_rms": msg["torque_rms"] * rms_factor}
+            log.write(topic, topics.schemas[topic], msg, ns)
+    log.close()
+    return dst
+
+
+def test_a_log_whose_torque_rms_was_changed_by_one_percent_fails(runs, tmp_path):
+    doctored = _doctor(runs["cga", "simple"], tmp_path / "run.mcap", rms_factor=1.01)
+    out = cli("validate", str(doctored), "--json")
+    assert out.returncode == 1, out.stderr
+    summary = json.loads(out.stdout)
+    assert not summary["passed"]
+    assert summary["relative_difference"] == pytest.approx(0.01 / 1.0, rel=0.02)
+
+
+def test_a_log_whose_attached_model_has_a_heavier_link_fails(runs, tmp_path):
+    doctored = _doctor(runs["poly", "torque-rms"], tmp_path / "run.mcap", heavier=True)
+    assert MODEL_ATTACHMENT in read_log(doctored).attachments
+    out = cli("validate", str(doctored), "--json")
+    assert out.returncode == 1, out.stderr
+    assert json.loads(out.stdout)["relative_difference"] > 1e-3
+
+
+def test_the_tolerance_option_is_honoured(runs, tmp_path):
+    doctored = _doctor(runs["cga", "simple"], tmp_path / "run.mcap", rms_factor=1.01)
+    assert cli("validate", str(doctored), "--tolerance", "0.05").returncode == 0
+
+
+@pytest.mark.parametrize("kind", ["missing", "garbage", "truncated", "empty", "foreign"])
+def test_bad_files_exit_2(runs, tmp_path, kind):
+    path = tmp_path / "x.mcap"
+    if kind == "garbage":
+        path.write_bytes(b"this is not an mcap file at all" * 10)
+    elif kind == "truncated":
+        data = runs["cga", "simple"].read_bytes()
+        path.write_bytes(data[: len(data) // 2])
+    elif kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "foreign":
+        log = McapLog(path, "<mujoco/>")
+        log.write("/other", "ikbench.Generation", {"x": 1})
+        log.close()
+        # and without the model attachment too: a plain MCAP with an unrelated channel
+    out = cli("validate", str(path))
+    assert out.returncode == 2
+    assert "Traceback" not in out.stderr
+    assert str(path) in out.stderr or "not found" in out.stderr
+
+
+def test_an_interrupted_run_validates_its_best_so_far_and_says_so(runs, tmp_path):
+    run = read_run(runs["cga", "simple"])
+    log = McapLog(tmp_path / "run.mcap", run.model_xml)
+    for topic, msgs in run.contents.messages.items():
+        for msg, ns in zip(msgs, run.contents.log_times[topic], strict=True):
+            if topic == "/ikbench/result":
+                msg = {**msg, "status": "interrupted"}
+            log.write(topic, run.contents.schemas[topic], msg, ns)
+    log.close()
+    summary = validate(tmp_path / "run.mcap", tmp_path, figures=False)
+    assert summary["passed"] and summary["run_status"] == "interrupted"
+    assert "best-so-far" in summary["validated"]
+
+
+def test_evolve_validate_and_figures_and_render(tmp_path):
+    out = cli(
+        "evolve",
+        "--population",
+        "20",
+        "--generations",
+        "3",
+        "--samples",
+        "8",
+        "--out",
+        str(tmp_path / "r"),
+        "--validate",
+        "--json",
+    )
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["validation"]["passed"]
+    assert (tmp_path / "r" / "validation.mcap").is_file()
+    assert (tmp_path / "r" / "torques.png").stat().st_size > 10_000
+    assert (tmp_path / "r" / "tracking.png").stat().st_size > 10_000
+    render = cli("validate", summary["log"], "--render", str(tmp_path / "move.gif"), "--out", str(tmp_path / "v"))
+    if "OpenGL" in render.stderr or "EGL" in render.stderr:
+        pytest.skip(f"no headless OpenGL here: {render.stderr[-300:]}")
+    assert render.returncode == 0, render.stderr
+    import imageio.v3 as iio
+
+    frames = iio.imread(tmp_path / "move.gif")
+    assert frames.shape[0] >= 20 and frames.shape[-1] == 3
+    assert frames[0].std() > 0 and np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 0  # it moves
+    assert cli("validate", summary["log"], "--render", str(tmp_path / "x.avi")).returncode == 2
