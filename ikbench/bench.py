@@ -96,7 +96,7 @@ QUALITY_CASES = {
 
 
 def bench_quality(arm: Arm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
-    """Mean and std over ``seeds`` of the final error e (m^2) and simple energy, beside the report."""
+    """Mean and std (ddof = 0) over ``seeds`` of the final error e (m^2) and simple energy, beside the report."""
     out = {}
     for name, (settings, table) in QUALITY_CASES.items():
         outcomes = [_run(arm, {**settings, "seed": s}) for s in seeds]
@@ -106,9 +106,9 @@ def bench_quality(arm: Arm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
         out[name] = {
             "seeds": list(seeds),
             "error_mean": float(error.mean()),
-            "error_std": float(error.std(ddof=1)),
+            "error_std": float(error.std()),
             "simple_energy_mean": float(energy.mean()),
-            "simple_energy_std": float(energy.std(ddof=1)),
+            "simple_energy_std": float(energy.std()),
             "report_table": table,
             "report_error_mean": report["error_mean"],
             "report_energy_mean": report["energy_mean"],

@@ -136,6 +136,19 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 0 if summary["passed"] else 1
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from ikbench.sweep import load_grid, sweep
+
+    grid = load_grid(args.grid)
+    result = sweep(grid, args.out, args.workers, args.scheduler)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(Path(result["table_md"]).read_text())
+        _print_table({k: v for k, v in result.items() if k != "cells"})
+    return 0
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     from ikbench.plot import plot_run
 
@@ -183,6 +196,18 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("--out", type=Path, help="output folder (default: beside the run)")
     validate.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     validate.set_defaults(func=_cmd_validate)
+
+    sweep = sub.add_parser("sweep", help="run a grid of settings x seeds (the report's tables: table-4.1 ...)")
+    sweep.add_argument("grid", metavar="GRID.toml", help="a grid file, or table-4.1 ... table-4.6")
+    sweep.add_argument("--workers", type=int, help="local worker processes (default: the machine's cores)")
+    sweep.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
+    sweep.add_argument(
+        "--out",
+        type=Path,
+        help="output folder (default runs/sweep-<name>-<UTC time>/); re-running into it skips complete runs",
+    )
+    sweep.add_argument("--json", action="store_true", help="print one JSON object")
+    sweep.set_defaults(func=_cmd_sweep)
 
     plot = sub.add_parser("plot", help="redraw a run's figures from its log")
     plot.add_argument("log", type=Path, metavar="RUN.mcap")

@@ -248,3 +248,19 @@ def test_foxglove_reader_opens_the_log(arm, tmp_path):
     assert [a["name"] for a in digest["attachments"]] == ["models/arm4dof.xml"]
     scene = digest["topics"]["/scene"]["last"]
     assert {e["id"] for e in scene["entities"]} >= {"arm/link1", "arm/link4", "arm/target"}
+
+
+def test_other_users_of_random_do_not_change_a_run(arm):
+    import random
+
+    from ikbench.evolve import objective_of
+    from ikbench.solvers import make_solver, run_ga
+
+    cfg = make_config({**SMALL, "seed": 11}, arm)
+
+    def go(callback=None):
+        return run_ga(make_solver(cfg, arm), objective_of(cfg), arm, cfg.n_generations, cfg.seed, callback)
+
+    quiet = go()
+    noisy = go(lambda *_: random.random())  # something else draws from `random` every generation
+    np.testing.assert_array_equal(quiet.best.q, noisy.best.q)

@@ -5,11 +5,16 @@ tournament selection, the hall of fame (the elite) and the logbook; the solver s
 initialisation and variation as whole-population array operations, and the objective
 scores the whole population in one call. Python's ``random`` (DEAP's tournaments) and a
 numpy Generator (the operators) are both seeded from the run's seed.
+
+DEAP draws from the global ``random`` module. Each run keeps its own state of it and
+swaps it in, under a lock, only for the selection: runs in threads side by side (a Dask
+worker) or other users of ``random`` then cannot change each other's numbers.
 """
 
 from __future__ import annotations
 
 import random
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,6 +26,26 @@ from deap import base, creator, tools
 from ikbench.arm import Arm
 from ikbench.fitness import Objective
 from ikbench.trajectory import Trajectory
+
+_RANDOM_LOCK = threading.Lock()
+
+
+class _DeapRandom:
+    """A private stream of the global ``random`` module for DEAP's operators."""
+
+    def __init__(self, seed: int) -> None:
+        self._state = random.Random(seed).getstate()
+
+    def tournament(self, population: list, tournsize: int = 3) -> list:
+        """DEAP's tournament selection of ``len(population)`` individuals, on this stream."""
+        with _RANDOM_LOCK:
+            saved = random.getstate()
+            random.setstate(self._state)
+            try:
+                return tools.selTournament(population, k=len(population), tournsize=tournsize)
+            finally:
+                self._state = random.getstate()
+                random.setstate(saved)
 
 
 class Solver(Protocol):
@@ -105,7 +130,7 @@ def run_ga(
     generation (0 = the initial population); ``should_stop`` is asked after each and
     ends the run early as "interrupted".
     """
-    random.seed(seed)
+    deap_random = _DeapRandom(seed)
     rng = np.random.default_rng(seed)
     _, individual_type = _deap_types(objective.weight)
     hall = tools.HallOfFame(1, similar=lambda a, b: np.array_equal(a.genome, b.genome))
@@ -121,7 +146,7 @@ def run_ga(
     population: list = []
     for gen in range(generations + 1):
         if gen > 0:
-            chosen = tools.selTournament(population, k=len(population), tournsize=3)
+            chosen = deap_random.tournament(population, tournsize=3)
             genome = solver.vary(genome[[ind[0] for ind in chosen]], rng)
             genome[0] = hall[0].genome
         q, qd, qdd = solver.trajectories(genome)

@@ -1,0 +1,359 @@
+"""Parameter sweeps: a grid of evolve settings x seeds, on local processes or a Dask cluster.
+
+A grid file (TOML) has ``[base]`` (any evolve setting), ``[axes]`` (lists whose product
+is the grid) and ``[run]`` (``seeds = [...]``, optionally ``report_table = "4.2"`` to set
+the report's figures beside ours). The report's six experiments ship as
+``table-4.1`` ... ``table-4.6``.
+
+Every run writes ``<out>/<cell>-s<seed>/run.mcap``. A re-run into the same folder skips
+runs whose logs are complete, so an interrupted sweep loses nothing. Results:
+``summary.csv`` (one row per run), ``table.md`` (mean +- std per cell) and
+``error_vs_energy.png``. Each run is fixed by its seed, so the numbers are the same
+whichever way the sweep runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import os
+import shutil
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ikbench.arm import Arm
+from ikbench.config import SETTING_NAMES, make_config
+from ikbench.errors import InputError
+from ikbench.evolve import RUN_LOG_NAME, evolve
+from ikbench.reference import report_tables
+from ikbench.runlog import read_run
+
+BUILTIN_PREFIX = "table-"
+ROW_FIELDS = ("error", "distance_mm", "simple_energy", "torque_rms", "elapsed_s", "status")
+CELL_FIGURES = ("error", "simple_energy", "torque_rms")
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A checked sweep: base settings, axes (name -> values) and seeds."""
+
+    name: str
+    base: dict
+    axes: dict[str, list]
+    seeds: list[int]
+    report_table: str | None = None
+    runs: list[tuple[dict, int]] = field(default_factory=list, repr=False)  # (cell, seed) in grid order
+
+    def cells(self) -> list[dict]:
+        """Every combination of the axes, in file order (first axis slowest)."""
+        names = list(self.axes)
+        return [dict(zip(names, values, strict=True)) for values in itertools.product(*self.axes.values())]
+
+
+def builtin_grids() -> list[str]:
+    """Names of the grids shipped with ikbench (``table-4.1`` ... ``table-4.6``)."""
+    files = resources.files("ikbench") / "grids"
+    return sorted(p.name.removesuffix(".toml") for p in files.iterdir() if p.name.endswith(".toml"))
+
+
+def _grid_text(name_or_path: str) -> tuple[str, str]:
+    if name_or_path in builtin_grids():
+        return name_or_path, (resources.files("ikbench") / "grids" / f"{name_or_path}.toml").read_text()
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise InputError(f"grid {name_or_path!r} is neither a file nor a built-in grid ({', '.join(builtin_grids())})")
+    return path.stem, path.read_text()
+
+
+def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
+    """Read and check a grid; every run's settings are checked before anything runs."""
+    name, text = _grid_text(name_or_path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"grid {name_or_path}: not valid TOML: {exc}") from None
+    unknown = sorted(set(data) - {"base", "axes", "run"})
+    if unknown:
+        raise InputError(f"grid {name_or_path}: unknown table(s) {', '.join(unknown)}; allowed: base, axes, run")
+    base, axes, run = data.get("base", {}), data.get("axes", {}), data.get("run", {})
+    for table, keys in (("base", base), ("axes", axes)):
+        bad = sorted(set(keys) - set(SETTING_NAMES))
+        if bad:
+            raise InputError(
+                f"grid {name_or_path}: unknown setting(s) in [{table}]: {', '.join(bad)}; "
+                f"allowed: {', '.join(SETTING_NAMES)}"
+            )
+    if "seed" in base or "seed" in axes:
+        raise InputError(f"grid {name_or_path}: give seeds as [run] seeds = [...], not as a setting")
+    for key, values in axes.items():
+        if not isinstance(values, list) or not values:
+            raise InputError(f"grid {name_or_path}: [axes] {key} must be a non-empty list, got {values!r}")
+        if key in base:
+            raise InputError(f"grid {name_or_path}: {key} is both in [base] and in [axes]")
+    bad_run = sorted(set(run) - {"seeds", "report_table"})
+    if bad_run:
+        raise InputError(
+            f"grid {name_or_path}: unknown key(s) in [run]: {', '.join(bad_run)}; allowed: seeds, report_table"
+        )
+    seeds = run.get("seeds", [0])
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
+    ):
+        raise InputError(f"grid {name_or_path}: [run] seeds must be a list of whole numbers >= 0, got {seeds!r}")
+    table = run.get("report_table")
+    if table is not None and table not in report_tables()["tables"]:
+        raise InputError(
+            f"grid {name_or_path}: report_table {table!r} is not one of {', '.join(report_tables()['tables'])}"
+        )
+    grid = Grid(name, base, axes, seeds, table)
+    arm = arm or Arm.load()
+    for cell in grid.cells():
+        for seed in seeds:
+            try:
+                make_config({**base, **cell, "seed": seed}, arm)
+            except InputError as exc:
+                raise InputError(f"grid {name_or_path}, cell {cell_key(cell)}: {exc}") from None
+            grid.runs.append((cell, seed))
+    return grid
+
+
+def cell_key(cell: dict) -> str:
+    """A folder-safe name for a cell: ``lambda=0.01_pmc=0.1``."""
+    return "_".join(f"{k}={v}" for k, v in cell.items()) or "base"
+
+
+def run_dir(out: Path, cell: dict, seed: int) -> Path:
+    """The folder of one run of a sweep."""
+    return out / f"{cell_key(cell)}-s{seed}"
+
+
+def _completed_summary(log: Path) -> dict | None:
+    """The result of a complete run log, or None (missing, unreadable, unfinished)."""
+    if not log.is_file():
+        return None
+    try:
+        run = read_run(log)
+    except InputError:
+        return None
+    return run.result if run.result and run.result["status"] == "completed" else None
+
+
+def run_one(settings: dict, out_dir: str) -> dict:
+    """Run one evolve (no figures) into ``out_dir`` unless its log is complete; return its row.
+
+    A leftover from an interrupted sweep (an unfinished or unreadable log) is replaced.
+    Top level and picklable: it is what the worker processes or Dask workers execute.
+    """
+    out = Path(out_dir)
+    log = out / RUN_LOG_NAME
+    done = _completed_summary(log)
+    skipped = done is not None
+    if done is None:
+        if out.exists():
+            shutil.rmtree(out)
+        done = evolve(make_config(settings), out, figures=False)
+    return {**{k: done[k] for k in ROW_FIELDS}, "log": str(log), "skipped": skipped}
+
+
+def _execute(tasks: list[tuple[dict, str]], workers: int, scheduler: str | None) -> Iterator[tuple[int, dict]]:
+    """Yield (task index, row) as runs finish, on local processes or a Dask cluster."""
+    if scheduler is not None:
+        try:
+            from distributed import Client
+            from distributed import as_completed as dask_completed
+        except ImportError:
+            raise InputError("--scheduler needs Dask: pip install 'ikbench[dask]'") from None
+        try:
+            client = Client(scheduler, timeout=10)
+        except OSError as exc:
+            raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        with client:
+            futures = [client.submit(run_one, s, d, pure=False) for s, d in tasks]
+            index = {f.key: i for i, f in enumerate(futures)}
+            for future in dask_completed(futures):
+                yield index[future.key], future.result()
+        return
+    if workers == 1:
+        for i, (s, d) in enumerate(tasks):
+            yield i, run_one(s, d)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(run_one, s, d): i for i, (s, d) in enumerate(tasks)}
+        for future in as_completed(futures):
+            yield futures[future], future.result()
+
+
+def _progress_printer(total: int) -> Callable[[int, float], None]:
+    def show(done: int, started: float) -> None:
+        elapsed = time.perf_counter() - started
+        eta = elapsed / done * (total - done) if done else float("nan")
+        print(
+            f"\rsweep: {done}/{total} runs, {elapsed:.0f} s elapsed, ETA {eta:.0f} s ",
+            end="",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    return show
+
+
+def default_sweep_dir(grid: Grid, root: str | Path = "runs") -> Path:
+    """``runs/sweep-<name>-<UTC time>/``."""
+    return Path(root) / f"sweep-{grid.name}-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
+
+
+def sweep(
+    grid: Grid,
+    out_dir: str | Path | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool | None = None,
+) -> dict:
+    """Run every (cell, seed) of ``grid`` not already complete in ``out_dir``; write the tables.
+
+    Returns the paths written, the per-cell means and the sweep's wall time.
+    """
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise InputError(f"--workers must be >= 1, got {workers}")
+    out = Path(out_dir) if out_dir is not None else default_sweep_dir(grid)
+    out.mkdir(parents=True, exist_ok=True)
+    tasks = [({**grid.base, **cell, "seed": seed}, str(run_dir(out, cell, seed))) for cell, seed in grid.runs]
+    show = _progress_printer(len(tasks)) if (progress if progress is not None else sys.stderr.isatty()) else None
+    rows: list[dict | None] = [None] * len(tasks)
+    started = time.perf_counter()
+    for done, (i, row) in enumerate(_execute(tasks, workers, scheduler), start=1):
+        cell, seed = grid.runs[i]
+        rows[i] = {**cell, "seed": seed, **row}
+        if show:
+            show(done, started)
+    if show:
+        print(file=sys.stderr)
+    wall = time.perf_counter() - started
+    complete = [r for r in rows if r is not None]
+    cells = cell_statistics(grid, complete)
+    paths = {
+        "summary_csv": str(write_csv(out / "summary.csv", grid, complete)),
+        "table_md": str(write_table(out / "table.md", grid, cells)),
+        "figure": str(plot_cells(out / "error_vs_energy.png", grid, cells)),
+    }
+    return {
+        "grid": grid.name,
+        "out": str(out),
+        **paths,
+        "runs": len(complete),
+        "skipped": sum(r["skipped"] for r in complete),
+        "workers": workers if scheduler is None else None,
+        "scheduler": scheduler,
+        "wall_s": wall,
+        "cells": cells,
+    }
+
+
+def cell_statistics(grid: Grid, rows: list[dict]) -> list[dict]:
+    """Mean and std (ddof = 0) over seeds of error, simple energy and torque RMS, per cell."""
+    out = []
+    for cell in grid.cells():
+        mine = [r for r in rows if all(r[k] == v for k, v in cell.items())]
+        stats: dict = {**cell, "runs": len(mine)}
+        for name in CELL_FIGURES:
+            values = np.array([r[name] for r in mine], dtype=float)
+            stats[f"{name}_mean"] = float(values.mean()) if len(values) else float("nan")
+            stats[f"{name}_std"] = float(values.std()) if len(values) else float("nan")
+        if grid.report_table:
+            ref = _report_cell(grid.report_table, cell)
+            if ref is not None:
+                stats.update({f"report_{k}": ref[k] for k in ("error_mean", "error_std", "energy_mean", "energy_std")})
+        out.append(stats)
+    return out
+
+
+def _report_cell(table: str, cell: dict) -> dict | None:
+    for row in report_tables()["tables"][table]["rows"]:
+        if all(k in row and float(row[k]) == float(v) for k, v in cell.items()):
+            return row
+    return None
+
+
+def write_csv(path: Path, grid: Grid, rows: list[dict]) -> Path:
+    """summary.csv: every axis value, seed, the run's figures, status and log path."""
+    fields = [*grid.axes, "seed", *ROW_FIELDS, "log"]
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
+def _pm(mean: float, std: float) -> str:
+    return f"{mean:.3g} ± {std:.3g}"
+
+
+def write_table(path: Path, grid: Grid, cells: list[dict]) -> Path:
+    """table.md: mean ± std per cell (and the report's figures when the grid names its table)."""
+    head = [*grid.axes, "runs", "error e [m²]", "simple energy", "torque RMS [N m]"]
+    with_report = any("report_error_mean" in c for c in cells)
+    if with_report:
+        head += [f"report {grid.report_table}: error", f"report {grid.report_table}: energy"]
+    lines = [
+        f"# Sweep {grid.name}",
+        "",
+        f"Base settings: {grid.base}; seeds {grid.seeds}; mean ± std over seeds.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for c in cells:
+        row = [str(c[k]) for k in grid.axes] + [str(c["runs"])]
+        row += [_pm(c[f"{n}_mean"], c[f"{n}_std"]) for n in CELL_FIGURES]
+        if with_report:
+            row += [
+                _pm(c["report_error_mean"], c["report_error_std"]) if "report_error_mean" in c else "",
+                _pm(c["report_energy_mean"], c["report_energy_std"]) if "report_energy_mean" in c else "",
+            ]
+        lines.append("| " + " | ".join(row) + " |")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def plot_cells(path: Path, grid: Grid, cells: list[dict]) -> Path:
+    """Mean error vs mean simple energy per cell (log-log), with std bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 6), constrained_layout=True)
+    for c in cells:
+        label = ", ".join(f"{k}={v}" for k, v in c.items() if k in grid.axes)
+        ax.errorbar(
+            c["simple_energy_mean"],
+            c["error_mean"],
+            xerr=c["simple_energy_std"],
+            yerr=c["error_std"],
+            fmt="o",
+            capsize=2,
+            label=label,
+        )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("simple energy (mean over seeds)")
+    ax.set_ylabel("error e [m²] (mean over seeds)")
+    ax.set_title(f"Sweep {grid.name}: error vs energy per cell")
+    ax.grid(alpha=0.3, which="both")
+    if len(cells) <= 20:
+        ax.legend(fontsize=7, loc="best")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

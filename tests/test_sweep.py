@@ -1,0 +1,122 @@
+"""ikbench sweep: grid checking, the report's grids, local and Dask execution, resuming."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ikbench.sweep import builtin_grids, load_grid, run_dir, sweep
+
+GRID = """
+[base]
+algorithm = "cga"
+population = 20
+generations = 3
+samples = 6
+
+[axes]
+lambda = [0.1, 0.01]
+pmc = [0.2, 0.1]
+
+[run]
+seeds = [1, 2]
+"""
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ikbench.cli", *args], capture_output=True, text=True)
+
+
+@pytest.fixture
+def grid_file(tmp_path) -> Path:
+    path = tmp_path / "small.toml"
+    path.write_text(GRID)
+    return path
+
+
+def _figures(result: dict) -> list[tuple]:
+    with open(result["summary_csv"]) as f:
+        return [
+            (r["lambda"], r["pmc"], r["seed"], r["error"], r["simple_energy"], r["torque_rms"])
+            for r in csv.DictReader(f)
+        ]
+
+
+def test_the_six_report_grids_ship_and_match_the_report(arm):
+    assert builtin_grids() == [f"table-4.{i}" for i in range(1, 7)]
+    for name in builtin_grids():
+        grid = load_grid(name, arm)
+        assert len(grid.cells()) == 16 and grid.seeds == [1, 2, 3, 4] and len(grid.runs) == 64
+        assert grid.base["population"] == 300 and grid.base["samples"] == 20
+        assert grid.base["generations"] == (70 if grid.base["algorithm"] == "poly" else 50)
+        assert grid.report_table == name.removeprefix("table-")
+
+
+def test_local_runs_write_the_tables_and_resume(grid_file, tmp_path, arm):
+    grid = load_grid(str(grid_file), arm)
+    first = sweep(grid, tmp_path / "out", workers=2, progress=False)
+    assert first["runs"] == 8 and first["skipped"] == 0
+    rows = _figures(first)
+    assert len(rows) == 8
+    table = Path(first["table_md"]).read_text()
+    assert table.count("\n| 0.") == 4  # one row per cell
+    assert Path(first["figure"]).stat().st_size > 10_000
+    assert [c["runs"] for c in first["cells"]] == [2, 2, 2, 2]
+    # an interrupted sweep: one run never started, one left a truncated log
+    cells = grid.cells()
+    missing = run_dir(tmp_path / "out", cells[0], 1)
+    truncated = run_dir(tmp_path / "out", cells[1], 2) / "run.mcap"
+    for p in missing.iterdir():
+        p.unlink()
+    missing.rmdir()
+    truncated.write_bytes(truncated.read_bytes()[:1000])
+    again = sweep(grid, tmp_path / "out", workers=1, progress=False)
+    assert again["runs"] == 8 and again["skipped"] == 6
+    assert _figures(again) == rows
+
+
+def test_same_numbers_on_a_dask_cluster(grid_file, tmp_path, arm):
+    distributed = pytest.importorskip("distributed")
+    grid = load_grid(str(grid_file), arm)
+    local = sweep(grid, tmp_path / "local", workers=1, progress=False)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        remote = sweep(grid, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+    assert remote["scheduler"].startswith("tcp://127.0.0.1")
+    assert _figures(remote) == _figures(local)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (GRID + "\n[extra]\nx = 1\n", "unknown table(s) extra"),
+        (GRID.replace("population = 20", "populaton = 20"), "unknown setting(s) in [base]: populaton"),
+        (GRID.replace("lambda = [0.1, 0.01]", "lambda = [0.1, 2.0]"), "lambda must be in (0, 1)"),
+        (GRID.replace("pmc = [0.2, 0.1]", "pmc = 0.2"), "must be a non-empty list"),
+        (GRID.replace("seeds = [1, 2]", "seeds = [-1]"), "seeds must be a list of whole numbers"),
+        (GRID.replace("[run]", "[run]\nrepeat = 3"), "unknown key(s) in [run]"),
+        ("[base\n", "not valid TOML"),
+    ],
+)
+def test_bad_grids_are_refused_before_anything_runs(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out = cli("sweep", str(path), "--out", str(tmp_path / "out"))
+    assert out.returncode == 2
+    assert message in out.stderr and "Traceback" not in out.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_json_and_unknown_grid(grid_file, tmp_path):
+    out = cli("sweep", str(grid_file), "--workers", "2", "--out", str(tmp_path / "o"), "--json")
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert {"summary_csv", "table_md", "figure", "cells", "wall_s"} <= set(result)
+    assert all("error_mean" in c and "simple_energy_mean" in c for c in result["cells"])
+    bad = cli("sweep", "table-9.9")
+    assert bad.returncode == 2 and "table-4.1" in bad.stderr
+    assert cli("sweep", str(grid_file), "--workers", "0").returncode == 2
