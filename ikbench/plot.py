@@ -24,6 +24,23 @@ from ikbench.trajectory import trajectory_from_dict
 JOINT_COLORS = ("tab:blue", "tab:green", "tab:red", "tab:purple")
 
 
+def _joint_panels():
+    """A 2 x 2 figure, one panel per joint, sharing the time axis."""
+    return plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
+
+
+def _finish_joint_panels(fig, axes, title: str, path: Path) -> Path:
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(loc="best", fontsize=8)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def final_trajectory(run: RunLog) -> dict:
     """The result's trajectory message, or the last best of an incomplete run."""
     msg = run.result or (run.bests[-1] if run.bests else None)
@@ -39,7 +56,7 @@ def plot_joints(run: RunLog, arm: Arm, path: Path) -> Path:
     t = np.linspace(0.0, traj.duration, 400)
     q = np.degrees(traj.evaluate(t)[0])
     ts, qs = np.asarray(msg["t"]), np.degrees(np.asarray(msg["q"]))
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
+    fig, axes = _joint_panels()
     for j, ax in enumerate(axes.flat):
         ax.plot(t, q[:, j], color=JOINT_COLORS[j], label="q(t)")
         ax.plot(ts, qs[:, j], "o", ms=3, color=JOINT_COLORS[j], label="samples")
@@ -47,14 +64,8 @@ def plot_joints(run: RunLog, arm: Arm, path: Path) -> Path:
             ax.axhline(np.degrees(limit), color="0.5", ls="--", lw=0.8)
         ax.set_title(f"θ{j + 1}")
         ax.set_ylabel("deg")
-        ax.grid(alpha=0.3)
-    for ax in axes[1]:
-        ax.set_xlabel("t [s]")
-    axes[0, 0].legend(loc="best", fontsize=8)
-    fig.suptitle(f"Joint trajectories ({run.config['algorithm']}, seed {run.config['seed']})")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    title = f"Joint trajectories ({run.config['algorithm']}, seed {run.config['seed']})"
+    return _finish_joint_panels(fig, axes, title, path)
 
 
 def _in_plane(points: np.ndarray, theta1: float | np.ndarray) -> np.ndarray:
@@ -145,28 +156,21 @@ def plot_torques(
     tau_dense: np.ndarray,
 ) -> Path:
     """Analytic (ours, at the samples) vs MuJoCo (dense curve and samples) torques per joint."""
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
+    fig, axes = _joint_panels()
     for j, ax in enumerate(axes.flat):
         ax.plot(t_dense, tau_dense[:, j], color=JOINT_COLORS[j], lw=1, label="MuJoCo, dense")
         ax.plot(ts, tau_mujoco[:, j], "o", ms=6, mfc="none", color="k", label="MuJoCo, samples")
         ax.plot(ts, tau_analytic[:, j], "x", ms=5, color=JOINT_COLORS[j], label="analytic (17), samples")
         ax.set_title(f"joint {j + 1}")
         ax.set_ylabel("τ [N m]")
-        ax.grid(alpha=0.3)
-    for ax in axes[1]:
-        ax.set_xlabel("t [s]")
-    axes[0, 0].legend(loc="best", fontsize=8)
-    fig.suptitle("Joint torques: Lagrangian model vs MuJoCo inverse dynamics")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish_joint_panels(fig, axes, "Joint torques: Lagrangian model vs MuJoCo inverse dynamics", path)
 
 
 def plot_tracking(
     path: Path, t: np.ndarray, q_plan: np.ndarray, q_sim: np.ndarray, lower_deg: np.ndarray, upper_deg: np.ndarray
 ) -> Path:
     """Planned vs simulated joint angles (deg) over time."""
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
+    fig, axes = _joint_panels()
     for j, ax in enumerate(axes.flat):
         ax.plot(t, np.degrees(q_plan[:, j]), color=JOINT_COLORS[j], label="planned")
         ax.plot(t, np.degrees(q_sim[:, j]), "--", color="k", lw=1, label="simulated (MuJoCo)")
@@ -174,11 +178,4 @@ def plot_tracking(
             ax.axhline(limit, color="0.5", ls=":", lw=0.8)
         ax.set_title(f"θ{j + 1}")
         ax.set_ylabel("deg")
-        ax.grid(alpha=0.3)
-    for ax in axes[1]:
-        ax.set_xlabel("t [s]")
-    axes[0, 0].legend(loc="best", fontsize=8)
-    fig.suptitle("Tracking: planned vs forward-simulated motion")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish_joint_panels(fig, axes, "Tracking: planned vs forward-simulated motion", path)

@@ -20,6 +20,22 @@ from ikbench.trajectory import trajectory_from_dict
 
 SMALL = {"population": 30, "generations": 4, "samples": 10}
 CHANNELS = {"/ikbench/config", "/ikbench/generation", "/ikbench/best", "/ikbench/result", "/tf", "/scene"}
+SUMMARY_KEYS = (
+    "status",
+    "algorithm",
+    "fitness",
+    "energy",
+    "seed",
+    "target",
+    "effector",
+    "error",
+    "distance_mm",
+    "simple_energy",
+    "torque_rms",
+    "fitness_value",
+    "generations",
+    "evaluations",
+)
 JS_CHECK = Path(__file__).parent / "js" / "check_mcap.mjs"
 
 
@@ -45,22 +61,7 @@ def test_log_has_every_channel_and_the_result_matches_the_summary(arm, tmp_path,
     assert [g["index"] for g in run.generations] == list(range(5))
     assert run.generations[-1]["evaluations"] == summary["evaluations"] == 5 * 30
     result = run.result
-    for key in (
-        "status",
-        "algorithm",
-        "fitness",
-        "energy",
-        "seed",
-        "target",
-        "effector",
-        "error",
-        "distance_mm",
-        "simple_energy",
-        "torque_rms",
-        "fitness_value",
-        "generations",
-        "evaluations",
-    ):
+    for key in SUMMARY_KEYS:
         assert result[key] == summary[key], key
     assert summary["status"] == "completed"
     # the logged samples are the logged representation's, and the figures follow from them
@@ -114,24 +115,7 @@ def test_cli_json_prints_one_object_and_figures_are_drawn(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
-    for key in (
-        "status",
-        "algorithm",
-        "fitness",
-        "energy",
-        "seed",
-        "target",
-        "effector",
-        "error",
-        "distance_mm",
-        "simple_energy",
-        "torque_rms",
-        "fitness_value",
-        "generations",
-        "evaluations",
-        "elapsed_s",
-        "log",
-    ):
+    for key in (*SUMMARY_KEYS, "elapsed_s", "log"):
         assert key in summary
     for name in ("joints.png", "arm.png", "convergence.png"):
         assert (tmp_path / "run" / name).stat().st_size > 10_000
