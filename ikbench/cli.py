@@ -6,9 +6,14 @@ import argparse
 import json
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ikbench.errors import InputError
+
+if TYPE_CHECKING:
+    from ikbench.solvers import Generation
 
 # evolve option -> (setting name, argparse keyword arguments)
 EVOLVE_OPTIONS: dict[str, tuple[str, dict]] = {
@@ -48,8 +53,8 @@ class _StopFlag:
         print("\ninterrupt: finishing the current generation and closing the log", file=sys.stderr)
 
 
-def _progress(total: int):
-    def show(record) -> None:
+def _progress(total: int) -> Callable[[Generation], None]:
+    def show(record: Generation) -> None:
         print(
             f"\rgen {record.index:4d}/{total}  best {record.best_fitness:.5g}  "
             f"e {record.best_error:.3e} m^2  energy {record.best_energy:.4g}",

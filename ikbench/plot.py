@@ -24,12 +24,12 @@ from ikbench.trajectory import trajectory_from_dict
 JOINT_COLORS = ("tab:blue", "tab:green", "tab:red", "tab:purple")
 
 
-def _joint_panels():
+def _joint_panels() -> tuple[plt.Figure, np.ndarray]:
     """A 2 x 2 figure, one panel per joint, sharing the time axis."""
     return plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
 
 
-def _finish_joint_panels(fig, axes, title: str, path: Path) -> Path:
+def _finish_joint_panels(fig: plt.Figure, axes: np.ndarray, title: str, path: Path) -> Path:
     for ax in axes.flat:
         ax.grid(alpha=0.3)
     for ax in axes[1]:
