@@ -31,7 +31,7 @@ def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, pa
     data = mujoco.MjData(model)
     camera = mujoco.MjvCamera()
     camera.lookat[:] = (0.5, 0.5, 0.5)
-    camera.distance, camera.azimuth, camera.elevation = 7.0, 135.0, -20.0
+    camera.distance, camera.azimuth, camera.elevation = 6.0, 135.0, -20.0
     frames = []
     times = np.arange(0.0, t[-1] + 1e-9, 1.0 / FPS)
     with mujoco.Renderer(model, *SIZE) as renderer:
@@ -45,7 +45,7 @@ def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, pa
                 mujoco.mjv_initGeom(
                     scene.geoms[scene.ngeom],
                     mujoco.mjtGeom.mjGEOM_SPHERE,
-                    np.array([0.06, 0, 0]),
+                    np.array([0.08, 0, 0]),
                     np.asarray(target, dtype=float),
                     np.eye(3).ravel(),
                     np.array([0.9, 0.2, 0.2, 0.8], dtype=np.float32),

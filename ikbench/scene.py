@@ -111,6 +111,24 @@ def _quat(wxyz: np.ndarray) -> dict:
     return {"x": float(wxyz[1]), "y": float(wxyz[2]), "z": float(wxyz[3]), "w": float(wxyz[0])}
 
 
+_PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
+_IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+
+
+def entity(ns: int, frame_id: str, entity_id: str, frame_locked: bool, what: str = "", **primitives: list) -> dict:
+    """A ``foxglove.SceneEntity`` with every primitive list present (empty unless given)."""
+    out = {
+        "timestamp": stamp(ns),
+        "frame_id": frame_id,
+        "id": entity_id,
+        "lifetime": stamp(0),
+        "frame_locked": frame_locked,
+        "metadata": [{"key": "what", "value": what}] if what else [],
+    }
+    out.update({name: primitives.get(name, []) for name in _PRIMITIVES})
+    return out
+
+
 class ArmScene:
     """Builds /tf and /scene messages for one MuJoCo arm model."""
 
@@ -183,55 +201,23 @@ class ArmScene:
                         "color": rgba,
                     }
                 )
-            entities.append(
-                {
-                    "timestamp": stamp(ns),
-                    "frame_id": name,
-                    "id": f"{prefix}/{name}",
-                    "lifetime": stamp(0),
-                    "frame_locked": True,
-                    "metadata": [],
-                    "cylinders": cylinders,
-                }
-            )
-        entities.append(
-            {
-                "timestamp": stamp(ns),
-                "frame_id": WORLD_FRAME,
-                "id": f"{prefix}/target",
-                "lifetime": stamp(0),
-                "frame_locked": False,
-                "metadata": [{"key": "what", "value": "target"}],
-                "spheres": [
-                    {
-                        "pose": {"position": _vec(target), "orientation": _quat(np.array([1.0, 0, 0, 0]))},
-                        "size": {"x": 0.12, "y": 0.12, "z": 0.12},
-                        "color": {"r": 0.9, "g": 0.2, "b": 0.2, "a": 0.8},
-                    }
-                ],
-            }
-        )
+            entities.append(entity(ns, name, f"{prefix}/{name}", True, "link", cylinders=cylinders))
+        sphere = {
+            "pose": {"position": _vec(target), "orientation": _IDENTITY},
+            "size": {"x": 0.12, "y": 0.12, "z": 0.12},
+            "color": {"r": 0.9, "g": 0.2, "b": 0.2, "a": 0.8},
+        }
+        entities.append(entity(ns, WORLD_FRAME, f"{prefix}/target", False, "target", spheres=[sphere]))
         if path is not None:
-            entities.append(
-                {
-                    "timestamp": stamp(ns),
-                    "frame_id": WORLD_FRAME,
-                    "id": f"{prefix}/effector_path",
-                    "lifetime": stamp(0),
-                    "frame_locked": False,
-                    "metadata": [],
-                    "lines": [
-                        {
-                            "type": 0,
-                            "pose": {"position": _vec(np.zeros(3)), "orientation": _quat(np.array([1.0, 0, 0, 0]))},
-                            "thickness": 0.01,
-                            "scale_invariant": False,
-                            "points": [_vec(p) for p in path],
-                            "color": {"r": 0.2, "g": 0.5, "b": 0.9, "a": 1.0},
-                            "colors": [],
-                            "indices": [],
-                        }
-                    ],
-                }
-            )
+            line = {
+                "type": 0,
+                "pose": {"position": _vec(np.zeros(3)), "orientation": _IDENTITY},
+                "thickness": 0.01,
+                "scale_invariant": False,
+                "points": [_vec(p) for p in path],
+                "color": {"r": 0.2, "g": 0.5, "b": 0.9, "a": 1.0},
+                "colors": [],
+                "indices": [],
+            }
+            entities.append(entity(ns, WORLD_FRAME, f"{prefix}/effector_path", False, "effector path", lines=[line]))
         return {"deletions": [], "entities": entities}

@@ -18,15 +18,25 @@
     <flag contact="disable"/>
   </option>
 
+  <visual>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.6 0.6 0.6" specular="0.1 0.1 0.1"/>
+  </visual>
+
+  <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.95 0.97 1.0" width="256" height="256"/>
+    <texture name="grid" type="2d" builtin="checker" width="256" height="256" rgb1="0.82 0.84 0.86" rgb2="0.7 0.72 0.75"/>
+    <material name="grid" texture="grid" texrepeat="8 8"/>
+  </asset>
+
   <default>
     <joint type="hinge" limited="true" damping="0" frictionloss="0" armature="0"/>
-    <geom type="cylinder" size="0.01" mass="1.0" contype="0" conaffinity="0" rgba="0.55 0.6 0.7 1"/>
+    <geom type="cylinder" size="0.01" mass="1.0" contype="0" conaffinity="0" rgba="0.2 0.35 0.75 1"/>
     <site size="0.02" rgba="0.9 0.3 0.2 1"/>
   </default>
 
   <worldbody>
     <light pos="0 -4 6" dir="0 0.5 -1"/>
-    <geom name="floor" type="plane" size="4 4 0.05" pos="0 0 -1.0" mass="0" rgba="0.85 0.85 0.85 1"/>
+    <geom name="floor" type="plane" size="4 4 0.05" pos="0 0 -1.0" mass="0" material="grid" rgba="1 1 1 1"/>
     <site name="foot" pos="0 0 -1.0"/>
     <body name="link1" pos="0 0 0">
       <joint name="joint1" axis="0 0 1" range="-180 180"/>
