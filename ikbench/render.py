@@ -55,6 +55,10 @@ def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, pa
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".gif":
         iio.imwrite(path, np.stack(frames), duration=1000 / FPS, loop=0)
-    else:
-        iio.imwrite(path, np.stack(frames), fps=FPS)
+        return path
+    try:
+        iio.imwrite(path, np.stack(frames), fps=FPS, codec="libx264")
+    except (ImportError, ValueError) as exc:  # imageio says "no backend" with a ValueError
+        raise InputError(f"--render {path.name}: writing .mp4 needs imageio-ffmpeg "
+                         f"(pip install 'ikbench[render]'): {exc}") from None
     return path

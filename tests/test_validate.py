@@ -159,4 +159,10 @@ def test_evolve_validate_and_figures_and_render(tmp_path):
     frames = iio.imread(tmp_path / "move.gif")
     assert frames.shape[0] >= 20 and frames.shape[-1] == 3
     assert frames[0].std() > 0 and np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 0  # it moves
+    video = cli("validate", summary["log"], "--render", str(tmp_path / "move.mp4"), "--out", str(tmp_path / "v2"))
+    assert video.returncode == 0, video.stderr
+    import imageio.v2 as iio2
+
+    with iio2.get_reader(tmp_path / "move.mp4") as reader:
+        assert reader.count_frames() == len(frames) and reader.get_data(0).shape == frames[0].shape
     assert cli("validate", summary["log"], "--render", str(tmp_path / "x.avi")).returncode == 2
