@@ -59,6 +59,7 @@ def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, pa
     try:
         iio.imwrite(path, np.stack(frames), fps=FPS, codec="libx264")
     except (ImportError, ValueError) as exc:  # imageio says "no backend" with a ValueError
-        raise InputError(f"--render {path.name}: writing .mp4 needs imageio-ffmpeg "
-                         f"(pip install 'ikbench[render]'): {exc}") from None
+        raise InputError(
+            f"--render {path.name}: writing .mp4 needs imageio-ffmpeg (pip install 'ikbench[render]'): {exc}"
+        ) from None
     return path

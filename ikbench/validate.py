@@ -139,8 +139,11 @@ def validate(
         target = np.asarray(run.config["target"], dtype=float)
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{run.path}: the logged trajectory is malformed ({exc})") from None
-    model = rigid_body_model(run.model_xml)
-    arm = Arm.from_xml(run.model_xml)
+    try:
+        model = rigid_body_model(run.model_xml)
+        arm = Arm.from_xml(run.model_xml)
+    except ValueError as exc:
+        raise InputError(f"{run.path}: the attached model cannot be used ({exc})") from None
 
     # 1. inverse dynamics at the samples
     tau_mj = inverse_dynamics(model, qs, qds, qdds)

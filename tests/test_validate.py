@@ -53,28 +53,31 @@ def test_real_runs_pass_and_the_simulation_tracks_the_plan(runs, tmp_path, algor
     assert log.one("/validation/summary")["passed"] is True
 
 
-def _doctor(src: Path, dst: Path, *, rms_factor: float = 1.0, heavier: bool = False) -> Path:
-    """Copy a run log, changing the recorded torque RMS or the attached model."""
+def _doctor(src: Path, dst: Path, *, model_xml: str | None = None, result=None) -> Path:
+    """Copy a run log, with another attached model and/or the result message changed by ``result``."""
     run = read_run(src)
-    xml = run.model_xml
-    if heavier:
-        xml = xml.replace(
-            '<geom name="link3" fromto="0 0 0 1.0 0 0"/>', '<geom name="link3" fromto="0 0 0 1.0 0 0" mass="1.5"/>'
-        )
-        assert xml != run.model_xml
-    log = McapLog(dst, xml)
-    topics = run.contents
-    for topic, msgs in topics.messages.items():
-        for msg, ns in zip(msgs, topics.log_times[topic], strict=True):
-            if topic == "/ikbench/result":
-                msg = {**msg, "torque_rms": msg["torque_rms"] * rms_factor}
-            log.write(topic, topics.schemas[topic], msg, ns)
+    log = McapLog(dst, model_xml if model_xml is not None else run.model_xml)
+    for topic, msgs in run.contents.messages.items():
+        for msg, ns in zip(msgs, run.contents.log_times[topic], strict=True):
+            if topic == "/ikbench/result" and result is not None:
+                msg = result(msg)
+            log.write(topic, run.contents.schemas[topic], msg, ns)
     log.close()
     return dst
 
 
+def _heavier(xml: str) -> str:
+    out = xml.replace(
+        '<geom name="link3" fromto="0 0 0 1.0 0 0"/>', '<geom name="link3" fromto="0 0 0 1.0 0 0" mass="1.5"/>'
+    )
+    assert out != xml
+    return out
+
+
 def test_a_log_whose_torque_rms_was_changed_by_one_percent_fails(runs, tmp_path):
-    doctored = _doctor(runs["cga", "simple"], tmp_path / "run.mcap", rms_factor=1.01)
+    doctored = _doctor(
+        runs["cga", "simple"], tmp_path / "run.mcap", result=lambda m: {**m, "torque_rms": m["torque_rms"] * 1.01}
+    )
     out = cli("validate", str(doctored), "--json")
     assert out.returncode == 1, out.stderr
     summary = json.loads(out.stdout)
@@ -83,15 +86,25 @@ def test_a_log_whose_torque_rms_was_changed_by_one_percent_fails(runs, tmp_path)
 
 
 def test_a_log_whose_attached_model_has_a_heavier_link_fails(runs, tmp_path):
-    doctored = _doctor(runs["poly", "torque-rms"], tmp_path / "run.mcap", heavier=True)
+    src = runs["poly", "torque-rms"]
+    doctored = _doctor(src, tmp_path / "run.mcap", model_xml=_heavier(read_run(src).model_xml))
     assert MODEL_ATTACHMENT in read_log(doctored).attachments
     out = cli("validate", str(doctored), "--json")
     assert out.returncode == 1, out.stderr
     assert json.loads(out.stdout)["relative_difference"] > 1e-3
 
 
+def test_a_log_whose_attached_model_is_broken_exits_2(runs, tmp_path):
+    _doctor(runs["cga", "simple"], tmp_path / "run.mcap", model_xml="<mujoco><worldbody><body></mujoco>")
+    out = cli("validate", str(tmp_path / "run.mcap"))
+    assert out.returncode == 2 and "attached model cannot be used" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
 def test_the_tolerance_option_is_honoured(runs, tmp_path):
-    doctored = _doctor(runs["cga", "simple"], tmp_path / "run.mcap", rms_factor=1.01)
+    doctored = _doctor(
+        runs["cga", "simple"], tmp_path / "run.mcap", result=lambda m: {**m, "torque_rms": m["torque_rms"] * 1.01}
+    )
     assert cli("validate", str(doctored), "--tolerance", "0.05").returncode == 0
 
 
@@ -117,14 +130,7 @@ def test_bad_files_exit_2(runs, tmp_path, kind):
 
 
 def test_an_interrupted_run_validates_its_best_so_far_and_says_so(runs, tmp_path):
-    run = read_run(runs["cga", "simple"])
-    log = McapLog(tmp_path / "run.mcap", run.model_xml)
-    for topic, msgs in run.contents.messages.items():
-        for msg, ns in zip(msgs, run.contents.log_times[topic], strict=True):
-            if topic == "/ikbench/result":
-                msg = {**msg, "status": "interrupted"}
-            log.write(topic, run.contents.schemas[topic], msg, ns)
-    log.close()
+    _doctor(runs["cga", "simple"], tmp_path / "run.mcap", result=lambda m: {**m, "status": "interrupted"})
     summary = validate(tmp_path / "run.mcap", tmp_path, figures=False)
     assert summary["passed"] and summary["run_status"] == "interrupted"
     assert "best-so-far" in summary["validated"]
