@@ -23,7 +23,7 @@ import time
 import tomllib
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import resources
 from pathlib import Path
@@ -51,12 +51,16 @@ class Grid:
     axes: dict[str, list]
     seeds: list[int]
     report_table: str | None = None
-    runs: list[tuple[dict, int]] = field(default_factory=list, repr=False)  # (cell, seed) in grid order
 
     def cells(self) -> list[dict]:
         """Every combination of the axes, in file order (first axis slowest)."""
         names = list(self.axes)
         return [dict(zip(names, values, strict=True)) for values in itertools.product(*self.axes.values())]
+
+    @property
+    def runs(self) -> list[tuple[dict, int]]:
+        """Every (cell, seed), in grid order."""
+        return [(cell, seed) for cell in self.cells() for seed in self.seeds]
 
 
 def builtin_grids() -> list[str]:
@@ -118,13 +122,11 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
         )
     grid = Grid(name, base, axes, seeds, table)
     arm = arm or Arm.load()
-    for cell in grid.cells():
-        for seed in seeds:
-            try:
-                make_config({**base, **cell, "seed": seed}, arm)
-            except InputError as exc:
-                raise InputError(f"grid {name_or_path}, cell {cell_key(cell)}: {exc}") from None
-            grid.runs.append((cell, seed))
+    for cell, seed in grid.runs:
+        try:
+            make_config({**base, **cell, "seed": seed}, arm)
+        except InputError as exc:
+            raise InputError(f"grid {name_or_path}, cell {cell_key(cell)}: {exc}") from None
     return grid
 
 
