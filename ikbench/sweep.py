@@ -231,12 +231,13 @@ def sweep(
         raise InputError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir) if out_dir is not None else default_sweep_dir(grid)
     out.mkdir(parents=True, exist_ok=True)
-    tasks = [({**grid.base, **cell, "seed": seed}, str(run_dir(out, cell, seed))) for cell, seed in grid.runs]
+    runs = grid.runs
+    tasks = [({**grid.base, **cell, "seed": seed}, str(run_dir(out, cell, seed))) for cell, seed in runs]
     show = _progress_printer(len(tasks)) if (progress if progress is not None else sys.stderr.isatty()) else None
     rows: list[dict | None] = [None] * len(tasks)
     started = time.perf_counter()
     for done, (i, row) in enumerate(_execute(tasks, workers, scheduler), start=1):
-        cell, seed = grid.runs[i]
+        cell, seed = runs[i]
         rows[i] = {**cell, "seed": seed, **row}
         if show:
             show(done, started)
