@@ -41,17 +41,9 @@ def _finish_joint_panels(fig: plt.Figure, axes: np.ndarray, title: str, path: Pa
     return path
 
 
-def final_trajectory(run: RunLog) -> dict:
-    """The result's trajectory message, or the last best of an incomplete run."""
-    msg = run.result or (run.bests[-1] if run.bests else None)
-    if msg is None:
-        raise InputError(f"{run.path} has no trajectory yet (no /ikbench/result or /ikbench/best message)")
-    return msg
-
-
 def plot_joints(run: RunLog, arm: Arm, path: Path) -> Path:
     """Joint angles in degrees over time, with the joint limits."""
-    msg = final_trajectory(run)
+    msg = run.final_trajectory()
     traj = trajectory_from_dict(msg["representation"])
     t = np.linspace(0.0, traj.duration, 400)
     q = np.degrees(traj.evaluate(t)[0])
@@ -75,7 +67,7 @@ def _in_plane(points: np.ndarray, theta1: float | np.ndarray) -> np.ndarray:
 
 def plot_arm(run: RunLog, arm: Arm, path: Path) -> Path:
     """Side view (horizontal reach r vs z) and top view (x vs y) at start and end, with the target."""
-    msg = final_trajectory(run)
+    msg = run.final_trajectory()
     q = np.asarray(msg["q"])
     target = np.asarray(run.config["target"], dtype=float)
     effector_path = arm.effector(q)

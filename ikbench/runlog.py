@@ -191,6 +191,13 @@ class RunLog:
         """ "completed", "interrupted", or "incomplete" when there is no result."""
         return self.result["status"] if self.result else "incomplete"
 
+    def final_trajectory(self) -> dict:
+        """The result's trajectory message, or the last best of a run with no result."""
+        msg = self.result or (self.bests[-1] if self.bests else None)
+        if msg is None:
+            raise InputError(f"{self.path} has no trajectory yet (no {TOPIC_RESULT} or {TOPIC_BEST} message)")
+        return msg
+
 
 def read_run(path: str | Path) -> RunLog:
     """Read a ``run.mcap`` written by ``ikbench evolve``; InputError if it is not one."""

@@ -106,15 +106,6 @@ def simulate(
     return Simulation(t, q, qd, feedforward.copy(), fb, data.site_xpos[site].copy())
 
 
-def _plan(run: RunLog) -> tuple[dict, str]:
-    """The trajectory message to validate and the run's status."""
-    if run.result is not None:
-        return run.result, run.result["status"]
-    if run.bests:
-        return run.bests[-1], "incomplete"
-    raise InputError(f"{run.path} has no /ikbench/result or /ikbench/best message: nothing to validate")
-
-
 def validate(
     log: str | Path,
     out_dir: str | Path | None = None,
@@ -131,7 +122,7 @@ def validate(
         if not (np.isfinite(gain) and gain >= 0):
             raise InputError(f"{name} must be a number >= 0, got {gain}")
     run = read_run(log)
-    plan, run_status = _plan(run)
+    plan, run_status = run.final_trajectory(), run.status
     try:
         traj: Trajectory = trajectory_from_dict(plan["representation"])
         ts, qs, qds, qdds = (np.asarray(plan[k], dtype=float) for k in ("t", "q", "qd", "qdd"))
