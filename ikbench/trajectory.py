@@ -59,14 +59,10 @@ def spline_operators(samples: int, duration: float, boundary: str = "free") -> t
     """Matrices (D1, D2), each ``(samples, samples)``, with qd = D1 @ q and qdd = D2 @ q.
 
     They give the exact first and second derivatives, at the sample times, of the cubic
-    spline through the samples (1/s and 1/s^2). Apply them with :func:`apply_operator`.
+    spline through the samples (1/s and 1/s^2). ``D1 @ q`` applies one along the samples
+    axis of ``q`` ``(..., N, 4)``.
     """
     return _spline_operators(int(samples), float(duration), boundary)
-
-
-def apply_operator(op: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """``op`` (N x N) applied along the samples axis of ``q`` ``(..., N, 4)``."""
-    return op @ q
 
 
 @dataclass(frozen=True)
