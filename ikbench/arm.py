@@ -68,6 +68,11 @@ def as_array(x: object, name: str, trailing: tuple[int | None, ...]) -> np.ndarr
     return a
 
 
+def torque_rms_of(tau: np.ndarray) -> np.ndarray:
+    """Torque RMS (18) of torques at the samples, ``(..., N, 4)`` N m -> ``(...)``."""
+    return np.sqrt((tau * tau).mean(axis=-2).sum(axis=-1))
+
+
 @dataclass(frozen=True)
 class ArmParameters:
     """Physical parameters of the arm, SI units, as read from a MuJoCo model."""
@@ -323,5 +328,4 @@ class Arm:
     def torque_rms(self, q: object, qd: object, qdd: object) -> np.ndarray:
         """Torque RMS (18) (N m): sqrt(sum_i mean_k tau_i(t_k)^2), ``(..., N, 4)`` -> ``(...)``."""
         q = as_array(q, "q", (None, 4))
-        tau = self.torques(q, qd, qdd)
-        return np.sqrt((tau * tau).mean(axis=-2).sum(axis=-1))
+        return torque_rms_of(self.torques(q, qd, qdd))

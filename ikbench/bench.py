@@ -5,12 +5,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-import mujoco
 import numpy as np
 
 from ikbench.arm import Arm
 from ikbench.config import make_config
 from ikbench.evolve import objective_of
+from ikbench.model import inverse_dynamics
 from ikbench.reference import report_row
 from ikbench.solvers import Outcome, make_solver, run_ga
 
@@ -46,20 +46,9 @@ def bench_dynamics(arm: Arm, population: int = 300, samples: int = 20, repeats: 
     t_energy = _best_time(lambda: arm.simple_energy(q, qd), repeats)
     t_rms = _best_time(lambda: arm.torque_rms(q, qd, qdd), repeats)
 
-    model = arm.model
-    data = mujoco.MjData(model)
     flat = [a.reshape(-1, 4) for a in (q, qd, qdd)]
-    out = np.empty((n, 4))
-
-    def loop() -> None:
-        for k in range(n):
-            data.qpos[:] = flat[0][k]
-            data.qvel[:] = flat[1][k]
-            data.qacc[:] = flat[2][k]
-            mujoco.mj_inverse(model, data)
-            out[k] = data.qfrc_inverse
-
-    t_mujoco = _best_time(loop, max(2, repeats // 10))
+    t_mujoco = _best_time(lambda: inverse_dynamics(arm.model, *flat), max(2, repeats // 10))
+    out = inverse_dynamics(arm.model, *flat)
     agreement = float(np.abs(out - arm.torques(*flat)).max() / np.abs(out).max())
     return {
         "batch": [population, samples],

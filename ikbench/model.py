@@ -6,6 +6,7 @@ from importlib import resources
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 MODEL_NAME = "arm4dof.xml"
 
@@ -36,3 +37,14 @@ def load_mujoco_model(path: str | Path) -> tuple[mujoco.MjModel, str]:
     except ValueError as exc:
         raise ValueError(f"model file {path} is not a valid MJCF model: {exc}") from exc
     return model, xml
+
+
+def inverse_dynamics(model: mujoco.MjModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    """MuJoCo's ``qfrc_inverse`` (N m) at each state: ``(K, 4)`` each -> ``(K, 4)``, one ``mj_inverse`` per row."""
+    data = mujoco.MjData(model)
+    out = np.empty_like(q)
+    for k in range(len(q)):
+        data.qpos[:], data.qvel[:], data.qacc[:] = q[k], qd[k], qdd[k]
+        mujoco.mj_inverse(model, data)
+        out[k] = data.qfrc_inverse
+    return out

@@ -23,8 +23,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ikbench.arm import Arm
+from ikbench.arm import Arm, torque_rms_of
 from ikbench.errors import InputError
+from ikbench.model import inverse_dynamics
 from ikbench.runlog import PLAYBACK_RATE_HZ, McapLog, RunLog, read_run
 from ikbench.scene import ArmScene
 from ikbench.trajectory import Trajectory, trajectory_from_dict
@@ -39,22 +40,6 @@ def rigid_body_model(xml: str) -> mujoco.MjModel:
     model = mujoco.MjModel.from_xml_string(xml)
     model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
     return model
-
-
-def inverse_dynamics(model: mujoco.MjModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-    """``qfrc_inverse`` (N m) at each state, ``(K, 4)`` each -> ``(K, 4)``."""
-    data = mujoco.MjData(model)
-    out = np.empty_like(q)
-    for k in range(len(q)):
-        data.qpos[:], data.qvel[:], data.qacc[:] = q[k], qd[k], qdd[k]
-        mujoco.mj_inverse(model, data)
-        out[k] = data.qfrc_inverse
-    return out
-
-
-def sampled_rms(tau: np.ndarray) -> float:
-    """Torque RMS (18) from torques at the samples ``(N, 4)``."""
-    return float(np.sqrt((tau * tau).mean(axis=0).sum()))
 
 
 def integral_rms(t: np.ndarray, tau: np.ndarray) -> float:
@@ -139,7 +124,7 @@ def validate(
     # 1. inverse dynamics at the samples
     tau_mj = inverse_dynamics(model, qs, qds, qdds)
     tau_an = arm.torques(qs, qds, qdds)
-    mujoco_rms = sampled_rms(tau_mj)
+    mujoco_rms = float(torque_rms_of(tau_mj))
     relative = abs(mujoco_rms - logged_rms) / max(abs(mujoco_rms), 1e-300)
     q_rebuilt = traj.evaluate(ts)[0]
 

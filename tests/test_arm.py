@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from ikbench import Arm
-from ikbench.model import default_model_path
+from ikbench.model import default_model_path, inverse_dynamics
 
 DEG = np.pi / 180
 finite = st.floats(-1.0, 1.0, allow_nan=False)
@@ -18,13 +18,6 @@ def in_limits(arm: Arm, u: np.ndarray) -> np.ndarray:
     """Map u in [-1, 1] to a configuration strictly inside the joint limits."""
     mid, half = (arm.upper + arm.lower) / 2, (arm.upper - arm.lower) / 2
     return mid + 0.999 * half * u
-
-
-def mujoco_inverse(arm: Arm, q, qd, qdd) -> np.ndarray:
-    data = mujoco.MjData(arm.model)
-    data.qpos[:], data.qvel[:], data.qacc[:] = q, qd, qdd
-    mujoco.mj_inverse(arm.model, data)
-    return data.qfrc_inverse.copy()
 
 
 def test_parameters_are_read_from_the_model(arm):
@@ -90,7 +83,7 @@ _ARM = Arm.load()
 def test_torques_match_mj_inverse(u, qd, qdd):
     arm = _ARM
     q = in_limits(arm, u)
-    expected = mujoco_inverse(arm, q, qd, qdd)
+    expected = inverse_dynamics(arm.model, q[None], qd[None], qdd[None])[0]
     got = arm.torques(q, qd, qdd)
     scale = max(np.abs(expected).max(), 1.0)
     assert np.abs(got - expected).max() <= 1e-9 * scale
