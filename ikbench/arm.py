@@ -68,9 +68,21 @@ def as_array(x: object, name: str, trailing: tuple[int | None, ...]) -> np.ndarr
     return a
 
 
-def torque_rms_of(tau: np.ndarray) -> np.ndarray:
-    """Torque RMS (18) of torques at the samples, ``(..., N, 4)`` N m -> ``(...)``."""
-    return np.sqrt((tau * tau).mean(axis=-2).sum(axis=-1))
+def torque_rms_of(tau: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Torque RMS (18) of torques ``(..., M, 4)`` N m at M points -> ``(...)``.
+
+    ``weights`` ``(M,)`` are the points' shares of the mean (summing to 1): None is
+    the report's mean over the samples; quadrature weights / T give the integral form
+    sqrt(sum_i (1/T) int tau_i^2 dt).
+    """
+    if weights is None:
+        return np.sqrt((tau * tau).mean(axis=-2).sum(axis=-1))
+    return np.sqrt(np.einsum("...ki,k->...", tau * tau, weights))
+
+
+def integral_rms(t: np.ndarray, tau: np.ndarray) -> float:
+    """Integral form of (18) on a fine grid ``t`` ``(K,)`` s: sqrt(sum_i (1/T) int tau_i^2 dt), trapezoidal rule."""
+    return float(np.sqrt(np.trapezoid((tau * tau).sum(axis=1), t) / (t[-1] - t[0])))
 
 
 @dataclass(frozen=True)
@@ -249,7 +261,9 @@ class Arm:
 
     def effector(self, q: object) -> np.ndarray:
         """Effector position (m) by (4): ``(..., 4)`` rad -> ``(..., 3)``."""
-        q = as_array(q, "q", (4,))
+        return self._effector(as_array(q, "q", (4,)))
+
+    def _effector(self, q: np.ndarray) -> np.ndarray:
         c, s = self._planar(q)
         r = c @ self._L
         return np.stack([np.cos(q[..., 0]) * r, np.sin(q[..., 0]) * r, s @ self._L], axis=-1)
@@ -296,7 +310,7 @@ class Arm:
             - 0.5 * (w1 * w1)[..., None] * dM11
             + self.params.gravity * self._G * c
         )
-        tau = np.empty(q.shape)
+        tau = np.empty(q.shape, dtype=np.result_type(q, qd, qdd))  # complex-safe (complex-step derivatives)
         tau[..., 0] = self._m11(c, s) * a1 + w1 * (dM11 * w).sum(-1)
         tau[..., 1:] = Q @ _CUMULATE.T  # tau_a = sum of Q_b for b >= a
         return tau
@@ -315,6 +329,14 @@ class Arm:
         return self._simple_energy(q, qd)
 
     def _simple_energy(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        v2 = self.speeds_squared(q, qd)
+        return (np.abs(np.diff(v2, axis=-2)) @ self.params.masses[1:]).sum(-1)
+
+    def speeds_squared(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """v_i^2 (m^2/s^2) of the elbow, wrist and effector (ends of links 2-4): ``(..., 4)`` -> ``(..., 3)``.
+
+        No input checks (an inner function of the energies); complex-safe.
+        """
         c, s = self._planar(q)
         w = qd @ _PLANAR
         cL = c * self._L
@@ -322,10 +344,12 @@ class Arm:
         rho_dot = (s * self._L * w) @ _CUMULATE  # sign dropped: only its square is used
         z_dot = (cL * w) @ _CUMULATE
         w1 = qd[..., 0:1]
-        v2 = rho_dot * rho_dot + z_dot * z_dot + rho * rho * (w1 * w1)
-        return (np.abs(np.diff(v2, axis=-2)) @ self.params.masses[1:]).sum(-1)
+        return rho_dot * rho_dot + z_dot * z_dot + rho * rho * (w1 * w1)
 
-    def torque_rms(self, q: object, qd: object, qdd: object) -> np.ndarray:
-        """Torque RMS (18) (N m): sqrt(sum_i mean_k tau_i(t_k)^2), ``(..., N, 4)`` -> ``(...)``."""
+    def torque_rms(self, q: object, qd: object, qdd: object, weights: np.ndarray | None = None) -> np.ndarray:
+        """Torque RMS (18) (N m): sqrt(sum_i mean_k tau_i(t_k)^2), ``(..., N, 4)`` -> ``(...)``.
+
+        ``weights`` as in :func:`torque_rms_of` (None: the plain mean over the points).
+        """
         q = as_array(q, "q", (None, 4))
-        return torque_rms_of(self.torques(q, qd, qdd))
+        return torque_rms_of(self.torques(q, qd, qdd), weights)

@@ -12,7 +12,7 @@ import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +24,8 @@ ALGORITHMS = ("cga", "poly")
 FITNESSES = ("mse", "inverse", "correntropy")
 ENERGIES = ("simple", "torque-rms")
 INITS = ("gauss", "tanh")
+BOUNDARIES = ("free", "rest")
+MAX_QUADRATURE = 16  # Gauss-Legendre nodes per segment; more adds cost, not accuracy, for cubics
 DEFAULT_GENERATIONS = {"cga": 50, "poly": 70}
 
 
@@ -52,7 +54,8 @@ class RunConfig:
     sigma_energy: float = 100.0  # sigma_2 of (24)
     init: str = "gauss"  # CGA initial curves: (6) modified Gaussian or (7) tanh
     seed: int = 0
-    boundary: str = field(default="free", repr=False)  # end conditions of q(t), see trajectory.py
+    boundary: str = "free"  # end conditions of q(t): "free" (the report's) or "rest" (qd(0) = qd(T) = 0)
+    quadrature: int = 0  # energies at the samples (0) or at K Gauss-Legendre nodes per segment
 
     @property
     def n_generations(self) -> int:
@@ -126,7 +129,7 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
     if "init" in s:
         kw["init"] = _choice("init", s["init"], INITS)
     if "boundary" in s:
-        kw["boundary"] = _choice("boundary", s["boundary"], ("free",))
+        kw["boundary"] = _choice("boundary", s["boundary"], BOUNDARIES)
     if "target" in s:
         kw["target"] = _vector("target", s["target"], 3)
     if "start" in s:
@@ -134,7 +137,7 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
     for name in ("lambda", "duration", "pci", "pcc", "pmi", "pmc", "sigma_mut", "eta", "sigma_error", "sigma_energy"):
         if name in s:
             kw["lambda_" if name == "lambda" else name] = _number(name, s[name])
-    for name in ("population", "samples", "coefficients", "seed"):
+    for name in ("population", "samples", "coefficients", "seed", "quadrature"):
         if name in s:
             kw[name] = _number(name, s[name], integer=True)
     if s.get("generations") is not None:
@@ -159,6 +162,15 @@ def _check_ranges(cfg: RunConfig, arm: Arm) -> None:
         raise InputError(f"samples must be >= 4, got {cfg.samples}")
     if cfg.coefficients < 1:
         raise InputError(f"coefficients must be >= 1, got {cfg.coefficients}")
+    if cfg.boundary == "rest" and cfg.algorithm == "poly" and cfg.coefficients < 3:
+        raise InputError(
+            f"coefficients must be >= 3 with boundary rest (qd(0) = qd(T) = 0 leaves N_T - 2 free), "
+            f"got {cfg.coefficients}"
+        )
+    if not 0 <= cfg.quadrature <= MAX_QUADRATURE:
+        raise InputError(
+            f"quadrature must be 0 (the samples) or 1..{MAX_QUADRATURE} nodes per segment, got {cfg.quadrature}"
+        )
     for name in ("duration", "sigma_mut", "eta", "sigma_error", "sigma_energy"):
         if getattr(cfg, name) <= 0:
             raise InputError(f"{name} must be > 0, got {getattr(cfg, name)}")

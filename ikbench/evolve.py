@@ -23,7 +23,7 @@ from ikbench.runlog import (
 )
 from ikbench.scene import ArmScene
 from ikbench.solvers import Best, Generation, make_solver, run_ga
-from ikbench.trajectory import time_grid
+from ikbench.trajectory import grid_times, time_grid
 
 RUN_LOG_NAME = "run.mcap"
 
@@ -40,8 +40,15 @@ def default_out_dir(cfg: RunConfig, root: str | Path = "runs") -> Path:
 
 def objective_of(cfg: RunConfig) -> Objective:
     """The fitness a config asks for."""
+    weights = grid_times(cfg.samples, cfg.duration, cfg.quadrature)[1] if cfg.quadrature else None
     return Objective(
-        cfg.fitness, cfg.energy, cfg.lambda_, np.asarray(cfg.target, dtype=float), cfg.sigma_error, cfg.sigma_energy
+        cfg.fitness,
+        cfg.energy,
+        cfg.lambda_,
+        np.asarray(cfg.target, dtype=float),
+        cfg.sigma_error,
+        cfg.sigma_energy,
+        weights,
     )
 
 

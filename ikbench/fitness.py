@@ -1,7 +1,8 @@
 """Fitness (21)-(24) of a whole population of sampled trajectories, in one batched call.
 
 f = (1 - lambda) f_error + lambda f_energy, with e = |r_target - r(theta(T))|^2 (m^2) and
-"energy" the simple energy (20) or the torque RMS (18):
+"energy" the simple energy (20) or the torque RMS (18), evaluated on the run's evaluation
+grid (the samples, or Gauss-Legendre nodes: :class:`ikbench.trajectory.EvaluationGrid`):
 
 - ``mse`` (22), minimised: f_error = e, f_energy = E.
 - ``inverse`` (23), maximised: f_error = 1/(1+e), f_energy = 1/(1+E).
@@ -14,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ikbench.arm import Arm
+from ikbench.arm import Arm, integral_rms
+from ikbench.trajectory import Trajectory
 
 MAXIMISED = {"mse": False, "inverse": True, "correntropy": True}
 
@@ -38,6 +40,7 @@ class Objective:
     target: np.ndarray  # (3,) m
     sigma_error: float = 5.0
     sigma_energy: float = 100.0
+    weights: np.ndarray | None = None  # (M,) the evaluation grid's weights; None: the samples' plain mean
 
     @property
     def maximise(self) -> bool:
@@ -62,21 +65,43 @@ class Objective:
             )
         raise ValueError(f"fitness must be one of {', '.join(MAXIMISED)}, got {self.fitness!r}")
 
+    def energies(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Simple energy (20) and torque RMS (18, N m) of trajectories on the grid ``(P, M, 4)`` -> ``(P,)`` each."""
+        return arm.simple_energy(q, qd), arm.torque_rms(q, qd, qdd, self.weights)
+
     def energy_of(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        """The optimised energy of trajectories ``(P, N, 4)`` -> ``(P,)``."""
+        """The optimised energy of trajectories on the grid ``(P, M, 4)`` -> ``(P,)``."""
         if self.energy == "simple":
             return arm.simple_energy(q, qd)
         if self.energy == "torque-rms":
-            return arm.torque_rms(q, qd, qdd)
+            return arm.torque_rms(q, qd, qdd, self.weights)
         raise ValueError(f"energy must be 'simple' or 'torque-rms', got {self.energy!r}")
 
-    def evaluate(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> Scores:
-        """Scores of a population of trajectories ``(P, N, 4)`` (rad, rad/s, rad/s^2)."""
-        diff = arm.effector(q[..., -1, :]) - self.target
-        error = (diff * diff).sum(-1)
+    def error_of(self, arm: Arm, final: np.ndarray) -> np.ndarray:
+        """e = |r_target - r(theta(T))|^2 (m^2) of final configurations ``(P, 4)`` -> ``(P,)``."""
+        diff = arm.effector(final) - self.target
+        return (diff * diff).sum(-1)
+
+    def evaluate(self, arm: Arm, final: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> Scores:
+        """Scores of a population: final configurations ``(P, 4)`` rad, trajectories on the grid ``(P, M, 4)``."""
+        error = self.error_of(arm, final)
         energy = self.energy_of(arm, q, qd, qdd)
         return Scores(self.combine(error, energy), error, energy)
 
     def best_index(self, fitness: np.ndarray) -> int:
         """Index of the best value in ``fitness``."""
         return int(np.argmax(fitness) if self.maximise else np.argmin(fitness))
+
+
+DENSE_STEP_S = 1e-3  # the dense grid of torque_rms_dense (SPEC: a 1 ms grid)
+
+
+def dense_torque_rms(arm: Arm, trajectory: Trajectory, step: float = DENSE_STEP_S) -> float:
+    """Torque RMS (N m) of q(t) on a ``step`` grid over [0, T], integral form by the trapezoidal rule.
+
+    What the arm really needs between the samples: the figure to set beside any energy
+    evaluated at the samples, where an optimiser can hide motion.
+    """
+    n = max(2, round(trajectory.duration / step) + 1)
+    t = np.linspace(0.0, trajectory.duration, n)
+    return integral_rms(t, arm.torques(*trajectory.evaluate(t)))

@@ -153,3 +153,73 @@ def trajectory_from_dict(d: dict) -> Trajectory:
     if kind == "polynomial":
         return PolynomialTrajectory(np.asarray(d["coefficients"]), float(d["duration"]), d.get("boundary", "free"))
     raise ValueError(f"trajectory kind must be 'spline' or 'polynomial', got {kind!r}")
+
+
+@dataclass(frozen=True)
+class EvaluationGrid:
+    """Where the energies are evaluated (SPEC "Evaluation grid"): times, weights, operators.
+
+    ``t`` ``(M,)`` s in time order; ``weights`` ``(M,)`` sum to 1 (each point's share of
+    the mean in (18)); for a spline, ``b0``, ``b1``, ``b2`` ``(M, N)`` give q, qd, qdd
+    there from the samples: ``b1 @ samples``. ``quadrature`` 0 is the samples themselves
+    (the report's definition, weights 1/N); K >= 1 is K Gauss-Legendre nodes in each of
+    the N - 1 segments, weights = Gauss weights x segment length / T.
+    """
+
+    t: np.ndarray
+    weights: np.ndarray
+    b0: np.ndarray
+    b1: np.ndarray
+    b2: np.ndarray
+    quadrature: int
+
+
+def grid_times(samples: int, duration: float, quadrature: int) -> tuple[np.ndarray, np.ndarray]:
+    """Times ``(M,)`` (s) and weights ``(M,)`` of the evaluation grid (see :class:`EvaluationGrid`)."""
+    t = time_grid(samples, duration)
+    if quadrature == 0:
+        return t, np.full(len(t), 1.0 / len(t))
+    if quadrature < 0:
+        raise ValueError(f"quadrature must be >= 0 nodes per segment, got {quadrature}")
+    x, w = np.polynomial.legendre.leggauss(int(quadrature))
+    h = np.diff(t)[:, None]
+    nodes = t[:-1, None] + 0.5 * (x[None, :] + 1.0) * h
+    weights = 0.5 * w[None, :] * h / float(duration)
+    return nodes.ravel(), weights.ravel()
+
+
+@lru_cache(maxsize=32)
+def _evaluation_grid(samples: int, duration: float, boundary: str, quadrature: int) -> EvaluationGrid:
+    t, w = grid_times(samples, duration, quadrature)
+    if quadrature == 0:
+        b1, b2 = _spline_operators(samples, duration, boundary)
+        b0 = np.eye(samples)
+    else:
+        basis = CubicSpline(time_grid(samples, duration), np.eye(samples), axis=0, bc_type=_bc(boundary))
+        b0, b1, b2 = basis(t), basis(t, 1), basis(t, 2)
+    for a in (t, w, b0, b1, b2):
+        a.setflags(write=False)
+    return EvaluationGrid(t, w, b0, b1, b2, int(quadrature))
+
+
+def evaluation_grid(samples: int, duration: float, boundary: str = "free", quadrature: int = 0) -> EvaluationGrid:
+    """The evaluation grid of a cubic spline through ``samples`` samples (cached, read-only)."""
+    return _evaluation_grid(int(samples), float(duration), boundary, int(quadrature))
+
+
+def rest_projection(coefficients: np.ndarray, duration: float) -> np.ndarray:
+    """Polynomial coefficients a_h1..a_hNT ``(..., N_T, 4)`` made to hold qd(0) = qd(T) = 0 exactly.
+
+    a_h1 = 0 (qd(0) = a_h1), then a_h2..a_hNT projected orthogonally onto the plane
+    sum_m m a_hm T^(m-1) = 0 (qd(T) = 0). Linear and idempotent; scaling a joint's
+    coefficients (regularisation (31)-(32)) keeps both conditions.
+    """
+    n = coefficients.shape[-2]
+    c = np.arange(1, n + 1, dtype=float) * float(duration) ** np.arange(n, dtype=float)
+    c[0] = 0.0
+    out = np.array(coefficients, dtype=float, copy=True)
+    out[..., 0, :] = 0.0
+    if n >= 2:
+        dot = np.einsum("m,...mj->...j", c, out)
+        out -= c[:, None] * (dot / (c @ c))[..., None, :]
+    return out

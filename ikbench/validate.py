@@ -23,7 +23,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ikbench.arm import Arm, torque_rms_of
+from ikbench.arm import Arm, integral_rms, torque_rms_of
 from ikbench.errors import InputError
 from ikbench.model import inverse_dynamics
 from ikbench.runlog import PLAYBACK_RATE_HZ, McapLog, RunLog, read_run
@@ -40,11 +40,6 @@ def rigid_body_model(xml: str) -> mujoco.MjModel:
     model = mujoco.MjModel.from_xml_string(xml)
     model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
     return model
-
-
-def integral_rms(t: np.ndarray, tau: np.ndarray) -> float:
-    """Integral form of (18): sqrt(sum_i (1/T) int tau_i^2 dt), trapezoidal rule."""
-    return float(np.sqrt(np.trapezoid((tau * tau).sum(axis=1), t) / (t[-1] - t[0])))
 
 
 @dataclass

@@ -35,7 +35,7 @@ def test_evaluate_scores_a_population_in_one_call(arm):
     q = rng.uniform(arm.lower, arm.upper, (7, 20, 4))
     qd, qdd = rng.normal(size=(2, 7, 20, 4))
     target = np.array([1.0, 1.0, 2.0])
-    scores = Objective("mse", "torque-rms", 0.001, target).evaluate(arm, q, qd, qdd)
+    scores = Objective("mse", "torque-rms", 0.001, target).evaluate(arm, q[:, -1], q, qd, qdd)
     np.testing.assert_allclose(scores.error, ((arm.effector(q[:, -1]) - target) ** 2).sum(-1))
     np.testing.assert_allclose(scores.energy, arm.torque_rms(q, qd, qdd))
     np.testing.assert_allclose(scores.fitness, 0.999 * scores.error + 0.001 * scores.energy)

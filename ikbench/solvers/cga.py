@@ -7,7 +7,7 @@ import numpy as np
 from ikbench.arm import Arm
 from ikbench.config import RunConfig
 from ikbench.operators import cga_crossover, cga_initialize, cga_mutate, repair
-from ikbench.trajectory import SplineTrajectory, spline_operators
+from ikbench.trajectory import SplineTrajectory, evaluation_grid
 
 
 def final_base_angle(target: np.ndarray, start: float) -> float:
@@ -18,7 +18,7 @@ def final_base_angle(target: np.ndarray, start: float) -> float:
 
 
 class CGA:
-    """Genome ``(P, N, 4)`` rad; q(t) a cubic spline through the samples."""
+    """Genome ``(P, N, 4)`` rad; q(t) a cubic spline through the samples (clamped for ``rest``)."""
 
     name = "cga"
 
@@ -27,7 +27,8 @@ class CGA:
         self.lower, self.upper = arm.lower, arm.upper
         self.start = cfg.start_rad
         n = cfg.samples
-        self.d1, self.d2 = spline_operators(n, cfg.duration, cfg.boundary)
+        self.grid = evaluation_grid(n, cfg.duration, cfg.boundary, cfg.quadrature)
+        self._samples = evaluation_grid(n, cfg.duration, cfg.boundary, 0)
         self.fixed = np.zeros((n, 4), dtype=bool)
         self.fixed[0] = True
         self.fixed[-1, 0] = True
@@ -59,9 +60,18 @@ class CGA:
         children = self._repair(cga_crossover(rng, parents, self.cfg.pci, self.cfg.pcc))
         return self._repair(cga_mutate(rng, children, self.cfg.pmi, self.cfg.pmc))
 
+    def final(self, genome: np.ndarray) -> np.ndarray:
+        """Final configurations ``(P, 4)`` rad."""
+        return genome[..., -1, :]
+
     def trajectories(self, genome: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, qd, qdd at the sample times, each ``(P, N, 4)``."""
-        return genome, self.d1 @ genome, self.d2 @ genome
+        """q, qd, qdd on the evaluation grid, each ``(P, M, 4)``."""
+        g = self.grid
+        return g.b0 @ genome if g.quadrature else genome, g.b1 @ genome, g.b2 @ genome
+
+    def samples(self, genome: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qd, qdd at the sample times, each ``(..., N, 4)``."""
+        return genome, self._samples.b1 @ genome, self._samples.b2 @ genome
 
     def representation(self, individual: np.ndarray) -> SplineTrajectory:
         """The trajectory of one genome ``(N, 4)``."""

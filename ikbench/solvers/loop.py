@@ -55,7 +55,9 @@ class Solver(Protocol):
 
     def initialize(self, rng: np.random.Generator) -> np.ndarray: ...
     def vary(self, parents: np.ndarray, rng: np.random.Generator) -> np.ndarray: ...
+    def final(self, genome: np.ndarray) -> np.ndarray: ...
     def trajectories(self, genome: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+    def samples(self, genome: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
     def representation(self, individual: np.ndarray) -> Trajectory: ...
 
 
@@ -70,7 +72,7 @@ def _deap_types(weight: float) -> tuple[type, type]:
 
 @dataclass
 class Best:
-    """The best individual of a generation, with both energies."""
+    """The best individual of a generation, with both energies (on the run's evaluation grid)."""
 
     trajectory: Trajectory
     q: np.ndarray  # (N, 4) rad at the sample times
@@ -149,8 +151,7 @@ def run_ga(
             chosen = deap_random.tournament(population, tournsize=3)
             genome = solver.vary(genome[[ind[0] for ind in chosen]], rng)
             genome[0] = hall[0].genome
-        q, qd, qdd = solver.trajectories(genome)
-        scores = objective.evaluate(arm, q, qd, qdd)
+        scores = objective.evaluate(arm, solver.final(genome), *solver.trajectories(genome))
         evaluations += len(genome)
         population = []
         for i, value in enumerate(scores.fitness.tolist()):
@@ -160,7 +161,7 @@ def run_ga(
             population.append(ind)
         hall.update(population)
         k = objective.best_index(scores.fitness)
-        best = _best(solver, arm, genome[k], q[k], qd[k], qdd[k], scores.fitness[k], scores.error[k], scores.energy[k])
+        best = best_of(solver, objective, arm, genome[k], scores.fitness[k], scores.error[k], scores.energy[k])
         record = Generation(
             index=gen,
             evaluations=evaluations,
@@ -192,7 +193,12 @@ def run_ga(
     return Outcome(status, best, done, evaluations, time.perf_counter() - t0, logbook)
 
 
-def _best(solver: Solver, arm: Arm, genome: np.ndarray, q, qd, qdd, fitness, error, energy) -> Best:
+def best_of(
+    solver: Solver, objective: Objective, arm: Arm, genome: np.ndarray, fitness: float, error: float, energy: float
+) -> Best:
+    """The :class:`Best` record of one genome and its scores."""
+    simple, rms = objective.energies(arm, *solver.trajectories(genome[None]))
+    q, qd, qdd = solver.samples(genome)
     return Best(
         trajectory=solver.representation(genome),
         q=q.copy(),
@@ -201,6 +207,6 @@ def _best(solver: Solver, arm: Arm, genome: np.ndarray, q, qd, qdd, fitness, err
         fitness=float(fitness),
         error=float(error),
         energy=float(energy),
-        simple_energy=float(arm.simple_energy(q, qd)),
-        torque_rms=float(arm.torque_rms(q, qd, qdd)),
+        simple_energy=float(simple[0]),
+        torque_rms=float(rms[0]),
     )
