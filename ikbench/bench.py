@@ -11,7 +11,7 @@ from ikbench.arm import Arm
 from ikbench.config import make_config
 from ikbench.evolve import objective_of
 from ikbench.model import inverse_dynamics
-from ikbench.reference import report_row
+from ikbench.report import report_row
 from ikbench.solvers import Outcome, make_solver, run_ga
 
 

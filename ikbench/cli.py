@@ -20,6 +20,7 @@ EVOLVE_OPTIONS: dict[str, tuple[str, dict]] = {
     "--algorithm": ("algorithm", {"choices": ["cga", "poly"]}),
     "--fitness": ("fitness", {"choices": ["mse", "inverse", "correntropy"]}),
     "--energy": ("energy", {"choices": ["simple", "torque-rms"]}),
+    "--boundary": ("boundary", {"choices": ["free", "rest"], "help": "free (the report's) or rest: qd(0) = qd(T) = 0"}),
     "--target": ("target", {"nargs": 3, "type": float, "metavar": ("X", "Y", "Z"), "help": "m"}),
     "--start": ("start", {"nargs": 4, "type": float, "metavar": ("D1", "D2", "D3", "D4"), "help": "degrees"}),
     "--lambda": ("lambda", {"type": float, "help": "energy weight in (0, 1)"}),
@@ -37,8 +38,18 @@ EVOLVE_OPTIONS: dict[str, tuple[str, dict]] = {
     "--sigma-error": ("sigma_error", {"type": float}),
     "--sigma-energy": ("sigma_energy", {"type": float}),
     "--init": ("init", {"choices": ["gauss", "tanh"]}),
+    "--quadrature": (
+        "quadrature",
+        {"type": int, "metavar": "K", "help": "energies at K Gauss-Legendre nodes per segment (0: at the samples)"},
+    ),
     "--seed": ("seed", {"type": int}),
 }
+# optimize takes the options that define the problem
+OPTIMIZE_OPTIONS = {
+    k: EVOLVE_OPTIONS[k]
+    for k in ("--energy", "--boundary", "--target", "--start", "--samples", "--duration", "--quadrature", "--seed")
+}
+OPTIMIZE_OPTIONS["--starts"] = ("starts", {"type": int, "help": "local refinements from diverse starts"})
 
 
 class _StopFlag:
@@ -85,16 +96,82 @@ def _print_sections(figures: dict, indent: str = "") -> None:
             print(f"{indent}{key:42s} {value:.4g}" if isinstance(value, float) else f"{indent}{key:42s} {value}")
 
 
-def _cmd_evolve(args: argparse.Namespace) -> int:
-    from ikbench.arm import Arm
-    from ikbench.config import make_config, read_toml
-    from ikbench.evolve import evolve
+def _settings(args: argparse.Namespace, options: dict[str, tuple[str, dict]]) -> dict:
+    """The config file's settings, overridden by the options given."""
+    from ikbench.config import read_toml
 
     settings = read_toml(args.config) if args.config else {}
-    for option, (name, _) in EVOLVE_OPTIONS.items():
+    for option, (name, _) in options.items():
         value = getattr(args, option.lstrip("-").replace("-", "_"))
         if value is not None:
             settings[name] = value
+    return settings
+
+
+def _validate_into(summary: dict, code: int) -> int:
+    """Validate the run of ``summary`` in MuJoCo (``--validate``); the exit code after it."""
+    from ikbench.validate import validate
+
+    summary["validation"] = validate(summary["log"])
+    return 1 if not summary["validation"]["passed"] and code == 0 else code
+
+
+def _print_run(args: argparse.Namespace, summary: dict) -> None:
+    if args.json:
+        print(json.dumps(summary))
+        return
+    nested = ("validation", "reference", "baseline")
+    _print_table({k: v for k, v in summary.items() if k not in nested})
+    for key, title in (("baseline", "trivial baseline"), ("reference", "graded against the reference optimum")):
+        if key in summary:
+            print(f"\n{title}:")
+            _print_table({k: v for k, v in summary[key].items() if not isinstance(v, dict)})
+    if "validation" in summary:
+        print("\nvalidation in MuJoCo:")
+        _print_table(summary["validation"])
+
+
+def _cmd_optimize(args: argparse.Namespace) -> int:
+    from ikbench.arm import Arm
+    from ikbench.config import make_config
+    from ikbench.evolve import optimize_run
+
+    settings = _settings(args, OPTIMIZE_OPTIONS)
+    settings["algorithm"] = "optimize"
+    arm = Arm.load()
+    cfg = make_config(settings, arm)
+    flag = _StopFlag()
+    previous = signal.signal(signal.SIGINT, flag)
+    try:
+        summary = optimize_run(
+            cfg,
+            args.out,
+            arm,
+            command_line=["ikbench", *sys.argv[1:]],
+            progress=_start_progress if sys.stderr.isatty() else None,
+            should_stop=lambda: flag.stop,
+        )
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if sys.stderr.isatty():
+        print(file=sys.stderr)
+    code = 130 if summary["status"] == "interrupted" else 0
+    if args.validate:
+        code = _validate_into(summary, code)
+    _print_run(args, summary)
+    return code
+
+
+def _start_progress(done: int, total: int) -> None:
+    print(f"\rstart {done}/{total}", end="", file=sys.stderr, flush=True)
+
+
+def _cmd_evolve(args: argparse.Namespace) -> int:
+    from ikbench.arm import Arm
+    from ikbench.config import make_config
+    from ikbench.evolve import evolve
+
+    settings = _settings(args, EVOLVE_OPTIONS)
     arm = Arm.load()
     cfg = make_config(settings, arm)
     flag = _StopFlag()
@@ -107,6 +184,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
             command_line=["ikbench", *sys.argv[1:]],
             progress=_progress(cfg.n_generations) if sys.stderr.isatty() else None,
             should_stop=lambda: flag.stop,
+            reference=args.reference,
         )
     finally:
         signal.signal(signal.SIGINT, previous)
@@ -114,18 +192,8 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
         print(file=sys.stderr)
     code = 130 if summary["status"] == "interrupted" else 0
     if args.validate:
-        from ikbench.validate import validate
-
-        summary["validation"] = validate(summary["log"])
-        if not summary["validation"]["passed"] and code == 0:
-            code = 1
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        _print_table({k: v for k, v in summary.items() if k != "validation"})
-        if args.validate:
-            print("\nvalidation in MuJoCo:")
-            _print_table(summary["validation"])
+        code = _validate_into(summary, code)
+    _print_run(args, summary)
     return code
 
 
@@ -190,7 +258,19 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.add_argument("--out", type=Path, help="output folder (default runs/<UTC time>-<algorithm>-s<seed>/)")
     evolve.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     evolve.add_argument("--validate", action="store_true", help="validate the result in MuJoCo right after")
+    evolve.add_argument(
+        "--reference", action="store_true", help="grade the result against the reference optimum (cached on disk)"
+    )
     evolve.set_defaults(func=_cmd_evolve)
+
+    optimize = sub.add_parser("optimize", help="the reference optimum of a problem (gradient method, many starts)")
+    optimize.add_argument("--config", type=Path, help="TOML file of settings (flags override it)")
+    for option, (_, kwargs) in OPTIMIZE_OPTIONS.items():
+        optimize.add_argument(option, default=None, **kwargs)
+    optimize.add_argument("--out", type=Path, help="output folder (default runs/<UTC time>-optimize-s<seed>/)")
+    optimize.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    optimize.add_argument("--validate", action="store_true", help="validate the optimum in MuJoCo right after")
+    optimize.set_defaults(func=_cmd_optimize)
 
     validate = sub.add_parser("validate", help="replay a run's best trajectory in MuJoCo and check the torques")
     validate.add_argument("log", type=Path, metavar="RUN.mcap")

@@ -20,13 +20,15 @@ import numpy as np
 from ikbench.arm import Arm
 from ikbench.errors import InputError
 
-ALGORITHMS = ("cga", "poly")
+ALGORITHMS = ("cga", "poly", "optimize")  # "optimize": the reference optimiser (ikbench optimize)
+GA_ALGORITHMS = ("cga", "poly")
+DEFAULT_STARTS = 24  # local refinements of the reference optimiser
 FITNESSES = ("mse", "inverse", "correntropy")
 ENERGIES = ("simple", "torque-rms")
 INITS = ("gauss", "tanh")
 BOUNDARIES = ("free", "rest")
 MAX_QUADRATURE = 16  # Gauss-Legendre nodes per segment; more adds cost, not accuracy, for cubics
-DEFAULT_GENERATIONS = {"cga": 50, "poly": 70}
+DEFAULT_GENERATIONS = {"cga": 50, "poly": 70, "optimize": 0}
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,7 @@ class RunConfig:
     seed: int = 0
     boundary: str = "free"  # end conditions of q(t): "free" (the report's) or "rest" (qd(0) = qd(T) = 0)
     quadrature: int = 0  # energies at the samples (0) or at K Gauss-Legendre nodes per segment
+    starts: int = DEFAULT_STARTS  # the reference optimiser's local refinements (optimize, --reference)
 
     @property
     def n_generations(self) -> int:
@@ -137,7 +140,7 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
     for name in ("lambda", "duration", "pci", "pcc", "pmi", "pmc", "sigma_mut", "eta", "sigma_error", "sigma_energy"):
         if name in s:
             kw["lambda_" if name == "lambda" else name] = _number(name, s[name])
-    for name in ("population", "samples", "coefficients", "seed", "quadrature"):
+    for name in ("population", "samples", "coefficients", "seed", "quadrature", "starts"):
         if name in s:
             kw[name] = _number(name, s[name], integer=True)
     if s.get("generations") is not None:
@@ -156,7 +159,9 @@ def _check_ranges(cfg: RunConfig, arm: Arm) -> None:
             raise InputError(f"{name} is a probability and must be in [0, 1], got {value}")
     if cfg.population < 2:
         raise InputError(f"population must be >= 2, got {cfg.population}")
-    if cfg.n_generations < 1:
+    if cfg.starts < 1:
+        raise InputError(f"starts must be >= 1, got {cfg.starts}")
+    if cfg.algorithm in GA_ALGORITHMS and cfg.n_generations < 1:
         raise InputError(f"generations must be >= 1, got {cfg.n_generations}")
     if cfg.samples < 4:
         raise InputError(f"samples must be >= 4, got {cfg.samples}")

@@ -1,4 +1,10 @@
-"""One evolve run end to end: checked config -> GA -> run log (MCAP) -> figures -> summary."""
+"""One run end to end: checked config -> solver -> run log (MCAP) -> figures -> summary.
+
+:func:`evolve` runs a GA (``ikbench evolve``), :func:`optimize_run` the reference
+optimiser (``ikbench optimize``); both write the same ``run.mcap`` layout, so
+``ikbench validate`` and ``ikbench plot`` read either. With ``reference=True`` a run's
+summary is graded against the reference optimum of its problem (:mod:`ikbench.grading`).
+"""
 
 from __future__ import annotations
 
@@ -12,18 +18,21 @@ import numpy as np
 from ikbench.arm import Arm
 from ikbench.config import RunConfig
 from ikbench.errors import InputError
-from ikbench.fitness import Objective
+from ikbench.fitness import Objective, dense_torque_rms
+from ikbench.grading import grade, optimum_record, problem_of, reference_optimum
+from ikbench.optimize import LocalResult, optimize
 from ikbench.runlog import (
     PLAYBACK_RATE_HZ,
     TOPIC_BEST,
     TOPIC_CONFIG,
     TOPIC_GENERATION,
     TOPIC_RESULT,
+    TOPIC_START,
     McapLog,
 )
 from ikbench.scene import ArmScene
-from ikbench.solvers import Best, Generation, make_solver, run_ga
-from ikbench.trajectory import grid_times, time_grid
+from ikbench.solvers import SOLVERS, Best, Generation, make_solver, run_ga
+from ikbench.trajectory import SplineTrajectory, grid_times, spline_operators, time_grid
 
 RUN_LOG_NAME = "run.mcap"
 
@@ -70,6 +79,53 @@ def trajectory_message(best: Best, cfg: RunConfig, generation: int | None = None
     return msg
 
 
+def _claim(cfg: RunConfig, out_dir: str | Path | None) -> Path:
+    """The run's log path in a new or empty-of-logs folder (InputError if a log is there)."""
+    out = Path(out_dir) if out_dir is not None else default_out_dir(cfg)
+    log_path = out / RUN_LOG_NAME
+    if log_path.exists():
+        raise InputError(f"{log_path} already exists; choose another --out (nothing was overwritten)")
+    out.mkdir(parents=True, exist_ok=True)
+    return log_path
+
+
+def _summary(cfg: RunConfig, arm: Arm, best: Best, status: str, log_path: Path) -> dict:
+    """The keys every run summary has (evolve and optimize)."""
+    effector = arm.effector(best.q[-1])
+    return {
+        "status": status,
+        "algorithm": cfg.algorithm,
+        "fitness": cfg.fitness,
+        "energy": cfg.energy,
+        "boundary": cfg.boundary,
+        "quadrature": cfg.quadrature,
+        "seed": cfg.seed,
+        "target": list(cfg.target),
+        "effector": effector.tolist(),
+        "error": best.error,
+        "distance_mm": float(np.sqrt(best.error) * 1000.0),
+        "simple_energy": best.simple_energy,
+        "torque_rms": best.torque_rms,
+        "torque_rms_dense": dense_torque_rms(arm, best.trajectory),
+        "fitness_value": best.fitness,
+        "log": str(log_path),
+    }
+
+
+def _finish(
+    log: McapLog, cfg: RunConfig, arm: Arm, best: Best, summary: dict, t0: int, reference: bool
+) -> dict:
+    """Grade (if asked), write the result and the playback; the summary with its reference block."""
+    if reference:
+        ref = reference_optimum(arm, problem_of(cfg), starts=cfg.starts)
+        summary["reference"] = grade(best.energy, summary["distance_mm"], ref)
+    log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg)})
+    t = np.linspace(0.0, cfg.duration, round(cfg.duration * PLAYBACK_RATE_HZ) + 1)
+    q = best.trajectory.evaluate(t)[0]
+    log.playback(ArmScene(arm.model), t, q, np.asarray(cfg.target), t0, path=arm.effector(q))
+    return summary
+
+
 def evolve(
     cfg: RunConfig,
     out_dir: str | Path | None = None,
@@ -78,21 +134,20 @@ def evolve(
     progress: Callable[[Generation], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     figures: bool = True,
+    reference: bool = False,
 ) -> dict:
     """Run the GA of ``cfg``, log it to ``out_dir/run.mcap``, draw figures; return the summary.
 
     The summary (also the ``/ikbench/result`` message, with the samples added) has
-    status, algorithm, fitness, energy, seed, target, effector (m), error (m^2),
-    distance_mm, simple_energy, torque_rms (N m), fitness_value, generations,
-    evaluations, elapsed_s (GA loop wall time) and log (path).
+    status, algorithm, fitness, energy, boundary, quadrature, seed, target, effector (m),
+    error (m^2), distance_mm, simple_energy and torque_rms (N m) on the evaluation grid,
+    torque_rms_dense (1 ms grid), fitness_value, generations, evaluations, elapsed_s (GA
+    loop wall time) and log (path); with ``reference`` also the ``reference`` block.
     """
+    if cfg.algorithm not in SOLVERS:
+        raise InputError(f"evolve runs a GA: algorithm must be one of {', '.join(SOLVERS)}, got {cfg.algorithm!r}")
     arm = arm or Arm.load()
-    out = Path(out_dir) if out_dir is not None else default_out_dir(cfg)
-    log_path = out / RUN_LOG_NAME
-    if log_path.exists():
-        raise InputError(f"{log_path} already exists; choose another --out (nothing was overwritten)")
-    out.mkdir(parents=True, exist_ok=True)
-
+    log_path = _claim(cfg, out_dir)
     solver = make_solver(cfg, arm)
     objective = objective_of(cfg)
     log = McapLog(log_path, arm.xml, command_line)
@@ -107,34 +162,93 @@ def evolve(
                 progress(record)
 
         outcome = run_ga(solver, objective, arm, cfg.n_generations, cfg.seed, on_generation, should_stop)
-        best = outcome.best
-        effector = arm.effector(best.q[-1])
-        summary = {
-            "status": outcome.status,
-            "algorithm": cfg.algorithm,
-            "fitness": cfg.fitness,
-            "energy": cfg.energy,
-            "seed": cfg.seed,
-            "target": list(cfg.target),
-            "effector": effector.tolist(),
-            "error": best.error,
-            "distance_mm": float(np.sqrt(best.error) * 1000.0),
-            "simple_energy": best.simple_energy,
-            "torque_rms": best.torque_rms,
-            "fitness_value": best.fitness,
-            "generations": outcome.generations,
-            "evaluations": outcome.evaluations,
-            "elapsed_s": outcome.elapsed_s,
-            "log": str(log_path),
-        }
-        log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg)})
-        t = np.linspace(0.0, cfg.duration, round(cfg.duration * PLAYBACK_RATE_HZ) + 1)
-        q = best.trajectory.evaluate(t)[0]
-        log.playback(ArmScene(arm.model), t, q, np.asarray(cfg.target), t0, path=arm.effector(q))
+        summary = _summary(cfg, arm, outcome.best, outcome.status, log_path)
+        summary.update(generations=outcome.generations, evaluations=outcome.evaluations, elapsed_s=outcome.elapsed_s)
+        _finish(log, cfg, arm, outcome.best, summary, t0, reference)
     finally:
         log.close()
     if figures:
         from ikbench.plot import plot_run
 
-        summary["figures"] = [str(p) for p in plot_run(log_path, out)]
+        summary["figures"] = [str(p) for p in plot_run(log_path, log_path.parent)]
+    return summary
+
+
+def optimize_run(
+    cfg: RunConfig,
+    out_dir: str | Path | None = None,
+    arm: Arm | None = None,
+    command_line: list[str] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    figures: bool = True,
+) -> dict:
+    """The reference optimum of ``cfg``'s problem as a run: ``run.mcap`` like evolve's, figures, summary.
+
+    Summary: evolve's keys (algorithm ``"optimize"``, fitness_value = E*, generations 0)
+    plus solver_status, starts, local_optima, iterations, constraint_violation (m) and
+    baseline (the trivial baseline's energy, both energies and error). Each refined start
+    is logged on ``/ikbench/start``.
+    """
+    arm = arm or Arm.load()
+    log_path = _claim(cfg, out_dir)
+    problem = problem_of(cfg)
+    log = McapLog(log_path, arm.xml, command_line)
+    t0 = time.time_ns()
+    try:
+        log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict(), t0)
+        best_energy = [np.inf]
+
+        def on_start(i: int, result: LocalResult) -> None:
+            feasible = result.violation <= 1e-6
+            if feasible:
+                best_energy[0] = min(best_energy[0], result.energy)
+            record = {
+                "index": i,
+                "energy": result.energy,
+                "constraint_violation": result.violation,
+                "feasible": feasible,
+                "success": result.success,
+                "iterations": result.iterations,
+                "best_energy": best_energy[0] if np.isfinite(best_energy[0]) else None,
+            }
+            log.write(TOPIC_START, "ikbench.OptimizeStart", record)
+            if progress is not None:
+                progress(i + 1, cfg.starts)
+
+        opt = optimize(arm, problem, starts=cfg.starts, seed=cfg.seed, on_start=on_start, should_stop=should_stop)
+        d1, d2 = spline_operators(cfg.samples, cfg.duration, cfg.boundary)
+        best = Best(
+            trajectory=SplineTrajectory(opt.samples, cfg.duration, cfg.boundary),
+            q=opt.samples,
+            qd=d1 @ opt.samples,
+            qdd=d2 @ opt.samples,
+            fitness=opt.energy,
+            error=opt.error,
+            energy=opt.energy,
+            simple_energy=opt.simple_energy,
+            torque_rms=opt.torque_rms,
+        )
+        status = "completed" if opt.starts == cfg.starts else "interrupted"
+        summary = _summary(cfg, arm, best, status, log_path)
+        summary["fitness"] = "energy"  # exact reach: the objective is the energy alone
+        record = optimum_record(arm, opt)
+        summary.update(
+            generations=0,
+            evaluations=opt.evaluations,
+            elapsed_s=opt.elapsed_s,
+            solver_status=opt.status,
+            starts=opt.starts,
+            local_optima=opt.local_optima,
+            iterations=opt.iterations,
+            constraint_violation=opt.constraint_violation,
+            baseline=record["baseline"],
+        )
+        _finish(log, cfg, arm, best, summary, t0, reference=False)
+    finally:
+        log.close()
+    if figures:
+        from ikbench.plot import plot_run
+
+        summary["figures"] = [str(p) for p in plot_run(log_path, log_path.parent)]
     return summary

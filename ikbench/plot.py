@@ -18,7 +18,7 @@ import numpy as np
 
 from ikbench.arm import Arm
 from ikbench.errors import InputError
-from ikbench.runlog import RunLog, read_run
+from ikbench.runlog import TOPIC_START, RunLog, read_run
 from ikbench.trajectory import trajectory_from_dict
 
 JOINT_COLORS = ("tab:blue", "tab:green", "tab:red", "tab:purple")
@@ -97,9 +97,49 @@ def plot_arm(run: RunLog, arm: Arm, path: Path) -> Path:
     return path
 
 
+def _reference_line(ax: plt.Axes, run: RunLog) -> None:
+    """E* (and the baseline) as horizontal lines, when the result carries a reference block."""
+    ref = (run.result or {}).get("reference")
+    if ref:
+        ax.axhline(ref["energy"], color="k", ls="--", lw=1, label=f"E* = {ref['energy']:.4g} (reference optimum)")
+        ax.axhline(ref["baseline"]["energy"], color="0.5", ls=":", lw=1, label="trivial baseline")
+
+
+def plot_starts(run: RunLog, path: Path) -> Path:
+    """The reference optimiser's starts: each start's local optimum and the best so far."""
+    starts = run.contents.messages.get(TOPIC_START, [])
+    if not starts:
+        raise InputError(f"{run.path} has no {TOPIC_START} messages to plot")
+    fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
+    i = np.array([s["index"] for s in starts])
+    energy = np.array([s["energy"] for s in starts])
+    feasible = np.array([s["feasible"] for s in starts])
+    ax.plot(i[feasible], energy[feasible], "o", label="local optimum of the start")
+    if (~feasible).any():
+        ax.plot(i[~feasible], energy[~feasible], "x", color="tab:red", label="start that missed the target")
+    best = [s["best_energy"] if s["best_energy"] is not None else np.nan for s in starts]
+    ax.step(i, best, where="post", color="k", label="best so far")
+    baseline = (run.result or {}).get("baseline")
+    if baseline:
+        ax.axhline(baseline["energy"], color="0.5", ls=":", lw=1, label="trivial baseline")
+    ax.set_xlabel("start")
+    ax.set_ylabel(f"energy ({run.config['energy']})")
+    ax.set_title(f"Reference optimiser: {len(starts)} starts")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_convergence(run: RunLog, path: Path) -> Path:
-    """Best and mean fitness per generation, and the best individual's error and energy (log scales)."""
+    """Best and mean fitness per generation, and the best individual's error and energy (log scales).
+
+    A reference-optimiser log (no generations) gets its starts instead (:func:`plot_starts`).
+    """
     gens = run.generations
+    if not gens and run.config.get("algorithm") == "optimize":
+        return plot_starts(run, path)
     if not gens:
         raise InputError(f"{run.path} has no /ikbench/generation messages to plot")
     g = np.array([r["index"] for r in gens])
@@ -115,6 +155,7 @@ def plot_convergence(run: RunLog, path: Path) -> Path:
     parts.semilogy(g, np.maximum([r["best_error"] for r in gens], 1e-300), label="best: error e [m²]")
     parts.semilogy(g, [r["best_simple_energy"] for r in gens], label="best: simple energy")
     parts.semilogy(g, [r["best_torque_rms"] for r in gens], label="best: torque RMS [N m]")
+    _reference_line(parts, run)
     parts.set_xlabel("generation")
     parts.set_title("best individual")
     for ax in (fit, parts):

@@ -30,6 +30,7 @@ TOPIC_CONFIG = "/ikbench/config"
 TOPIC_GENERATION = "/ikbench/generation"
 TOPIC_BEST = "/ikbench/best"
 TOPIC_RESULT = "/ikbench/result"
+TOPIC_START = "/ikbench/start"
 TOPIC_TF = "/tf"
 TOPIC_SCENE = "/scene"
 PLAYBACK_RATE_HZ = 100.0  # /tf messages per second of trajectory time
@@ -44,6 +45,7 @@ SCHEMAS: dict[str, dict] = {
     "ikbench.Generation": _ikbench_schema("ikbench.Generation", "Figures of one generation"),
     "ikbench.Trajectory": _ikbench_schema("ikbench.Trajectory", "A trajectory: representation and samples (SI, rad)"),
     "ikbench.Result": _ikbench_schema("ikbench.Result", "The run's outcome and its best trajectory (SI, rad)"),
+    "ikbench.OptimizeStart": _ikbench_schema("ikbench.OptimizeStart", "One start of the reference optimiser"),
     "ikbench.ValidationSummary": _ikbench_schema("ikbench.ValidationSummary", "MuJoCo validation figures"),
     "ikbench.TorqueSample": _ikbench_schema("ikbench.TorqueSample", "Analytic and MuJoCo torques at one sample"),
     "ikbench.SimulatedState": _ikbench_schema("ikbench.SimulatedState", "One step of MuJoCo's forward simulation"),

@@ -34,7 +34,7 @@ from ikbench.arm import Arm
 from ikbench.config import SETTING_NAMES, make_config
 from ikbench.errors import InputError
 from ikbench.evolve import RUN_LOG_NAME, evolve
-from ikbench.reference import report_tables
+from ikbench.report import report_tables
 from ikbench.runlog import read_run
 
 BUILTIN_PREFIX = "table-"

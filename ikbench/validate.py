@@ -28,7 +28,7 @@ from ikbench.errors import InputError
 from ikbench.model import inverse_dynamics
 from ikbench.runlog import PLAYBACK_RATE_HZ, McapLog, RunLog, read_run
 from ikbench.scene import ArmScene
-from ikbench.trajectory import Trajectory, trajectory_from_dict
+from ikbench.trajectory import Trajectory, grid_times, trajectory_from_dict
 
 VALIDATION_LOG_NAME = "validation.mcap"
 DEFAULT_KP = 400.0  # N m / rad
@@ -108,6 +108,7 @@ def validate(
         ts, qs, qds, qdds = (np.asarray(plan[k], dtype=float) for k in ("t", "q", "qd", "qdd"))
         logged_rms = float(plan["torque_rms"])
         target = np.asarray(run.config["target"], dtype=float)
+        quadrature = int(run.config.get("quadrature", 0))
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{run.path}: the logged trajectory is malformed ({exc})") from None
     try:
@@ -116,10 +117,15 @@ def validate(
     except ValueError as exc:
         raise InputError(f"{run.path}: the attached model cannot be used ({exc})") from None
 
-    # 1. inverse dynamics at the samples
+    # 1. inverse dynamics at the points the run evaluated: the samples (as logged), or the
+    # quadrature nodes (the representation evaluated there), with the run's weights.
     tau_mj = inverse_dynamics(model, qs, qds, qdds)
     tau_an = arm.torques(qs, qds, qdds)
-    mujoco_rms = float(torque_rms_of(tau_mj))
+    if quadrature:
+        tg, weights = grid_times(len(ts), traj.duration, quadrature)
+        mujoco_rms = float(torque_rms_of(inverse_dynamics(model, *traj.evaluate(tg)), weights))
+    else:
+        mujoco_rms = float(torque_rms_of(tau_mj))
     relative = abs(mujoco_rms - logged_rms) / max(abs(mujoco_rms), 1e-300)
     q_rebuilt = traj.evaluate(ts)[0]
 
@@ -150,6 +156,8 @@ def validate(
         "validated": "best-so-far trajectory of an unfinished run" if run_status != "completed" else "final result",
         "algorithm": run.config.get("algorithm"),
         "energy": run.config.get("energy"),
+        "boundary": run.config.get("boundary", "free"),
+        "evaluated_at": f"{quadrature} Gauss-Legendre nodes per segment" if quadrature else "the samples",
         "torque_rms_logged": logged_rms,
         "torque_rms_mujoco": mujoco_rms,
         "relative_difference": relative,

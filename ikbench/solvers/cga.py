@@ -6,15 +6,9 @@ import numpy as np
 
 from ikbench.arm import Arm
 from ikbench.config import RunConfig
+from ikbench.inverse import base_angles
 from ikbench.operators import cga_crossover, cga_initialize, cga_mutate, repair
 from ikbench.trajectory import SplineTrajectory, evaluation_grid
-
-
-def final_base_angle(target: np.ndarray, start: float) -> float:
-    """theta_1 at the end: atan2(y_t, x_t); on the vertical axis (x = y = 0) the start value."""
-    if target[0] == 0.0 and target[1] == 0.0:
-        return float(start)
-    return float(np.arctan2(target[1], target[0]))
 
 
 class CGA:
@@ -34,7 +28,7 @@ class CGA:
         self.fixed[-1, 0] = True
         self.values = np.zeros((n, 4))
         self.values[0] = self.start
-        self.values[-1, 0] = final_base_angle(np.asarray(cfg.target, dtype=float), self.start[0])
+        self.values[-1, 0] = base_angles(np.asarray(cfg.target, dtype=float), self.start[0])[0]  # atan2(y, x)
 
     def _repair(self, genome: np.ndarray) -> np.ndarray:
         return repair(genome, self.lower, self.upper, self.fixed, self.values)

@@ -1,0 +1,125 @@
+"""Grading against the reference optimum: a run's problem, the on-disk cache of E*, the reference block.
+
+A GA result is graded by ``optimality_ratio`` = E / E*, E the energy the solver
+optimised and E* the reference optimum of the same problem (:mod:`ikbench.optimize`),
+beside the distance to the target: a result that misses the target by more than
+:data:`COMPARABLE_MM` reached a different (easier) problem, and the block says so.
+
+The reference is computed once per distinct problem and kept as JSON under the cache
+folder (``$IKBENCH_CACHE``, else ``$XDG_CACHE_HOME/ikbench/reference``, else
+``~/.cache/ikbench/reference``). Its key hashes every setting that defines the problem,
+the search (starts, seed), ikbench's version and the model file's text: a change of
+any of them computes a new reference.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ikbench import __version__
+from ikbench.arm import Arm
+from ikbench.config import DEFAULT_STARTS, RunConfig
+from ikbench.fitness import dense_torque_rms
+from ikbench.optimize import Optimum, Problem, optimize
+
+COMPARABLE_MM = 1.0  # a result farther than this from the target is not comparable to E*
+CACHE_FORMAT = 1
+
+
+def problem_of(cfg: RunConfig) -> Problem:
+    """The problem a run solves: start, target, samples, duration, boundary, energy, evaluation grid."""
+    return Problem(
+        start=tuple(float(a) for a in cfg.start_rad),
+        target=tuple(float(v) for v in cfg.target),
+        samples=cfg.samples,
+        duration=cfg.duration,
+        boundary=cfg.boundary,
+        energy=cfg.energy,
+        quadrature=cfg.quadrature,
+    )
+
+
+def cache_dir() -> Path:
+    """The folder of cached reference optima."""
+    if os.environ.get("IKBENCH_CACHE"):
+        return Path(os.environ["IKBENCH_CACHE"])
+    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return root / "ikbench" / "reference"
+
+
+def cache_key(problem: Problem, arm: Arm, starts: int, seed: int) -> str:
+    """The hash of everything a reference optimum depends on."""
+    ident = {
+        "format": CACHE_FORMAT,
+        "ikbench": __version__,
+        "model_sha256": hashlib.sha256(arm.xml.encode()).hexdigest(),
+        "problem": problem.to_dict(),
+        "starts": starts,
+        "seed": seed,
+    }
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:32]
+
+
+def optimum_record(arm: Arm, opt: Optimum) -> dict:
+    """What is kept of an optimum: its figures, how it was searched, the baseline and its samples."""
+    return {
+        "problem": opt.problem.to_dict(),
+        "energy": opt.energy,
+        "simple_energy": opt.simple_energy,
+        "torque_rms": opt.torque_rms,
+        "torque_rms_dense": dense_torque_rms(arm, opt.trajectory),
+        "error": opt.error,
+        "distance_mm": float(np.sqrt(opt.error) * 1000.0),
+        "status": opt.status,
+        "constraint_violation": opt.constraint_violation,
+        "starts": opt.starts,
+        "local_optima": opt.local_optima,
+        "iterations": opt.iterations,
+        "elapsed_s": opt.elapsed_s,
+        "baseline": opt.baseline.to_dict(),
+        "samples": opt.samples.tolist(),
+    }
+
+
+def reference_optimum(
+    arm: Arm, problem: Problem, starts: int = DEFAULT_STARTS, seed: int = 0, use_cache: bool = True
+) -> dict:
+    """The reference record of ``problem`` (:func:`optimum_record`), from the cache if there (``cached`` says)."""
+    path = cache_dir() / f"{cache_key(problem, arm, starts, seed)}.json"
+    if use_cache and path.is_file():
+        try:
+            return {**json.loads(path.read_text()), "cached": True}
+        except (OSError, ValueError):
+            pass  # a damaged cache entry is recomputed
+    record = optimum_record(arm, optimize(arm, problem, starts=starts, seed=seed))
+    if use_cache:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp") as f:
+                json.dump(record, f)
+            os.replace(f.name, path)
+        except OSError:
+            pass  # an unwritable cache only costs time
+    return {**record, "cached": False}
+
+
+def grade(energy: float, distance_mm: float, reference: dict) -> dict:
+    """The ``reference`` block of a summary: E* and its figures, the baseline, and E / E*."""
+    e_star = float(reference["energy"])
+    ratio = energy / e_star if e_star > 0 else float("inf")
+    comparable = distance_mm <= COMPARABLE_MM
+    block = {k: v for k, v in reference.items() if k not in ("samples", "problem")}
+    block["optimality_ratio"] = ratio
+    block["comparable"] = comparable
+    if not comparable:
+        block["note"] = (
+            f"the result ends {distance_mm:.1f} mm from the target (> {COMPARABLE_MM:g} mm): it solved an easier "
+            f"problem than E* (exact reach), so optimality_ratio {ratio:.3g} overstates it"
+        )
+    return block

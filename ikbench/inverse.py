@@ -1,0 +1,132 @@
+"""Closed-form inverse kinematics of the arm: the one-parameter set of configurations at a target.
+
+The arm is redundant by one degree for a point target. Joint 1 points the arm's
+vertical plane at the target (theta_1 = atan2(y, x), or that plus pi with the arm
+reaching back over its base); in that plane, with phi the absolute angle of link 4
+from the horizontal (phi = theta_2 + theta_3 + theta_4), the wrist sits at
+target - L4 (cos phi, sin phi) and a two-link solution with the elbow up or down
+places it. So every configuration at the target is (branch, elbow, phi).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ikbench.arm import Arm
+
+BRANCHES = ("front", "back")  # theta_1 towards the target, or pi away from it (reaching back)
+ELBOWS = (1.0, -1.0)  # sign of theta_3
+
+
+def _wrap(x: np.ndarray) -> np.ndarray:
+    return (x + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def base_angles(target: np.ndarray, start_base: float) -> tuple[float, float]:
+    """theta_1 (rad) of the front and back branches; a target on the vertical axis keeps ``start_base``."""
+    on_axis = target[0] == 0.0 and target[1] == 0.0
+    front = float(start_base) if on_axis else float(np.arctan2(target[1], target[0]))
+    back = front - np.pi if front > 0 else front + np.pi
+    return front, float(back)
+
+
+def planar_ik(arm: Arm, r: float, z: float, phi: np.ndarray, elbow: float) -> tuple[np.ndarray, np.ndarray]:
+    """theta_2..4 ``(..., 3)`` rad placing the effector at (r, z) in the arm's plane, and a feasibility mask.
+
+    ``phi`` (rad) is link 4's absolute angle; ``elbow`` +1 or -1 the sign of theta_3.
+    Feasible: the wrist is reachable by links 2-3 and all three angles are in the limits.
+    """
+    l2, l3, l4 = arm.lengths[1:]
+    phi = np.asarray(phi, dtype=float)
+    wr, wz = r - l4 * np.cos(phi), z - l4 * np.sin(phi)
+    c3 = (wr * wr + wz * wz - l2 * l2 - l3 * l3) / (2.0 * l2 * l3)
+    reachable = np.abs(c3) <= 1.0
+    t3 = elbow * np.arccos(np.clip(c3, -1.0, 1.0))
+    t2 = _wrap(np.arctan2(wz, wr) - np.arctan2(l3 * np.sin(t3), l2 + l3 * np.cos(t3)))
+    t4 = _wrap(phi - t2 - t3)
+    angles = np.stack([t2, t3, t4], axis=-1)
+    inside = ((angles >= arm.lower[1:] - 1e-12) & (angles <= arm.upper[1:] + 1e-12)).all(axis=-1)
+    return angles, reachable & inside
+
+
+@dataclass(frozen=True)
+class IKSet:
+    """Feasible configurations at a target on a grid of phi: ``q`` ``(K, 4)`` rad and their labels."""
+
+    q: np.ndarray
+    branch: np.ndarray  # (K,) index into BRANCHES
+    elbow: np.ndarray  # (K,) +1 / -1
+    phi: np.ndarray  # (K,) rad
+    base: tuple[float, float] = (0.0, 0.0)  # theta_1 (rad) of the front and back branches
+    plane: tuple[float, float, float] = (0.0, 0.0, 0.0)  # target (r, z) in the plane of the front branch, grid step
+
+    def arcs(self) -> list[tuple[int, float, float, float]]:
+        """Feasible arcs of the set: (branch, elbow, phi_lo, phi_hi) rad, contiguous on the phi grid.
+
+        An arc crossing phi = +-pi is returned unwrapped (phi_hi may exceed pi).
+        """
+        step = self.plane[2]
+        out = []
+        for b in (0, 1):
+            for e in ELBOWS:
+                phi = np.sort(self.phi[(self.branch == b) & (self.elbow == e)])
+                if len(phi) == 0:
+                    continue
+                cuts = np.flatnonzero(np.diff(phi) > 1.5 * step)
+                runs = np.split(phi, cuts + 1)
+                if len(runs) > 1 and runs[0][0] <= -np.pi + 0.5 * step and runs[-1][-1] >= np.pi - 1.5 * step:
+                    runs = [np.concatenate([runs[-1], runs[0] + 2 * np.pi]), *runs[1:-1]]
+                out.extend((b, e, float(r[0]), float(r[-1])) for r in runs)
+        return out
+
+    def final(self, branch: int, elbow: float, phi: np.ndarray, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+        """Configurations ``(..., 4)`` at the target for ``phi`` on one branch and elbow, and feasibility."""
+        r, z, _ = self.plane
+        angles, ok = planar_ik(arm, r if branch == 0 else -r, z, phi, elbow)
+        base = np.broadcast_to(self.base[branch], np.shape(phi))[..., None]
+        return np.concatenate([base, angles], axis=-1), ok
+
+
+def ik_set(arm: Arm, target: np.ndarray, start_base: float, resolution: int = 720) -> IKSet:
+    """Every feasible configuration at ``target`` (m) for phi on a ``resolution``-point grid of [-pi, pi).
+
+    Both branches of theta_1 (within its limits) and both elbows.
+    """
+    target = np.asarray(target, dtype=float)
+    rho, z = float(np.hypot(target[0], target[1])), float(target[2])
+    phi = np.linspace(-np.pi, np.pi, resolution, endpoint=False)
+    bases = base_angles(target, start_base)
+    labels = {"base": bases, "plane": (rho, z, 2.0 * np.pi / resolution)}
+    qs, branches, elbows, phis = [], [], [], []
+    for b, base in enumerate(bases):
+        if not arm.lower[0] - 1e-12 <= base <= arm.upper[0] + 1e-12:
+            continue
+        r = rho if b == 0 else -rho
+        for elbow in ELBOWS:
+            angles, ok = planar_ik(arm, r, z, phi, elbow)
+            n = int(ok.sum())
+            qs.append(np.column_stack([np.full(n, base), angles[ok]]))
+            branches.append(np.full(n, b))
+            elbows.append(np.full(n, elbow))
+            phis.append(phi[ok])
+    if not qs:
+        return IKSet(np.empty((0, 4)), np.empty(0, int), np.empty(0), np.empty(0), **labels)
+    return IKSet(np.concatenate(qs), np.concatenate(branches), np.concatenate(elbows), np.concatenate(phis), **labels)
+
+
+def self_motion_tangent(arm: Arm, q: np.ndarray) -> np.ndarray:
+    """dq/dphi ``(..., 4)`` along the set of configurations at a fixed target (theta_1 fixed).
+
+    The null vector of the planar position Jacobian, scaled so that d(theta_2 + theta_3 +
+    theta_4) = d phi. Infinite where phi is stationary along the set (a straight elbow).
+    """
+    phis = np.cumsum(q[..., 1:], axis=-1)
+    lengths = arm.lengths[1:]
+    # d r / d theta_j = -sum_{a >= j} L_a sin phi_a ; d z / d theta_j = sum_{a >= j} L_a cos phi_a
+    jr = -np.cumsum((lengths * np.sin(phis))[..., ::-1], axis=-1)[..., ::-1]
+    jz = np.cumsum((lengths * np.cos(phis))[..., ::-1], axis=-1)[..., ::-1]
+    n = np.cross(jr, jz)
+    n = n / n.sum(axis=-1, keepdims=True)
+    return np.concatenate([np.zeros((*q.shape[:-1], 1)), n], axis=-1)

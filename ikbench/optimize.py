@@ -1,0 +1,407 @@
+"""The reference optimum of a problem (``ikbench optimize``): direct transcription + SLSQP, many starts.
+
+Problem: start q_0, target, duration T, N samples, boundary and energy (and the
+evaluation grid). Decision variables: the samples q_1..q_{N-1} (q_0 is the start),
+joined by the same cubic spline as the CGA; the effector at the target is an equality
+constraint (exact reach), the joint limits are bounds, and the energy on the
+evaluation grid is the objective.
+
+Gradients are exact. Every energy is a sum over grid points of a pointwise function of
+(q, qd, qdd), and q, qd, qdd on the grid are linear in the samples (the matrices of
+:class:`~ikbench.trajectory.EvaluationGrid`). So the gradient is the chain rule through
+those matrices of the pointwise Jacobians, and these come from one batched
+complex-step call of the arm (exact to round-off, no step-size error): d tau / d qdd is
+the mass matrix, d tau / d q and d tau / d qd the complex step. The torque RMS is
+smooth (its square is minimised); the simple energy's |x| is smoothed as
+sqrt(x^2 + eps^2) and eps tightened in steps (continuation); the true value is
+reported.
+
+The problem is multimodal. Starts: closed-form IK configurations spread over the
+redundancy, both elbows and both base branches, blended from q_0 (linear for
+``free``, smoothstep for ``rest``), and as many again with random smooth detours on
+top. Each start is refined by SLSQP; the best feasible result is E*, and the number of
+distinct local optima among the starts is reported with it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ikbench.arm import Arm
+from ikbench.config import DEFAULT_STARTS
+from ikbench.inverse import IKSet, ik_set
+from ikbench.trajectory import EvaluationGrid, SplineTrajectory, evaluation_grid
+
+REACH_TOLERANCE_M = 1e-6  # a result counts as feasible within 1 micrometre (e <= 1e-12 m^2)
+_STEP = 1e-30  # complex step
+_EPS_SCHEDULE = (1e-1, 1e-2, 1e-3, 1e-4, 1e-6)  # simple energy: smoothing of |x|, relative to the scale
+
+
+@dataclass(frozen=True)
+class Problem:
+    """What defines one reference optimum (radians, metres, seconds)."""
+
+    start: tuple[float, ...]  # (4,) rad
+    target: tuple[float, ...]  # (3,) m
+    samples: int = 20
+    duration: float = 1.0
+    boundary: str = "free"
+    energy: str = "simple"
+    quadrature: int = 0
+
+    def to_dict(self) -> dict:
+        """Every field, JSON-ready (start in degrees, as people read it)."""
+        return {
+            "start_deg": [float(np.degrees(a)) for a in self.start],
+            "target": list(self.target),
+            "samples": self.samples,
+            "duration": self.duration,
+            "boundary": self.boundary,
+            "energy": self.energy,
+            "quadrature": self.quadrature,
+        }
+
+
+def blend(start: np.ndarray, finals: np.ndarray, t: np.ndarray, boundary: str) -> np.ndarray:
+    """Joint-space interpolation from ``start`` ``(4,)`` to each of ``finals`` ``(K, 4)`` at ``t`` -> ``(K, N, 4)``.
+
+    Linear in time for ``free``; smoothstep 3s^2 - 2s^3 for ``rest`` (at rest at both ends).
+    """
+    s = (t - t[0]) / (t[-1] - t[0])
+    if boundary == "rest":
+        s = s * s * (3.0 - 2.0 * s)
+    return start + (finals - start)[:, None, :] * s[None, :, None]
+
+
+class Transcription:
+    """The transcribed problem: x = samples q_1..q_{N-1} flattened ``(4 (N - 1),)``."""
+
+    def __init__(self, arm: Arm, problem: Problem) -> None:
+        self.arm, self.problem = arm, problem
+        self.start = np.asarray(problem.start, dtype=float)
+        self.target = np.asarray(problem.target, dtype=float)
+        self.grid: EvaluationGrid = evaluation_grid(
+            problem.samples, problem.duration, problem.boundary, problem.quadrature
+        )
+        self.lower = np.tile(arm.lower, problem.samples - 1)
+        self.upper = np.tile(arm.upper, problem.samples - 1)
+        self.evaluations = 0  # trajectories scored (a gradient with its complex steps counts as one)
+
+    # -- layout -------------------------------------------------------------------
+    def samples_of(self, x: np.ndarray) -> np.ndarray:
+        """The samples ``(..., N, 4)`` of decision vectors ``(..., 4 (N - 1))``."""
+        x = np.asarray(x, dtype=float)
+        body = x.reshape(*x.shape[:-1], self.problem.samples - 1, 4)
+        head = np.broadcast_to(self.start, (*x.shape[:-1], 1, 4))
+        return np.concatenate([head, body], axis=-2)
+
+    def x_of(self, samples: np.ndarray) -> np.ndarray:
+        """Decision vectors of samples ``(..., N, 4)`` (the first sample dropped)."""
+        return np.asarray(samples)[..., 1:, :].reshape(*np.shape(samples)[:-2], -1)
+
+    def on_grid(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qd, qdd on the evaluation grid of samples ``(..., N, 4)``."""
+        g = self.grid
+        return g.b0 @ samples, g.b1 @ samples, g.b2 @ samples
+
+    # -- figures --------------------------------------------------------------------
+    def energies(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Simple energy and torque RMS (N m) on the grid of samples ``(..., N, 4)`` (batched)."""
+        q, qd, qdd = self.on_grid(samples)
+        return self.arm.simple_energy(q, qd), self.arm.torque_rms(q, qd, qdd, self.grid.weights)
+
+    def energy(self, samples: np.ndarray) -> np.ndarray:
+        """The problem's energy of samples ``(..., N, 4)``."""
+        simple, rms = self.energies(samples)
+        return simple if self.problem.energy == "simple" else rms
+
+    def error(self, samples: np.ndarray) -> np.ndarray:
+        """e (m^2) of samples ``(..., N, 4)``."""
+        d = self.arm.effector(samples[..., -1, :]) - self.target
+        return (d * d).sum(-1)
+
+    # -- objective and constraint with exact gradients ------------------------------
+    def _pointwise_jacobians(
+        self, f: Callable[[np.ndarray, np.ndarray], np.ndarray], q: np.ndarray, qd: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """d f / d q and d f / d qd ``(M, m, 4)`` at each grid point, one batched complex-step call."""
+        h = _STEP * 1j * np.eye(4)
+        qs = np.concatenate([q[None] + h[:, None, :], np.broadcast_to(q, (4, *q.shape))]).astype(complex)
+        qds = np.concatenate([np.broadcast_to(qd, (4, *qd.shape)), qd[None] + h[:, None, :]]).astype(complex)
+        jac = f(qs, qds).imag / _STEP  # (8, M, m)
+        return np.moveaxis(jac[:4], 0, -1), np.moveaxis(jac[4:], 0, -1)
+
+    def _chain(self, gq: np.ndarray, gqd: np.ndarray, gqdd: np.ndarray | None) -> np.ndarray:
+        """Gradient in x from gradients in q, qd, qdd at the grid points ``(M, 4)``."""
+        g = self.grid
+        total = g.b0.T @ gq + g.b1.T @ gqd
+        if gqdd is not None:
+            total = total + g.b2.T @ gqdd
+        return total[1:].ravel()
+
+    def torque_residuals(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """r = sqrt(w_k) tau_k stacked ``(4 M,)`` (so tau_RMS^2 = r . r) and d r / d samples ``(4 M, 4 N)``."""
+        self.evaluations += 1
+        q, qd, qdd = self.on_grid(samples)
+        arm, g = self.arm, self.grid
+        root_w = np.sqrt(g.weights)[:, None, None]
+        # tau is exact in the real part of the complex-step call; it is quadratic in qd, so the
+        # complex step is exact in qd too.
+        h = _STEP * 1j * np.eye(4)
+        qs = np.concatenate([q[None] + h[:, None, :], np.broadcast_to(q, (4, *q.shape))])
+        qds = np.concatenate([np.broadcast_to(qd, (4, *qd.shape)), qd[None] + h[:, None, :]])
+        probe = arm._torques(qs, qds, np.broadcast_to(qdd, qs.shape))  # (8, M, 4)
+        tau = probe[0].real
+        jq = np.moveaxis(probe[:4].imag / _STEP, 0, -1) * root_w  # (M, 4 out, 4 in)
+        jqd = np.moveaxis(probe[4:].imag / _STEP, 0, -1) * root_w
+        jqdd = arm.mass_matrix(q) * root_w
+        jac = (
+            np.einsum("kij,kn->kinj", jq, g.b0)
+            + np.einsum("kij,kn->kinj", jqd, g.b1)
+            + np.einsum("kij,kn->kinj", jqdd, g.b2)
+        )
+        m, n = len(g.t), self.problem.samples
+        return (tau * root_w[..., 0]).ravel(), jac.reshape(4 * m, 4 * n)
+
+    def torque_objective(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """tau_RMS^2 (N^2 m^2) and its gradient in x."""
+        r, jac = self.torque_residuals(self.samples_of(x))
+        return float(r @ r), 2.0 * (r @ jac)[4:]
+
+    def simple_objective(self, x: np.ndarray, eps: float) -> tuple[float, np.ndarray]:
+        """The simple energy with |d| smoothed to sqrt(d^2 + eps^2), and its gradient in x."""
+        self.evaluations += 1
+        q, qd, _ = self.on_grid(self.samples_of(x))
+        arm, m = self.arm, self.arm.masses[1:]
+        v2 = arm.speeds_squared(q, qd)  # (M, 3)
+        d = np.diff(v2, axis=0)
+        root = np.sqrt(d * d + eps * eps)
+        slope = m * d / root  # d E / d d, (M-1, 3)
+        gv = np.zeros_like(v2)
+        gv[:-1] -= slope
+        gv[1:] += slope
+        jq, jqd = self._pointwise_jacobians(arm.speeds_squared, q, qd)
+        gq = np.einsum("kmj,km->kj", jq, gv)
+        gqd = np.einsum("kmj,km->kj", jqd, gv)
+        return float((m * root).sum()), self._chain(gq, gqd, None)
+
+    def reach(self, x: np.ndarray) -> np.ndarray:
+        """Effector minus target (m) at the last sample, ``(3,)``."""
+        return self.arm.effector(self.samples_of(x)[-1]) - self.target
+
+    def reach_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """d reach / d x ``(3, 4 (N - 1))``: only the last sample's four angles enter."""
+        last = self.samples_of(x)[-1]
+        probe = last + _STEP * 1j * np.eye(4)
+        local = (self.arm._effector(probe).imag / _STEP).T  # (3, 4)
+        jac = np.zeros((3, len(self.lower)))
+        jac[:, -4:] = local
+        return jac
+
+
+@dataclass
+class LocalResult:
+    """One start refined by SLSQP."""
+
+    samples: np.ndarray  # (N, 4) rad
+    energy: float
+    violation: float  # |effector - target| (m)
+    success: bool
+    iterations: int
+    message: str
+
+
+def refine(tr: Transcription, samples0: np.ndarray, max_iterations: int = 500, tolerance: float = 1e-12) -> LocalResult:
+    """SLSQP from samples ``(N, 4)``: least energy subject to exact reach, within the limits."""
+    x0 = np.clip(tr.x_of(samples0), tr.lower, tr.upper)
+    bounds = list(zip(tr.lower, tr.upper, strict=True))
+    constraint = {"type": "eq", "fun": tr.reach, "jac": tr.reach_jacobian}
+    iterations, success, message = 0, True, ""
+    if tr.problem.energy == "torque-rms":
+        scale = max(tr.torque_objective(x0)[0], 1e-12)
+        stages: list[Callable[[np.ndarray], tuple[float, np.ndarray]]] = [
+            lambda x: tuple(v / scale for v in tr.torque_objective(x))  # type: ignore[misc]
+        ]
+    else:
+        scale = max(float(tr.energy(tr.samples_of(x0))), 1e-9)
+        m_total = float(tr.arm.masses[1:].sum())
+        stages = [
+            (lambda x, e=e: tuple(v / scale for v in tr.simple_objective(x, e * scale / m_total)))  # type: ignore[misc]
+            for e in _EPS_SCHEDULE
+        ]
+    x = x0
+    for fun in stages:
+        res = minimize(
+            fun,
+            x,
+            jac=True,
+            method="SLSQP",
+            bounds=bounds,
+            constraints=[constraint],
+            options={"maxiter": max_iterations, "ftol": tolerance},
+        )
+        x = np.clip(res.x, tr.lower, tr.upper)
+        iterations += int(res.nit)
+        success, message = bool(res.success), str(res.message)
+    samples = tr.samples_of(x)
+    return LocalResult(
+        samples=samples,
+        energy=float(tr.energy(samples)),
+        violation=float(np.linalg.norm(tr.reach(x))),
+        success=success,
+        iterations=iterations,
+        message=message,
+    )
+
+
+def spread(ik: IKSet, count: int) -> np.ndarray:
+    """Indices of ``count`` configurations spread over an IK set (every branch and elbow, phi evenly)."""
+    if len(ik.q) == 0 or count <= 0:
+        return np.empty(0, int)
+    groups = [np.flatnonzero((ik.branch == b) & (ik.elbow == e)) for b in (0, 1) for e in (1.0, -1.0)]
+    groups = [g for g in groups if len(g)]
+    per = max(1, count // len(groups))
+    picks = [g[np.linspace(0, len(g) - 1, min(per, len(g))).round().astype(int)] for g in groups]
+    return np.unique(np.concatenate(picks))[:count] if count < sum(map(len, picks)) else np.concatenate(picks)
+
+
+def start_set(tr: Transcription, ik: IKSet, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Initial samples ``(K, N, 4)``: IK blends spread over the redundancy, then blends with random detours."""
+    t = tr.grid.t if tr.grid.quadrature == 0 else np.linspace(0.0, tr.problem.duration, tr.problem.samples)
+    n_blend = max(1, count // 2)
+    blends = blend(tr.start, ik.q[spread(ik, n_blend)], t, tr.problem.boundary)
+    extra = count - len(blends)
+    if extra <= 0:
+        return blends[:count]
+    finals = ik.q[rng.integers(0, len(ik.q), extra)]
+    base = blend(tr.start, finals, t, tr.problem.boundary)
+    s = (t - t[0]) / (t[-1] - t[0])
+    # a smooth detour that vanishes at both ends: A sin(pi s) + B sin(2 pi s) per joint
+    amp = rng.normal(0.0, 0.6, (extra, 2, 4))
+    detour = amp[:, 0, None, :] * np.sin(np.pi * s)[None, :, None] + amp[:, 1, None, :] * np.sin(2 * np.pi * s)[
+        None, :, None
+    ]
+    starts = np.clip(base + detour, tr.arm.lower, tr.arm.upper)
+    starts[:, 0] = tr.start
+    starts[:, -1] = finals
+    return np.concatenate([blends, starts])
+
+
+@dataclass
+class Baseline:
+    """The trivial baseline: the best IK configuration reached by joint-space interpolation."""
+
+    samples: np.ndarray
+    energy: float
+    simple_energy: float
+    torque_rms: float
+    error: float
+
+    def to_dict(self) -> dict:
+        return {
+            "energy": self.energy,
+            "simple_energy": self.simple_energy,
+            "torque_rms": self.torque_rms,
+            "error": self.error,
+            "distance_mm": float(np.sqrt(self.error) * 1000.0),
+        }
+
+
+def baseline(tr: Transcription, ik: IKSet) -> Baseline:
+    """Every IK configuration blended from the start (one batched call); the least energy wins."""
+    t = np.linspace(0.0, tr.problem.duration, tr.problem.samples)
+    candidates = blend(tr.start, ik.q, t, tr.problem.boundary)
+    simple, rms = tr.energies(candidates)
+    energy = simple if tr.problem.energy == "simple" else rms
+    k = int(np.argmin(energy))
+    return Baseline(candidates[k], float(energy[k]), float(simple[k]), float(rms[k]), float(tr.error(candidates[k])))
+
+
+@dataclass
+class Optimum:
+    """The reference optimum of a problem and how it was searched."""
+
+    problem: Problem
+    samples: np.ndarray  # (N, 4) rad
+    energy: float  # E*, on the problem's evaluation grid
+    simple_energy: float
+    torque_rms: float
+    error: float  # m^2
+    status: str  # "converged" | "not converged" | "infeasible"
+    constraint_violation: float  # m
+    starts: int
+    local_optima: int  # distinct local optima among the feasible results
+    iterations: int
+    evaluations: int
+    elapsed_s: float
+    baseline: Baseline
+    energies: list[float] = field(default_factory=list)  # every start's result (feasible ones), sorted
+
+    @property
+    def trajectory(self) -> SplineTrajectory:
+        return SplineTrajectory(self.samples, self.problem.duration, self.problem.boundary)
+
+
+def distinct(values: list[float], rtol: float = 1e-4) -> int:
+    """The number of distinct values (within ``rtol``) in ``values``."""
+    out: list[float] = []
+    for v in sorted(values):
+        if not out or abs(v - out[-1]) > rtol * max(abs(out[-1]), 1e-12):
+            out.append(v)
+    return len(out)
+
+
+def optimize(
+    arm: Arm,
+    problem: Problem,
+    starts: int = DEFAULT_STARTS,
+    seed: int = 0,
+    on_start: Callable[[int, LocalResult], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> Optimum:
+    """The reference optimum E* of ``problem``: the best of ``starts`` SLSQP refinements.
+
+    ``on_start(i, result)`` sees each refined start; ``should_stop`` is asked after each
+    and ends the search early (the best so far is returned, ``starts`` says how many ran).
+    """
+    t0 = time.perf_counter()
+    tr = Transcription(arm, problem)
+    ik = ik_set(arm, tr.target, tr.start[0])
+    if len(ik.q) == 0:
+        raise ValueError(f"no configuration within the joint limits reaches the target {list(problem.target)}")
+    rng = np.random.default_rng(seed)
+    base = baseline(tr, ik)
+    results: list[LocalResult] = []
+    for i, s0 in enumerate(start_set(tr, ik, starts, rng)):
+        results.append(refine(tr, s0))
+        if on_start is not None:
+            on_start(i, results[-1])
+        if should_stop is not None and should_stop():
+            break
+    feasible = [r for r in results if r.violation <= REACH_TOLERANCE_M]
+    pool = feasible or results
+    best = min(pool, key=lambda r: r.energy if feasible else r.violation)
+    simple, rms = (float(v) for v in tr.energies(best.samples))
+    status = "infeasible" if not feasible else ("converged" if best.success else "not converged")
+    return Optimum(
+        problem=problem,
+        samples=best.samples,
+        energy=best.energy,
+        simple_energy=simple,
+        torque_rms=rms,
+        error=float(tr.error(best.samples)),
+        status=status,
+        constraint_violation=best.violation,
+        starts=len(results),
+        local_optima=distinct([r.energy for r in feasible]),
+        iterations=sum(r.iterations for r in results),
+        evaluations=tr.evaluations,
+        elapsed_s=time.perf_counter() - t0,
+        baseline=base,
+        energies=sorted(r.energy for r in feasible),
+    )
