@@ -112,9 +112,7 @@ def _summary(cfg: RunConfig, arm: Arm, best: Best, status: str, log_path: Path) 
     }
 
 
-def _finish(
-    log: McapLog, cfg: RunConfig, arm: Arm, best: Best, summary: dict, t0: int, reference: bool
-) -> dict:
+def _finish(log: McapLog, cfg: RunConfig, arm: Arm, best: Best, summary: dict, t0: int, reference: bool) -> dict:
     """Grade (if asked), write the result and the playback; the summary with its reference block."""
     if reference:
         ref = reference_optimum(arm, problem_of(cfg), starts=cfg.starts)

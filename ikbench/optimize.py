@@ -39,6 +39,7 @@ from ikbench.trajectory import EvaluationGrid, SplineTrajectory, evaluation_grid
 
 REACH_TOLERANCE_M = 1e-6  # a result counts as feasible within 1 micrometre (e <= 1e-12 m^2)
 _STEP = 1e-30  # complex step
+DETOUR_HARMONICS = 6
 _EPS_SCHEDULE = (1e-1, 1e-2, 1e-3, 1e-4, 1e-6)  # simple energy: smoothing of |x|, relative to the scale
 
 
@@ -281,11 +282,10 @@ def start_set(tr: Transcription, ik: IKSet, count: int, rng: np.random.Generator
     finals = ik.q[rng.integers(0, len(ik.q), extra)]
     base = blend(tr.start, finals, t, tr.problem.boundary)
     s = (t - t[0]) / (t[-1] - t[0])
-    # a smooth detour that vanishes at both ends: A sin(pi s) + B sin(2 pi s) per joint
-    amp = rng.normal(0.0, 0.6, (extra, 2, 4))
-    detour = amp[:, 0, None, :] * np.sin(np.pi * s)[None, :, None] + amp[:, 1, None, :] * np.sin(2 * np.pi * s)[
-        None, :, None
-    ]
+    # smooth detours that vanish at both ends: sum_k A_k sin(k pi s), A_k ~ N(0, 1 rad) / k, k = 1..6
+    k = np.arange(1, DETOUR_HARMONICS + 1)
+    amplitude = rng.normal(0.0, 1.0, (extra, len(k), 4)) / k[None, :, None]
+    detour = np.einsum("nk,ekj->enj", np.sin(np.pi * np.outer(s, k)), amplitude)
     starts = np.clip(base + detour, tr.arm.lower, tr.arm.upper)
     starts[:, 0] = tr.start
     starts[:, -1] = finals

@@ -31,15 +31,19 @@ from pathlib import Path
 import numpy as np
 
 from ikbench.arm import Arm
-from ikbench.config import SETTING_NAMES, make_config
+from ikbench.config import SETTING_NAMES, RunConfig, make_config
 from ikbench.errors import InputError
 from ikbench.evolve import RUN_LOG_NAME, evolve
+from ikbench.grading import grade, problem_of, reference_optimum
+from ikbench.optimize import Problem
 from ikbench.report import report_tables
 from ikbench.runlog import read_run
 
 BUILTIN_PREFIX = "table-"
-ROW_FIELDS = ("error", "distance_mm", "simple_energy", "torque_rms", "elapsed_s", "status")
-CELL_FIGURES = ("error", "simple_energy", "torque_rms")
+ROW_FIELDS = ("error", "distance_mm", "simple_energy", "torque_rms", "torque_rms_dense", "elapsed_s", "status")
+GRADE_FIELDS = ("energy_optimised", "reference_energy", "optimality_ratio", "comparable")
+CELL_FIGURES = ("error", "simple_energy", "torque_rms", "optimality_ratio")
+ENERGY_FIELD = {"simple": "simple_energy", "torque-rms": "torque_rms"}
 
 
 @dataclass(frozen=True)
@@ -243,9 +247,10 @@ def sweep(
             show(done, started)
     if show:
         print(file=sys.stderr)
-    wall = time.perf_counter() - started
     complete = [r for r in rows if r is not None]
-    cells = cell_statistics(grid, complete)
+    references = grade_rows(grid, complete)
+    wall = time.perf_counter() - started
+    cells = cell_statistics(grid, complete, references)
     paths = {
         "summary_csv": str(write_csv(out / "summary.csv", grid, complete)),
         "table_md": str(write_table(out / "table.md", grid, cells)),
@@ -260,18 +265,59 @@ def sweep(
         "workers": workers if scheduler is None else None,
         "scheduler": scheduler,
         "wall_s": wall,
+        "references": len({id(r) for r in references.values()}),
         "cells": cells,
     }
 
 
-def cell_statistics(grid: Grid, rows: list[dict]) -> list[dict]:
-    """Mean and std (ddof = 0) over seeds of error, simple energy and torque RMS, per cell."""
+def _cell_config(grid: Grid, cell: dict, arm: Arm, seed: int = 0) -> RunConfig:
+    return make_config({**grid.base, **cell, "seed": seed}, arm)
+
+
+def grade_rows(grid: Grid, rows: list[dict], arm: Arm | None = None) -> dict[str, dict]:
+    """Grade every row against the reference optimum of its problem, one optimise per distinct problem.
+
+    Adds energy_optimised, reference_energy, optimality_ratio (E / E*) and comparable (within
+    1 mm of the target) to each row; returns the reference records by cell key.
+    """
+    arm = arm or Arm.load()
+    by_problem: dict[Problem, dict] = {}
+    by_cell: dict[str, dict] = {}
+    for cell in grid.cells():
+        cfg = _cell_config(grid, cell, arm)
+        problem = problem_of(cfg)
+        if problem not in by_problem:
+            by_problem[problem] = reference_optimum(arm, problem, starts=cfg.starts)
+        by_cell[cell_key(cell)] = {**by_problem[problem], "energy_kind": cfg.energy}
+    for row in rows:
+        ref = by_cell[cell_key({k: row[k] for k in grid.axes})]
+        energy = float(row[ENERGY_FIELD[ref["energy_kind"]]])
+        block = grade(energy, float(row["distance_mm"]), ref)
+        row.update(
+            energy_optimised=energy,
+            reference_energy=ref["energy"],
+            optimality_ratio=block["optimality_ratio"],
+            comparable=block["comparable"],
+        )
+    return by_cell
+
+
+def cell_statistics(grid: Grid, rows: list[dict], references: dict[str, dict] | None = None) -> list[dict]:
+    """Mean and std (ddof = 0) over seeds of error, both energies and E / E*, per cell; E* and the baseline."""
     out = []
     for cell in grid.cells():
         mine = [r for r in rows if all(r[k] == v for k, v in cell.items())]
         stats: dict = {**cell, "runs": len(mine)}
+        ref = (references or {}).get(cell_key(cell))
+        if ref is not None:
+            stats.update(
+                reference_energy=ref["energy"],
+                baseline_energy=ref["baseline"]["energy"],
+                energy_kind=ref["energy_kind"],
+                comparable_runs=sum(bool(r.get("comparable")) for r in mine),
+            )
         for name in CELL_FIGURES:
-            values = np.array([r[name] for r in mine], dtype=float)
+            values = np.array([r[name] for r in mine if name in r], dtype=float)
             stats[f"{name}_mean"] = float(values.mean()) if len(values) else float("nan")
             stats[f"{name}_std"] = float(values.std()) if len(values) else float("nan")
         if grid.report_table:
@@ -291,7 +337,7 @@ def _report_cell(table: str, cell: dict) -> dict | None:
 
 def write_csv(path: Path, grid: Grid, rows: list[dict]) -> Path:
     """summary.csv: every axis value, seed, the run's figures, status and log path."""
-    fields = [*grid.axes, "seed", *ROW_FIELDS, "log"]
+    fields = [*grid.axes, "seed", *ROW_FIELDS, *GRADE_FIELDS, "log"]
     with path.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()
@@ -305,7 +351,7 @@ def _pm(mean: float, std: float) -> str:
 
 def write_table(path: Path, grid: Grid, cells: list[dict]) -> Path:
     """table.md: mean ± std per cell (and the report's figures when the grid names its table)."""
-    head = [*grid.axes, "runs", "error e [m²]", "simple energy", "torque RMS [N m]"]
+    head = [*grid.axes, "runs", "error e [m²]", "simple energy", "torque RMS [N m]", "E / E*", "E*", "baseline"]
     with_report = any("report_error_mean" in c for c in cells)
     if with_report:
         head += [f"report {grid.report_table}: error", f"report {grid.report_table}: energy"]
@@ -313,6 +359,9 @@ def write_table(path: Path, grid: Grid, cells: list[dict]) -> Path:
         f"# Sweep {grid.name}",
         "",
         f"Base settings: {grid.base}; seeds {grid.seeds}; mean ± std over seeds.",
+        "E / E*: the energy each run optimised over the reference optimum of its problem (`ikbench optimize`, "
+        "exact reach); a run farther than 1 mm from the target solved an easier problem, so its ratio flatters it. "
+        "Baseline: the best IK configuration reached by joint-space interpolation.",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
@@ -320,6 +369,7 @@ def write_table(path: Path, grid: Grid, cells: list[dict]) -> Path:
     for c in cells:
         row = [str(c[k]) for k in grid.axes] + [str(c["runs"])]
         row += [_pm(c[f"{n}_mean"], c[f"{n}_std"]) for n in CELL_FIGURES]
+        row += [f"{c['reference_energy']:.4g}", f"{c['baseline_energy']:.4g}"] if "reference_energy" in c else ["", ""]
         if with_report:
             row += [
                 _pm(c["report_error_mean"], c["report_error_std"]) if "report_error_mean" in c else "",
@@ -331,19 +381,34 @@ def write_table(path: Path, grid: Grid, cells: list[dict]) -> Path:
 
 
 def plot_cells(path: Path, grid: Grid, cells: list[dict]) -> Path:
-    """Mean error vs mean simple energy per cell (log-log), with std bars."""
+    """Mean error vs mean energy per cell (log-log), with std bars; E* and the baseline as lines.
+
+    The energy axis is the one the cells optimised (the simple energy when they differ).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    kinds = {c.get("energy_kind", "simple") for c in cells}
+    kind = kinds.pop() if len(kinds) == 1 else "simple"
+    field = ENERGY_FIELD[kind]
     fig, ax = plt.subplots(figsize=(8, 6), constrained_layout=True)
+    drawn: set[float] = set()
+    for c in cells:
+        if c.get("energy_kind") == kind and c["reference_energy"] not in drawn:
+            first = not drawn
+            drawn.add(c["reference_energy"])
+            ax.axvline(
+                c["reference_energy"], color="k", ls="--", lw=1, label="E* (reference optimum)" if first else None
+            )
+            ax.axvline(c["baseline_energy"], color="0.5", ls=":", lw=1, label="trivial baseline" if first else None)
     for c in cells:
         label = ", ".join(f"{k}={v}" for k, v in c.items() if k in grid.axes)
         ax.errorbar(
-            c["simple_energy_mean"],
+            c[f"{field}_mean"],
             c["error_mean"],
-            xerr=c["simple_energy_std"],
+            xerr=c[f"{field}_std"],
             yerr=c["error_std"],
             fmt="o",
             capsize=2,
@@ -351,7 +416,7 @@ def plot_cells(path: Path, grid: Grid, cells: list[dict]) -> Path:
         )
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("simple energy (mean over seeds)")
+    ax.set_xlabel(f"{'simple energy' if kind == 'simple' else 'torque RMS [N m]'} (mean over seeds)")
     ax.set_ylabel("error e [m²] (mean over seeds)")
     ax.set_title(f"Sweep {grid.name}: error vs energy per cell")
     ax.grid(alpha=0.3, which="both")

@@ -1,0 +1,229 @@
+"""ikbench optimize: exact gradients, IK, optimality (KKT-level checks), two start sets agreeing, grading, cache."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ikbench import Arm
+from ikbench.config import make_config
+from ikbench.evolve import evolve, optimize_run
+from ikbench.grading import cache_key, grade, problem_of, reference_optimum
+from ikbench.inverse import ik_set
+from ikbench.optimize import Problem, Transcription, baseline, optimize
+from ikbench.runlog import read_run
+from ikbench.validate import validate
+
+START = tuple(np.radians([90.0, -30.0, 30.0, -20.0]))
+SMALL = {"samples": 8, "duration": 1.0}
+
+
+def _problem(**kw) -> Problem:
+    return Problem(START, (1.0, 1.0, 2.0), **{**SMALL, "boundary": "rest", "energy": "torque-rms", **kw})
+
+
+@pytest.mark.parametrize("target", [(1.0, 1.0, 2.0), (1.2, -0.8, 0.9), (0.0, 0.0, 2.5), (-1.5, 0.3, -0.6)])
+def test_ik_set_reaches_the_target_within_the_limits(arm, target):
+    s = ik_set(arm, np.array(target), START[0])
+    assert len(s.q) > 10
+    np.testing.assert_allclose(arm.effector(s.q), np.broadcast_to(target, (len(s.q), 3)), atol=1e-12)
+    assert (s.q >= arm.lower - 1e-12).all() and (s.q <= arm.upper + 1e-12).all()
+    assert set(np.unique(s.elbow)) <= {1.0, -1.0}
+
+
+@pytest.mark.parametrize("energy", ["torque-rms", "simple"])
+@pytest.mark.parametrize("quadrature", [0, 3])
+def test_gradients_are_exact(arm, energy, quadrature):
+    tr = Transcription(arm, _problem(energy=energy, quadrature=quadrature))
+    x = tr.x_of(START + np.random.default_rng(1).normal(0, 0.3, (8, 4)))
+    if energy == "torque-rms":
+        f = lambda y: tr.torque_objective(y)  # noqa: E731
+    else:
+        f = lambda y: tr.simple_objective(y, 0.05)  # noqa: E731
+    value, grad = f(x)
+    h = 1e-6
+    for i in range(0, len(x), 5):
+        e = np.zeros_like(x)
+        e[i] = h
+        fd = (f(x + e)[0] - f(x - e)[0]) / (2 * h)
+        assert grad[i] == pytest.approx(fd, rel=1e-6, abs=1e-6 * max(1.0, abs(value)))
+    # the reach Jacobian too
+    jac = tr.reach_jacobian(x)
+    for i in range(len(x) - 4, len(x)):
+        e = np.zeros_like(x)
+        e[i] = h
+        np.testing.assert_allclose(jac[:, i], (tr.reach(x + e) - tr.reach(x - e)) / (2 * h), atol=1e-8)
+    # and the objective is the energy: tau_RMS^2, or the simple energy as eps -> 0
+    samples = tr.samples_of(x)
+    if energy == "torque-rms":
+        assert value == pytest.approx(float(tr.energy(samples)) ** 2, rel=1e-12)
+    else:
+        assert tr.simple_objective(x, 1e-9)[0] == pytest.approx(float(tr.energy(samples)), rel=1e-6)
+
+
+@pytest.fixture(scope="module")
+def rest_optimum():
+    return optimize(Arm.load(), _problem(quadrature=4), starts=10, seed=0)
+
+
+def test_optimum_reaches_the_target_and_is_a_constrained_minimum(arm, rest_optimum):
+    opt = rest_optimum
+    assert opt.status == "converged" and opt.error <= 1e-12 and opt.constraint_violation <= 1e-6
+    assert (opt.samples >= arm.lower - 1e-12).all() and (opt.samples <= arm.upper + 1e-12).all()
+    np.testing.assert_allclose(opt.samples[0], START)
+    assert opt.energy < opt.baseline.energy
+    tr = Transcription(arm, opt.problem)
+    x = tr.x_of(opt.samples)
+    _, grad = tr.torque_objective(x)
+    # first order: the gradient projected on the constraint's tangent space vanishes (no active bounds here)
+    free = (x > tr.lower + 1e-6) & (x < tr.upper - 1e-6)
+    jac = tr.reach_jacobian(x)[:, free]
+    g = grad[free]
+    projected = g - jac.T @ np.linalg.lstsq(jac.T, g, rcond=None)[0]
+    assert np.linalg.norm(projected) <= 1e-4 * np.linalg.norm(g)
+    # no feasible descent: small random moves along the constraint manifold (the last sample
+    # pulled back onto the target by Newton steps) never lower the energy
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        y = x.copy()
+        y[free] += 1e-3 * rng.normal(size=free.sum())
+        for _ in range(5):
+            j = tr.reach_jacobian(y)[:, -4:]
+            y[-4:] -= np.linalg.lstsq(j, tr.reach(y), rcond=None)[0]
+        assert np.linalg.norm(tr.reach(y)) < 1e-12
+        assert tr.energy(tr.samples_of(y)) >= opt.energy * (1 - 1e-9)
+
+
+def test_two_start_sets_agree_on_the_optimum(arm, rest_optimum):
+    """Another seed draws other random detours: the same best optimum (the physical, quadrature problem)."""
+    other = optimize(arm, rest_optimum.problem, starts=10, seed=7)
+    assert other.energy == pytest.approx(rest_optimum.energy, rel=1e-4)
+    assert rest_optimum.local_optima >= 2  # the problem is multimodal: the search saw other basins
+
+
+def test_free_optimum_is_far_below_rest(arm, rest_optimum):
+    """The report's free boundary lets the arm start moving: its optimum is not physical (SPEC)."""
+    free = optimize(arm, _problem(boundary="free"), starts=4)
+    assert free.constraint_violation <= 1e-6
+    assert free.energy < 0.5 * rest_optimum.energy
+
+
+def test_simple_energy_optimum_reports_the_true_value(arm):
+    opt = optimize(arm, _problem(energy="simple"), starts=2)
+    tr = Transcription(arm, opt.problem)
+    assert opt.energy == pytest.approx(float(arm.simple_energy(*tr.on_grid(opt.samples)[:2])), rel=1e-12)
+    assert opt.energy <= opt.baseline.energy and opt.constraint_violation <= 1e-6
+
+
+def test_baseline_is_the_best_interpolated_ik_configuration(arm):
+    tr = Transcription(arm, _problem())
+    ik = ik_set(arm, tr.target, START[0])
+    b = baseline(tr, ik)
+    assert b.error < 1e-24 and b.torque_rms == b.energy
+    t = np.linspace(0, 1, 8)
+    s = t * t * (3 - 2 * t)
+    for q in ik.q[::25]:
+        candidate = START + (q - START) * s[:, None]
+        assert tr.energy(candidate) >= b.energy - 1e-12
+
+
+def test_reference_cache_is_keyed_by_every_problem_setting_and_the_model(arm, tmp_path, monkeypatch):
+    monkeypatch.setenv("IKBENCH_CACHE", str(tmp_path / "cache"))
+    p = _problem()
+    first = reference_optimum(arm, p, starts=2)
+    again = reference_optimum(arm, p, starts=2)
+    assert not first["cached"] and again["cached"] and again["energy"] == first["energy"]
+    keys = {cache_key(p, arm, 2, 0)}
+    for change in (
+        {"target": (1.2, -0.8, 0.9)},
+        {"samples": 9},
+        {"duration": 1.5},
+        {"boundary": "free"},
+        {"energy": "simple"},
+        {"quadrature": 2},
+    ):
+        keys.add(cache_key(Problem(**{**p.__dict__, **change}), arm, 2, 0))
+    keys.add(cache_key(p, arm, 3, 0))
+    heavier = Arm.from_xml(arm.xml.replace('mass="1.0"', 'mass="1.5"', 1))
+    keys.add(cache_key(p, heavier, 2, 0))
+    assert len(keys) == 9
+    changed = reference_optimum(arm, Problem(**{**p.__dict__, "duration": 1.5}), starts=2)
+    assert not changed["cached"]
+
+
+def test_grade_flags_results_that_miss_the_target():
+    ref = {"energy": 40.0, "samples": [], "problem": {}, "baseline": {"energy": 60.0}}
+    near = grade(44.0, 0.5, ref)
+    assert near["optimality_ratio"] == pytest.approx(1.1) and near["comparable"] and "note" not in near
+    far = grade(30.0, 50.0, ref)
+    assert not far["comparable"] and "50.0 mm" in far["note"]
+
+
+def test_evolve_reference_grades_the_run(arm, tmp_path, monkeypatch):
+    monkeypatch.setenv("IKBENCH_CACHE", str(tmp_path / "cache"))
+    cfg = make_config(
+        {"population": 30, "generations": 5, "boundary": "rest", "energy": "torque-rms", "starts": 2, **SMALL}, arm
+    )
+    summary = evolve(cfg, tmp_path / "run", arm, figures=False, reference=True)
+    ref = summary["reference"]
+    assert ref["optimality_ratio"] == pytest.approx(summary["torque_rms"] / ref["energy"])
+    assert ref["comparable"] == (summary["distance_mm"] <= 1.0)
+    assert ref["baseline"]["energy"] > ref["energy"]
+    assert read_run(summary["log"]).result["reference"]["optimality_ratio"] == ref["optimality_ratio"]
+
+
+@pytest.mark.parametrize("quadrature", [0, 4])
+def test_optimize_run_logs_like_evolve_and_validates(arm, tmp_path, quadrature):
+    cfg = make_config(
+        {
+            "algorithm": "optimize",
+            "boundary": "rest",
+            "energy": "torque-rms",
+            "quadrature": quadrature,
+            "starts": 2,
+            **SMALL,
+        },
+        arm,
+    )
+    summary = optimize_run(cfg, tmp_path / "opt", arm, figures=True)
+    for key in ("starts", "iterations", "constraint_violation", "torque_rms_dense", "baseline", "local_optima"):
+        assert key in summary
+    assert summary["algorithm"] == "optimize" and summary["starts"] == 2 and summary["error"] <= 1e-12
+    run = read_run(summary["log"])
+    assert len(run.contents.messages["/ikbench/start"]) == 2
+    assert run.result["torque_rms"] == summary["torque_rms"]
+    checked = validate(summary["log"], tmp_path / "val", figures=False)
+    assert checked["passed"] and checked["relative_difference"] <= 1e-9
+
+
+def test_optimize_cli_prints_one_json_summary(tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ikbench.cli",
+            "optimize",
+            "--samples",
+            "8",
+            "--starts",
+            "2",
+            "--boundary",
+            "rest",
+            "--energy",
+            "torque-rms",
+            "--out",
+            str(tmp_path / "o"),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["algorithm"] == "optimize" and summary["boundary"] == "rest"
+    bad = subprocess.run(
+        [sys.executable, "-m", "ikbench.cli", "optimize", "--starts", "0"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "starts must be >= 1" in bad.stderr and "Traceback" not in bad.stderr
