@@ -10,7 +10,7 @@ import pytest
 from ikbench import Arm
 from ikbench.config import make_config
 from ikbench.evolve import evolve, optimize_run
-from ikbench.grading import cache_key, grade, problem_of, reference_optimum
+from ikbench.grading import cache_key, grade, reference_optimum
 from ikbench.inverse import ik_set
 from ikbench.optimize import Problem, Transcription, baseline, optimize
 from ikbench.runlog import read_run
@@ -38,10 +38,9 @@ def test_ik_set_reaches_the_target_within_the_limits(arm, target):
 def test_gradients_are_exact(arm, energy, quadrature):
     tr = Transcription(arm, _problem(energy=energy, quadrature=quadrature))
     x = tr.x_of(START + np.random.default_rng(1).normal(0, 0.3, (8, 4)))
-    if energy == "torque-rms":
-        f = lambda y: tr.torque_objective(y)  # noqa: E731
-    else:
-        f = lambda y: tr.simple_objective(y, 0.05)  # noqa: E731
+    def f(y):
+        return tr.torque_objective(y) if energy == "torque-rms" else tr.simple_objective(y, 0.05)
+
     value, grad = f(x)
     h = 1e-6
     for i in range(0, len(x), 5):

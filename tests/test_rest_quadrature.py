@@ -113,7 +113,7 @@ def test_polynomial_ga_scores_on_the_quadrature_nodes(arm):
     cfg = make_config({"algorithm": "poly", "quadrature": 2, "population": 6, "samples": 8}, arm)
     solver = make_solver(cfg, arm)
     genome = solver.initialize(np.random.default_rng(0))
-    q, qd, qdd = solver.trajectories(genome)
+    q, qd, _ = solver.trajectories(genome)
     t, _ = grid_times(8, 1.0, 2)
     assert q.shape == (6, len(t), 4)
     v0, v1, _ = polynomial_basis(t, cfg.coefficients)
