@@ -1,4 +1,4 @@
-"""Speed benchmarks behind ``ikbench bench``: figures, not pass/fail."""
+"""Speed and quality benchmarks behind ``ikbench bench``: figures, not pass/fail."""
 
 from __future__ import annotations
 
@@ -10,7 +10,9 @@ import numpy as np
 from ikbench.arm import Arm
 from ikbench.config import make_config
 from ikbench.evolve import objective_of
+from ikbench.grading import grade, problem_of, reference_optimum
 from ikbench.model import inverse_dynamics
+from ikbench.optimize import optimize
 from ikbench.report import report_row
 from ikbench.solvers import Outcome, make_solver, run_ga
 
@@ -102,5 +104,51 @@ def bench_quality(arm: Arm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
             "report_error_mean": report["error_mean"],
             "report_energy_mean": report["energy_mean"],
             "meets_report": bool(error.mean() <= report["error_mean"] and energy.mean() <= report["energy_mean"]),
+        }
+    return out
+
+
+# The problems ``ikbench optimize`` is timed on: the default start and target, torque RMS.
+OPTIMIZE_CASES = {
+    "rest_quadrature4": {"boundary": "rest", "quadrature": 4},
+    "rest_samples": {"boundary": "rest", "quadrature": 0},
+    "free_quadrature4": {"boundary": "free", "quadrature": 4},
+    "free_samples": {"boundary": "free", "quadrature": 0},
+}
+
+
+def bench_optimize(arm: Arm) -> dict:
+    """Solver time (s), E* (N m), reach and search figures of ``ikbench optimize`` on the default problems."""
+    out = {}
+    for name, settings in OPTIMIZE_CASES.items():
+        cfg = make_config({"algorithm": "optimize", "energy": "torque-rms", **settings}, arm)
+        opt = optimize(arm, problem_of(cfg), starts=cfg.starts)
+        out[name] = {
+            "solver_s": opt.elapsed_s,
+            "energy": opt.energy,
+            "error": opt.error,
+            "status": opt.status,
+            "starts": opt.starts,
+            "local_optima": opt.local_optima,
+            "baseline": opt.baseline.energy,
+        }
+    return out
+
+
+def bench_graded(arm: Arm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
+    """The report's GAs on the physical benchmark (rest, torque RMS, 4 nodes), graded: E / E* and distance."""
+    out = {}
+    for algorithm in ("cga", "poly"):
+        base = {"algorithm": algorithm, "boundary": "rest", "energy": "torque-rms", "quadrature": 4}
+        cfg = make_config(base, arm)
+        ref = reference_optimum(arm, problem_of(cfg), starts=cfg.starts)
+        outcomes = [_run(arm, {**base, "seed": s}) for s in seeds]
+        blocks = [grade(o.best.energy, float(np.sqrt(o.best.error) * 1000), ref) for o in outcomes]
+        out[algorithm] = {
+            "seeds": list(seeds),
+            "reference_energy": ref["energy"],
+            "optimality_ratio_mean": float(np.mean([b["optimality_ratio"] for b in blocks])),
+            "distance_mm_mean": float(np.mean([np.sqrt(o.best.error) * 1000 for o in outcomes])),
+            "comparable_runs": sum(b["comparable"] for b in blocks),
         }
     return out

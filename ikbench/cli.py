@@ -232,13 +232,15 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from ikbench.arm import Arm
-    from ikbench.bench import bench_dynamics, bench_ga_speed, bench_quality
+    from ikbench.bench import bench_dynamics, bench_ga_speed, bench_graded, bench_optimize, bench_quality
 
     arm = Arm.load()
     figures: dict = {"dynamics": bench_dynamics(arm, repeats=3 if args.quick else 20)}
     if not args.quick:
         figures["ga_loop_seconds"] = bench_ga_speed(arm)
         figures["quality_seeds_1_4"] = bench_quality(arm)
+        figures["optimize"] = bench_optimize(arm)
+        figures["graded_rest_torque_rms_quadrature4"] = bench_graded(arm)
     if args.json:
         print(json.dumps(figures))
     else:

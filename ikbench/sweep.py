@@ -39,7 +39,6 @@ from ikbench.optimize import Problem
 from ikbench.report import report_tables
 from ikbench.runlog import read_run
 
-BUILTIN_PREFIX = "table-"
 ROW_FIELDS = ("error", "distance_mm", "simple_energy", "torque_rms", "torque_rms_dense", "elapsed_s", "status")
 GRADE_FIELDS = ("energy_optimised", "reference_energy", "optimality_ratio", "comparable")
 CELL_FIGURES = ("error", "simple_energy", "torque_rms", "optimality_ratio")
@@ -68,7 +67,7 @@ class Grid:
 
 
 def builtin_grids() -> list[str]:
-    """Names of the grids shipped with ikbench (``table-4.1`` ... ``table-4.6``)."""
+    """Names of the grids shipped with ikbench (``table-4.1`` ... ``table-4.6``, ``solution-quality``)."""
     files = resources.files("ikbench") / "grids"
     return sorted(p.name.removesuffix(".toml") for p in files.iterdir() if p.name.endswith(".toml"))
 
@@ -134,9 +133,13 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
     return grid
 
 
+def _value_text(value: object) -> str:
+    return ",".join(f"{v:g}" for v in value) if isinstance(value, list) else str(value)
+
+
 def cell_key(cell: dict) -> str:
-    """A folder-safe name for a cell: ``lambda=0.01_pmc=0.1``."""
-    return "_".join(f"{k}={v}" for k, v in cell.items()) or "base"
+    """A folder-safe name for a cell: ``lambda=0.01_pmc=0.1``, ``target=1,1,2``."""
+    return "_".join(f"{k}={_value_text(v)}" for k, v in cell.items()) or "base"
 
 
 def run_dir(out: Path, cell: dict, seed: int) -> Path:

@@ -46,13 +46,14 @@ def _figures(result: dict) -> list[tuple]:
 
 
 def test_the_six_report_grids_ship_and_match_the_report(arm):
-    assert builtin_grids() == [f"table-4.{i}" for i in range(1, 7)]
-    for name in builtin_grids():
+    assert builtin_grids() == ["solution-quality", *(f"table-4.{i}" for i in range(1, 7))]
+    for name in builtin_grids()[1:]:
         grid = load_grid(name, arm)
         assert len(grid.cells()) == 16 and grid.seeds == [1, 2, 3, 4] and len(grid.runs) == 64
         assert grid.base["population"] == 300 and grid.base["samples"] == 20
         assert grid.base["generations"] == (70 if grid.base["algorithm"] == "poly" else 50)
         assert grid.report_table == name.removeprefix("table-")
+        assert grid.base["boundary"] == "free" and grid.base["quadrature"] == 0  # the report's problem, pinned
 
 
 def test_local_runs_write_the_tables_and_resume(grid_file, tmp_path, arm):
