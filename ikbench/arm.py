@@ -104,9 +104,9 @@ class ArmParameters:
 
 def _link_inertia_in_body(model: mujoco.MjModel, body: int) -> np.ndarray:
     """The 3x3 inertia tensor of ``body`` about its COM, in the body frame."""
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, model.body_iquat[body])
-    rot = rot.reshape(3, 3)
+    flat = np.zeros(9)
+    mujoco.mju_quat2Mat(flat, model.body_iquat[body])
+    rot = flat.reshape(3, 3)
     return rot @ np.diag(model.body_inertia[body]) @ rot.T
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -80,7 +81,7 @@ def bench_ga_speed(arm: Arm) -> dict:
 
 
 # The report's rows the quality benchmark is held against (Tables 4.2 and 4.1).
-QUALITY_CASES = {
+QUALITY_CASES: dict[str, tuple[dict[str, Any], str]] = {
     "cga_lambda0.001_pmc0.1": ({"algorithm": "cga", "lambda": 0.001, "pmc": 0.1}, "4.2"),
     "poly_lambda0.01_pmc0.1": ({"algorithm": "poly", "lambda": 0.01, "pmc": 0.1}, "4.1"),
 }
@@ -93,7 +94,7 @@ def bench_quality(arm: Arm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
         outcomes = [_run(arm, {**settings, "seed": s}) for s in seeds]
         error = np.array([o.best.error for o in outcomes])
         energy = np.array([o.best.simple_energy for o in outcomes])
-        report = report_row(table, settings["lambda"], settings["pmc"])
+        report = report_row(table, float(settings["lambda"]), float(settings["pmc"]))
         out[name] = {
             "seeds": list(seeds),
             "error_mean": float(error.mean()),

@@ -11,7 +11,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from typing import Any
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,9 +99,9 @@ def _number(name: str, value: object, *, integer: bool = False) -> float | int:
 
 
 def _vector(name: str, value: object, n: int) -> tuple[float, ...]:
-    if isinstance(value, str) or not hasattr(value, "__len__") or len(value) != n:
+    if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray) or len(value) != n:
         raise InputError(f"{name} must be {n} numbers, got {value!r}")
-    return tuple(_number(f"{name}[{i}]", v) for i, v in enumerate(value))
+    return tuple(float(_number(f"{name}[{i}]", v)) for i, v in enumerate(value))
 
 
 def _choice(name: str, value: object, allowed: tuple[str, ...]) -> str:
@@ -122,7 +123,7 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
         raise InputError(f"unknown setting(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(SETTING_NAMES)}")
     arm = arm or Arm.load()
     s = dict(settings)
-    kw: dict[str, object] = {}
+    kw: dict[str, Any] = {}
     if "algorithm" in s:
         kw["algorithm"] = _choice("algorithm", s["algorithm"], ALGORITHMS)
     if "fitness" in s:

@@ -68,7 +68,7 @@ class IKSet:
         An arc crossing phi = +-pi is returned unwrapped (phi_hi may exceed pi).
         """
         step = self.plane[2]
-        out = []
+        out: list[tuple[int, float, float, float]] = []
         for b in (0, 1):
             for e in ELBOWS:
                 phi = np.sort(self.phi[(self.branch == b) & (self.elbow == e)])
@@ -98,7 +98,7 @@ def ik_set(arm: Arm, target: np.ndarray, start_base: float, resolution: int = 72
     rho, z = float(np.hypot(target[0], target[1])), float(target[2])
     phi = np.linspace(-np.pi, np.pi, resolution, endpoint=False)
     bases = base_angles(target, start_base)
-    labels = {"base": bases, "plane": (rho, z, 2.0 * np.pi / resolution)}
+    plane = (rho, z, 2.0 * np.pi / resolution)
     qs, branches, elbows, phis = [], [], [], []
     for b, base in enumerate(bases):
         if not arm.lower[0] - 1e-12 <= base <= arm.upper[0] + 1e-12:
@@ -112,8 +112,8 @@ def ik_set(arm: Arm, target: np.ndarray, start_base: float, resolution: int = 72
             elbows.append(np.full(n, elbow))
             phis.append(phi[ok])
     if not qs:
-        return IKSet(np.empty((0, 4)), np.empty(0, int), np.empty(0), np.empty(0), **labels)
-    return IKSet(np.concatenate(qs), np.concatenate(branches), np.concatenate(elbows), np.concatenate(phis), **labels)
+        return IKSet(np.empty((0, 4)), np.empty(0, int), np.empty(0), np.empty(0), bases, plane)
+    return IKSet(np.concatenate(qs), np.concatenate(branches), np.concatenate(elbows), np.concatenate(phis), bases, plane)
 
 
 def self_motion_tangent(arm: Arm, q: np.ndarray) -> np.ndarray:

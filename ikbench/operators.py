@@ -85,7 +85,7 @@ def cga_crossover(rng: np.random.Generator, parents: np.ndarray, pci: float, pcc
     pop, samples, joints = parents.shape
     pairs = pop // 2
     a, b = parents[0 : 2 * pairs : 2], parents[1 : 2 * pairs : 2]
-    crossing = (rng.random(pairs) < pci)[:, None] & (rng.random((pairs, joints)) < pcc)
+    crossing = (rng.random((pairs, 1)) < pci) & (rng.random((pairs, joints)) < pcc)
     mu, sigma = _bump_parameters(rng, (pairs, joints), samples)
     w = np.where(crossing[:, None, :], tanh_step(_index(samples), mu, sigma), 1.0)
     children = parents.copy()
@@ -100,7 +100,7 @@ def cga_mutate(rng: np.random.Generator, genome: np.ndarray, pmi: float, pmc: fl
     alpha in [-range(h), range(h)], range(h) = max - min of that row; M a Gaussian bump.
     """
     pop, samples, joints = genome.shape
-    mutating = (rng.random(pop) < pmi)[:, None] & (rng.random((pop, joints)) < pmc)
+    mutating = (rng.random((pop, 1)) < pmi) & (rng.random((pop, joints)) < pmc)
     spread = genome.max(axis=1) - genome.min(axis=1)
     alpha = rng.uniform(-1.0, 1.0, (pop, joints)) * spread * mutating
     mu, sigma = _bump_parameters(rng, (pop, joints), samples)
@@ -117,7 +117,7 @@ def sbx_crossover(rng: np.random.Generator, parents: np.ndarray, pci: float, pcc
     pop, genes = parents.shape
     pairs = pop // 2
     x1, x2 = parents[0 : 2 * pairs : 2], parents[1 : 2 * pairs : 2]
-    crossing = (rng.random(pairs) < pci)[:, None] & (rng.random((pairs, genes)) < pcc)
+    crossing = (rng.random((pairs, 1)) < pci) & (rng.random((pairs, genes)) < pcc)
     u = rng.random((pairs, genes))
     beta = np.where(u <= 0.5, (2.0 * u) ** (1.0 / (eta + 1.0)), (0.5 / (1.0 - u)) ** (1.0 / (eta + 1.0)))
     beta = np.where(crossing, beta, 1.0)
@@ -130,7 +130,7 @@ def sbx_crossover(rng: np.random.Generator, parents: np.ndarray, pci: float, pcc
 def gaussian_mutation(rng: np.random.Generator, genes: np.ndarray, pmi: float, pmc: float, sigma: float) -> np.ndarray:
     """Add N(0, sigma^2) to each gene with ``pmc``, in individuals chosen with ``pmi``."""
     pop, n = genes.shape
-    mutating = (rng.random(pop) < pmi)[:, None] & (rng.random((pop, n)) < pmc)
+    mutating = (rng.random((pop, 1)) < pmi) & (rng.random((pop, n)) < pmc)
     return genes + np.where(mutating, rng.normal(0.0, sigma, (pop, n)), 0.0)
 
 

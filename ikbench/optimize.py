@@ -28,9 +28,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import NonlinearConstraint, minimize
 
 from ikbench.arm import Arm
 from ikbench.config import DEFAULT_STARTS
@@ -221,24 +222,26 @@ def refine(tr: Transcription, samples0: np.ndarray, max_iterations: int = 500, t
     """SLSQP from samples ``(N, 4)``: least energy subject to exact reach, within the limits."""
     x0 = np.clip(tr.x_of(samples0), tr.lower, tr.upper)
     bounds = list(zip(tr.lower, tr.upper, strict=True))
-    constraint = {"type": "eq", "fun": tr.reach, "jac": tr.reach_jacobian}
+    constraint = NonlinearConstraint(tr.reach, 0.0, 0.0, jac=tr.reach_jacobian)
     iterations, success, message = 0, True, ""
+    # The objective is scaled to ~1 at the start; the simple energy is solved once per
+    # smoothing width eps (continuation), each stage from the previous one's result.
     if tr.problem.energy == "torque-rms":
         scale = max(tr.torque_objective(x0)[0], 1e-12)
-        stages: list[Callable[[np.ndarray], tuple[float, np.ndarray]]] = [
-            lambda x: tuple(v / scale for v in tr.torque_objective(x))  # type: ignore[misc]
-        ]
+        widths: tuple[float | None, ...] = (None,)
     else:
         scale = max(float(tr.energy(tr.samples_of(x0))), 1e-9)
         m_total = float(tr.arm.masses[1:].sum())
-        stages = [
-            (lambda x, e=e: tuple(v / scale for v in tr.simple_objective(x, e * scale / m_total)))  # type: ignore[misc]
-            for e in _EPS_SCHEDULE
-        ]
+        widths = tuple(e * scale / m_total for e in _EPS_SCHEDULE)
+
+    def scaled(x: np.ndarray, eps: float | None) -> tuple[float, np.ndarray]:
+        value, grad = tr.torque_objective(x) if eps is None else tr.simple_objective(x, eps)
+        return value / scale, grad / scale
+
     x = x0
-    for fun in stages:
+    for eps in widths:
         res = minimize(
-            fun,
+            partial(scaled, eps=eps),
             x,
             jac=True,
             method="SLSQP",

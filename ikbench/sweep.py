@@ -198,9 +198,9 @@ def _execute(tasks: list[tuple[dict, str]], workers: int, scheduler: str | None)
             yield i, run_one(s, d)
         return
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(run_one, s, d): i for i, (s, d) in enumerate(tasks)}
-        for future in as_completed(futures):
-            yield futures[future], future.result()
+        pending = {pool.submit(run_one, s, d): i for i, (s, d) in enumerate(tasks)}
+        for done in as_completed(pending):
+            yield pending[done], done.result()
 
 
 def _progress_printer(total: int) -> Callable[[int, float], None]:

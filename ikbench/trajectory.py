@@ -27,7 +27,7 @@ from ikbench.arm import as_array
 
 Boundary = Literal["free", "rest"]
 BOUNDARIES: tuple[str, ...] = ("free", "rest")
-_BC_TYPE = {"free": "not-a-knot", "rest": "clamped"}
+_BC_TYPE: dict[str, Literal["not-a-knot", "clamped"]] = {"free": "not-a-knot", "rest": "clamped"}
 
 
 def time_grid(samples: int, duration: float) -> np.ndarray:
@@ -39,7 +39,7 @@ def time_grid(samples: int, duration: float) -> np.ndarray:
     return np.linspace(0.0, float(duration), int(samples))
 
 
-def _bc(boundary: str) -> str:
+def _bc(boundary: str) -> Literal["not-a-knot", "clamped"]:
     if boundary not in _BC_TYPE:
         raise ValueError(f"boundary must be one of {', '.join(BOUNDARIES)}, got {boundary!r}")
     return _BC_TYPE[boundary]

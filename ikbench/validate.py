@@ -144,7 +144,7 @@ def validate(
     opened = simulate(model, td, q_dense, qd_dense, feedforward, 0.0, 0.0)
     planned_end = arm.effector(q_dense[-1])
     applied = closed.feedforward + closed.feedback
-    feedback_share = float(np.linalg.norm(closed.feedback) / max(np.linalg.norm(applied), 1e-300))
+    feedback_share = float(np.linalg.norm(closed.feedback) / max(float(np.linalg.norm(applied)), 1e-300))
 
     passed = bool(relative <= tolerance)
     out = Path(out_dir) if out_dir is not None else run.path.parent
