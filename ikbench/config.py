@@ -12,9 +12,9 @@ import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
-from typing import Any
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 

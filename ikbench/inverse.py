@@ -113,7 +113,9 @@ def ik_set(arm: Arm, target: np.ndarray, start_base: float, resolution: int = 72
             phis.append(phi[ok])
     if not qs:
         return IKSet(np.empty((0, 4)), np.empty(0, int), np.empty(0), np.empty(0), bases, plane)
-    return IKSet(np.concatenate(qs), np.concatenate(branches), np.concatenate(elbows), np.concatenate(phis), bases, plane)
+    return IKSet(
+        np.concatenate(qs), np.concatenate(branches), np.concatenate(elbows), np.concatenate(phis), bases, plane
+    )
 
 
 def self_motion_tangent(arm: Arm, q: np.ndarray) -> np.ndarray:

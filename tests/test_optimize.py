@@ -38,6 +38,7 @@ def test_ik_set_reaches_the_target_within_the_limits(arm, target):
 def test_gradients_are_exact(arm, energy, quadrature):
     tr = Transcription(arm, _problem(energy=energy, quadrature=quadrature))
     x = tr.x_of(START + np.random.default_rng(1).normal(0, 0.3, (8, 4)))
+
     def f(y):
         return tr.torque_objective(y) if energy == "torque-rms" else tr.simple_objective(y, 0.05)
 
