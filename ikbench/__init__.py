@@ -7,8 +7,13 @@ import os
 if not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
+from importlib import metadata as _metadata
+
 from ikbench.arm import Arm
 
-__version__ = "0.1.0"
+try:
+    __version__ = _metadata.version("ikbench")  # the one place it is set: pyproject.toml
+except _metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
 __all__ = ["Arm", "__version__"]

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import itertools
+import json
 import os
 import shutil
 import sys
@@ -268,7 +269,7 @@ def sweep(
         "workers": workers if scheduler is None else None,
         "scheduler": scheduler,
         "wall_s": wall,
-        "references": len({id(r) for r in references.values()}),
+        "references": len({json.dumps(r["problem"], sort_keys=True) for r in references.values()}),
         "cells": cells,
     }
 
@@ -355,6 +356,7 @@ def _pm(mean: float, std: float) -> str:
 def write_table(path: Path, grid: Grid, cells: list[dict]) -> Path:
     """table.md: mean ± std per cell (and the report's figures when the grid names its table)."""
     head = [*grid.axes, "runs", "error e [m²]", "simple energy", "torque RMS [N m]", "E / E*", "E*", "baseline"]
+    head.append("runs within 1 mm")
     with_report = any("report_error_mean" in c for c in cells)
     if with_report:
         head += [f"report {grid.report_table}: error", f"report {grid.report_table}: energy"]
@@ -372,7 +374,10 @@ def write_table(path: Path, grid: Grid, cells: list[dict]) -> Path:
     for c in cells:
         row = [str(c[k]) for k in grid.axes] + [str(c["runs"])]
         row += [_pm(c[f"{n}_mean"], c[f"{n}_std"]) for n in CELL_FIGURES]
-        row += [f"{c['reference_energy']:.4g}", f"{c['baseline_energy']:.4g}"] if "reference_energy" in c else ["", ""]
+        if "reference_energy" in c:
+            row += [f"{c['reference_energy']:.4g}", f"{c['baseline_energy']:.4g}", str(c["comparable_runs"])]
+        else:
+            row += ["", "", ""]
         if with_report:
             row += [
                 _pm(c["report_error_mean"], c["report_error_std"]) if "report_error_mean" in c else "",

@@ -30,3 +30,16 @@ def test_bench_prints_one_json_object(tmp_path):
     dyn = figures["dynamics"]
     assert dyn["torques_max_relative_difference_vs_mujoco"] < 1e-9
     assert dyn["torques_us_per_sample"] > 0 and dyn["mj_inverse_loop_us_per_sample"] > 0
+
+
+def test_version_has_one_source():
+    """ikbench.__version__ is the installed package's version, which pyproject.toml sets."""
+    import tomllib
+    from importlib import metadata
+
+    import ikbench
+
+    assert ikbench.__version__ == metadata.version("ikbench")
+    pyproject = Path(__file__).parent.parent / "pyproject.toml"
+    if pyproject.is_file():  # a clone (CI); an installed sdist has it too
+        assert tomllib.loads(pyproject.read_text())["project"]["version"] == ikbench.__version__
