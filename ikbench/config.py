@@ -20,6 +20,7 @@ import numpy as np
 
 from ikbench.arm import Arm
 from ikbench.errors import InputError
+from ikbench.schemas import Schema, integer, num, text, vector
 
 ALGORITHMS = ("cga", "poly", "optimize")  # "optimize": the reference optimiser (ikbench optimize)
 GA_ALGORITHMS = ("cga", "poly")
@@ -80,6 +81,33 @@ class RunConfig:
         d["start"] = list(self.start)
         return d
 
+
+SETTING_SCHEMAS: dict[str, Schema] = {
+    "algorithm": text("solver", ALGORITHMS),
+    "fitness": text("fitness form (21)-(24)", FITNESSES),
+    "energy": text("the optimised energy", ENERGIES),
+    "target": vector(3, "target position, m, world frame (origin at the shoulder)"),
+    "start": vector(4, "start configuration, degrees, per joint 1..4"),
+    "lambda": num("energy weight of (21), in (0, 1)"),
+    "population": integer("individuals per generation"),
+    "generations": integer("generations of variation (0 for the optimiser)"),
+    "samples": integer("N_s, samples of the trajectory"),
+    "duration": num("T, s"),
+    "pci": num("probability that a pair crosses"),
+    "pcc": num("probability that a row (CGA) or gene (poly) of a crossing pair crosses"),
+    "pmi": num("probability that an individual mutates"),
+    "pmc": num("probability that a row or gene of a mutating individual mutates"),
+    "coefficients": integer("N_T, polynomial degree (27)"),
+    "sigma_mut": num("Gaussian mutation sigma of the polynomial GA, rad/s^m"),
+    "eta": num("SBX distribution index"),
+    "sigma_error": num("sigma_1 of (24), m^2"),
+    "sigma_energy": num("sigma_2 of (24), energy units"),
+    "init": text("CGA initial curves: (6) modified Gaussian or (7) tanh", INITS),
+    "seed": integer("random seed"),
+    "boundary": text("end conditions: free (the report's) or rest (qd(0) = qd(T) = 0)", BOUNDARIES),
+    "quadrature": integer("Gauss-Legendre nodes per segment of the evaluation grid (0: the samples)"),
+    "starts": integer("local refinements of the reference optimiser"),
+}
 
 SETTING_NAMES: tuple[str, ...] = tuple(
     "lambda" if f.name == "lambda_" else f.name for f in dataclasses.fields(RunConfig)

@@ -32,9 +32,10 @@ from ikbench.runlog import (
 )
 from ikbench.scene import ArmScene
 from ikbench.solvers import SOLVERS, Best, Generation, make_solver, run_ga
-from ikbench.trajectory import SplineTrajectory, grid_times, spline_operators, time_grid
+from ikbench.trajectory import SplineTrajectory, Trajectory, grid_times, spline_operators, time_grid
 
 RUN_LOG_NAME = "run.mcap"
+PROGRESS_EVERY = 10  # generations between /log progress events
 
 
 def default_out_dir(cfg: RunConfig, root: str | Path = "runs") -> Path:
@@ -61,14 +62,15 @@ def objective_of(cfg: RunConfig) -> Objective:
     )
 
 
-def trajectory_message(best: Best, cfg: RunConfig, generation: int | None = None) -> dict:
-    """``ikbench.Trajectory``: representation plus t, q, qd, qdd at the samples (SI, rad)."""
-    msg = {
+def trajectory_message(best: Best, cfg: RunConfig, arm: Arm, generation: int | None = None) -> dict:
+    """``ikbench.Trajectory``: the representation and the figures; the result (no ``generation``) also
+    carries t, q, qd, qdd and the analytic torques at the samples (SI, rad).
+
+    A generation's best leaves the samples out: the representation rebuilds them exactly
+    (:func:`ikbench.runlog.sampled`), and they would be most of the log's size.
+    """
+    msg: dict = {
         "representation": best.trajectory.to_dict(),
-        "t": time_grid(cfg.samples, cfg.duration),
-        "q": best.q,
-        "qd": best.qd,
-        "qdd": best.qdd,
         "fitness_value": best.fitness,
         "error": best.error,
         "simple_energy": best.simple_energy,
@@ -76,6 +78,13 @@ def trajectory_message(best: Best, cfg: RunConfig, generation: int | None = None
     }
     if generation is not None:
         msg["generation"] = generation
+    else:
+        t = time_grid(cfg.samples, cfg.duration)
+        tau = arm.torques(best.q, best.qd, best.qdd)
+        msg["samples"] = [
+            {"t": float(t[k]), "q": best.q[k], "qd": best.qd[k], "qdd": best.qdd[k], "torque": tau[k]}
+            for k in range(len(t))
+        ]
     return msg
 
 
@@ -112,16 +121,38 @@ def _summary(cfg: RunConfig, arm: Arm, best: Best, status: str, log_path: Path) 
     }
 
 
-def _finish(log: McapLog, cfg: RunConfig, arm: Arm, best: Best, summary: dict, t0: int, reference: bool) -> dict:
-    """Grade (if asked), write the result and the playback; the summary with its reference block."""
+def playback(log: McapLog, arm: Arm, trajectory: Trajectory, target: np.ndarray, scene: ArmScene) -> None:
+    """The motion at :data:`PLAYBACK_RATE_HZ` of trajectory time, on one timeline after what the log holds.
+
+    It starts at the wall clock now (and after the log's last message), so Foxglove shows
+    the GA's messages, then the motion, never the two overlapping.
+    """
+    start = max(time.time_ns(), log.last_ns + 1)
+    t = np.linspace(0.0, trajectory.duration, round(trajectory.duration * PLAYBACK_RATE_HZ) + 1)
+    q, qd, qdd = trajectory.evaluate(t)
+    log.playback(scene, t, q, qd, arm.torques(q, qd, qdd), target, start, path=arm.effector(q))
+
+
+def _finish(log: McapLog, cfg: RunConfig, arm: Arm, best: Best, summary: dict, reference: bool) -> dict:
+    """Grade (if asked), write the result, the end event and the playback; the summary."""
     if reference:
         ref = reference_optimum(arm, problem_of(cfg), starts=cfg.starts)
         summary["reference"] = grade(best.energy, summary["distance_mm"], ref)
-    log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg)})
-    t = np.linspace(0.0, cfg.duration, round(cfg.duration * PLAYBACK_RATE_HZ) + 1)
-    q = best.trajectory.evaluate(t)[0]
-    log.playback(ArmScene(arm.model), t, q, np.asarray(cfg.target), t0, path=arm.effector(q))
+    log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg, arm)})
+    log.event(
+        "info" if summary["status"] == "completed" else "warning",
+        f"run {summary['status']}: distance {summary['distance_mm']:.3g} mm, {cfg.energy} {best.energy:.6g}",
+    )
+    playback(log, arm, best.trajectory, np.asarray(cfg.target), ArmScene(arm.model))
     return summary
+
+
+def _run_log(log_path: Path, arm: Arm, cfg: RunConfig, command_line: list[str] | None) -> McapLog:
+    """A new run log with its config and start event."""
+    log = McapLog(log_path, arm.xml, command_line)
+    log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict())
+    log.event("info", f"{cfg.algorithm} run started: target {list(cfg.target)} m, seed {cfg.seed}")
+    return log
 
 
 def evolve(
@@ -148,21 +179,30 @@ def evolve(
     log_path = _claim(cfg, out_dir)
     solver = make_solver(cfg, arm)
     objective = objective_of(cfg)
-    log = McapLog(log_path, arm.xml, command_line)
-    t0 = time.time_ns()
+    log = _run_log(log_path, arm, cfg, command_line)
     try:
-        log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict(), t0)
 
         def on_generation(record: Generation, best: Best) -> None:
             log.write(TOPIC_GENERATION, "ikbench.Generation", record.to_dict())
-            log.write(TOPIC_BEST, "ikbench.Trajectory", trajectory_message(best, cfg, record.index))
+            log.write(TOPIC_BEST, "ikbench.Trajectory", trajectory_message(best, cfg, arm, record.index))
+            if record.index % PROGRESS_EVERY == 0 and record.index:
+                log.event(
+                    "info",
+                    f"generation {record.index}: best fitness {record.best_fitness:.6g}, "
+                    f"e {record.best_error:.3g} m^2, energy {record.best_energy:.6g}",
+                )
             if progress is not None:
                 progress(record)
 
         outcome = run_ga(solver, objective, arm, cfg.n_generations, cfg.seed, on_generation, should_stop)
+        if outcome.status == "interrupted":
+            log.event("warning", f"interrupted after generation {outcome.generations}")
         summary = _summary(cfg, arm, outcome.best, outcome.status, log_path)
         summary.update(generations=outcome.generations, evaluations=outcome.evaluations, elapsed_s=outcome.elapsed_s)
-        _finish(log, cfg, arm, outcome.best, summary, t0, reference)
+        _finish(log, cfg, arm, outcome.best, summary, reference)
+    except Exception as exc:
+        log.event("error", f"{type(exc).__name__}: {exc}")
+        raise
     finally:
         log.close()
     if figures:
@@ -191,10 +231,8 @@ def optimize_run(
     arm = arm or Arm.load()
     log_path = _claim(cfg, out_dir)
     problem = problem_of(cfg)
-    log = McapLog(log_path, arm.xml, command_line)
-    t0 = time.time_ns()
+    log = _run_log(log_path, arm, cfg, command_line)
     try:
-        log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict(), t0)
         best_energy = [np.inf]
 
         def on_start(i: int, result: LocalResult) -> None:
@@ -208,8 +246,9 @@ def optimize_run(
                 "feasible": feasible,
                 "success": result.success,
                 "iterations": result.iterations,
-                "best_energy": best_energy[0] if np.isfinite(best_energy[0]) else None,
             }
+            if np.isfinite(best_energy[0]):
+                record["best_energy"] = best_energy[0]
             log.write(TOPIC_START, "ikbench.OptimizeStart", record)
             if progress is not None:
                 progress(i + 1, cfg.starts)
@@ -242,7 +281,10 @@ def optimize_run(
             constraint_violation=opt.constraint_violation,
             baseline=record["baseline"],
         )
-        _finish(log, cfg, arm, best, summary, t0, reference=False)
+        _finish(log, cfg, arm, best, summary, reference=False)
+    except Exception as exc:
+        log.event("error", f"{type(exc).__name__}: {exc}")
+        raise
     finally:
         log.close()
     if figures:

@@ -18,7 +18,7 @@ import numpy as np
 
 from ikbench.arm import Arm
 from ikbench.errors import InputError
-from ikbench.runlog import TOPIC_START, RunLog, read_run
+from ikbench.runlog import TOPIC_START, RunLog, read_run, sampled
 from ikbench.trajectory import trajectory_from_dict
 
 JOINT_COLORS = ("tab:blue", "tab:green", "tab:red", "tab:purple")
@@ -47,7 +47,8 @@ def plot_joints(run: RunLog, arm: Arm, path: Path) -> Path:
     traj = trajectory_from_dict(msg["representation"])
     t = np.linspace(0.0, traj.duration, 400)
     q = np.degrees(traj.evaluate(t)[0])
-    ts, qs = np.asarray(msg["t"]), np.degrees(np.asarray(msg["q"]))
+    ts, qs, _, _ = sampled(msg, int(run.config["samples"]))
+    qs = np.degrees(qs)
     fig, axes = _joint_panels()
     for j, ax in enumerate(axes.flat):
         ax.plot(t, q[:, j], color=JOINT_COLORS[j], label="q(t)")
@@ -68,7 +69,7 @@ def _in_plane(points: np.ndarray, theta1: float | np.ndarray) -> np.ndarray:
 def plot_arm(run: RunLog, arm: Arm, path: Path) -> Path:
     """Side view (horizontal reach r vs z) and top view (x vs y) at start and end, with the target."""
     msg = run.final_trajectory()
-    q = np.asarray(msg["q"])
+    q = sampled(msg, int(run.config["samples"]))[1]
     target = np.asarray(run.config["target"], dtype=float)
     effector_path = arm.effector(q)
     fig, (side, top) = plt.subplots(1, 2, figsize=(11, 5), constrained_layout=True)

@@ -1,10 +1,18 @@
-"""MCAP logs: one file per run, JSON messages, written as the run goes, read back checked.
+"""MCAP logs: one file per run, written as the run goes, read back checked, recovered after a crash.
 
 Layout of ``run.mcap`` (SPEC "The run log"): metadata ``ikbench`` (versions, command
-line), attachment ``models/arm4dof.xml`` (the exact model text), and the channels
-``/ikbench/config``, ``/ikbench/generation``, ``/ikbench/best``, ``/ikbench/result``,
-``/tf`` and ``/scene``. Times are nanoseconds. The writer does not chunk and flushes
-after every message, so what was written is on disk whatever happens next.
+line), attachment ``models/arm4dof.xml`` (the exact model text), ikbench's JSON channels
+(``/ikbench/config``, ``/ikbench/generation``, ``/ikbench/best``, ``/ikbench/result``,
+``/ikbench/start``; schemas in :mod:`ikbench.schemas`) and Foxglove's protobuf channels
+(``/tf``, ``/scene``, ``/joint_states``, ``/log``; :mod:`ikbench.scene`). Times are
+nanoseconds since the Unix epoch.
+
+Files are what MCAP's own writers make and Foxglove expects: chunked, zstd-compressed,
+with message indexes, a summary section and CRCs. Chunks are small
+(:data:`CHUNK_SIZE`, about one generation's messages), and the file is flushed as each
+chunk completes, so a crash loses at most the open chunk. :func:`read_log` reads an
+indexed file through its summary and falls back to a record-by-record scan of a file
+without one (cut off by a crash or ``kill -9``), keeping every complete record.
 """
 
 from __future__ import annotations
@@ -13,16 +21,28 @@ import json
 import platform
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
 from pathlib import Path
+from typing import IO, Any
 
 import numpy as np
+from mcap.decoder import DecoderFactory as McapDecoderFactory
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
+from mcap_protobuf.decoder import DecoderFactory
+from mcap_protobuf.schema import register_schema
 
+from ikbench.config import SETTING_SCHEMAS
 from ikbench.errors import InputError
-from ikbench.scene import FRAME_TRANSFORMS_SCHEMA, SCENE_UPDATE_SCHEMA, ArmScene
+from ikbench.scene import ArmScene, log_message
+from ikbench.schemas import SCHEMAS as MESSAGE_SCHEMAS
+from ikbench.schemas import run_config_schema
+from ikbench.trajectory import time_grid, trajectory_from_dict
 
 MODEL_ATTACHMENT = "models/arm4dof.xml"
 METADATA_NAME = "ikbench"
@@ -33,25 +53,13 @@ TOPIC_RESULT = "/ikbench/result"
 TOPIC_START = "/ikbench/start"
 TOPIC_TF = "/tf"
 TOPIC_SCENE = "/scene"
-PLAYBACK_RATE_HZ = 100.0  # /tf messages per second of trajectory time
+TOPIC_JOINT_STATES = "/joint_states"
+TOPIC_LOG = "/log"
+PLAYBACK_RATE_HZ = 100.0  # /tf and /joint_states messages per second of trajectory time
+CHUNK_SIZE = 8 * 1024  # bytes: about one generation's messages (a best trajectory is ~7 kB of JSON)
+PLAYBACK_GAP_NS = 1_000_000_000  # the playback starts this long after the last GA message
 
-
-def _ikbench_schema(title: str, description: str) -> dict:
-    return {"title": title, "description": description, "type": "object"}
-
-
-SCHEMAS: dict[str, dict] = {
-    "ikbench.RunConfig": _ikbench_schema("ikbench.RunConfig", "Every setting of the run (degrees for start)"),
-    "ikbench.Generation": _ikbench_schema("ikbench.Generation", "Figures of one generation"),
-    "ikbench.Trajectory": _ikbench_schema("ikbench.Trajectory", "A trajectory: representation and samples (SI, rad)"),
-    "ikbench.Result": _ikbench_schema("ikbench.Result", "The run's outcome and its best trajectory (SI, rad)"),
-    "ikbench.OptimizeStart": _ikbench_schema("ikbench.OptimizeStart", "One start of the reference optimiser"),
-    "ikbench.ValidationSummary": _ikbench_schema("ikbench.ValidationSummary", "MuJoCo validation figures"),
-    "ikbench.TorqueSample": _ikbench_schema("ikbench.TorqueSample", "Analytic and MuJoCo torques at one sample"),
-    "ikbench.SimulatedState": _ikbench_schema("ikbench.SimulatedState", "One step of MuJoCo's forward simulation"),
-    "foxglove.FrameTransforms": FRAME_TRANSFORMS_SCHEMA,
-    "foxglove.SceneUpdate": SCENE_UPDATE_SCHEMA,
-}
+SCHEMAS: dict[str, dict] = {"ikbench.RunConfig": run_config_schema(SETTING_SCHEMAS), **MESSAGE_SCHEMAS}
 
 
 def versions() -> dict[str, str]:
@@ -80,54 +88,88 @@ def to_json(obj: object) -> bytes:
 
 
 class McapLog:
-    """An MCAP file of JSON messages with the model attached; channels made on first use."""
+    """An MCAP run log: JSON and Foxglove protobuf channels, the model attached; channels made on first use."""
 
     def __init__(self, path: str | Path, model_xml: str, command_line: list[str] | None = None) -> None:
         self.path = Path(path)
-        self._file = self.path.open("wb")
-        self._writer = Writer(self._file, use_chunking=False, compression=CompressionType.NONE)
+        try:
+            self._file: IO[bytes] = self.path.open("xb")  # exclusive creation: a log is never overwritten
+        except FileExistsError:
+            raise InputError(f"{self.path} already exists; choose another --out (nothing was overwritten)") from None
+        except OSError as exc:
+            raise InputError(f"cannot create the log {self.path}: {exc.strerror or exc}") from None
+        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, enable_crcs=True)
         self._writer.start(profile="", library=f"ikbench {versions()['ikbench']}")
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
+        self.last_ns = 0
         meta = versions()
         meta["command_line"] = json.dumps(command_line if command_line is not None else sys.argv)
         self._writer.add_metadata(METADATA_NAME, meta)
         now = time.time_ns()
         self._writer.add_attachment(now, now, MODEL_ATTACHMENT, "application/xml", model_xml.encode())
+        self._flushed = self._file.tell()
         self._file.flush()
         self.closed = False
 
-    def write(self, topic: str, schema: str, message: dict, ns: int | None = None) -> None:
-        """Write one JSON message on ``topic`` (``schema`` one of :data:`SCHEMAS`) at ``ns``."""
+    def _channel(self, topic: str, schema: str, encoding: str, register: Any) -> int:
         if topic not in self._channels:
             if schema not in self._schemas:
-                self._schemas[schema] = self._writer.register_schema(schema, "jsonschema", to_json(SCHEMAS[schema]))
-            self._channels[topic] = self._writer.register_channel(topic, "json", self._schemas[schema])
+                self._schemas[schema] = register()
+            self._channels[topic] = self._writer.register_channel(topic, encoding, self._schemas[schema])
+        return self._channels[topic]
+
+    def _add(self, channel: int, ns: int | None, data: bytes) -> None:
         ns = time.time_ns() if ns is None else int(ns)
-        self._writer.add_message(self._channels[topic], ns, to_json(message), ns)
-        self._file.flush()
+        self._writer.add_message(channel, ns, data, ns)
+        self.last_ns = max(self.last_ns, ns)
+        if self._file.tell() != self._flushed:  # a chunk was completed: put it on disk
+            self._file.flush()
+            self._flushed = self._file.tell()
+
+    def write(self, topic: str, schema: str, message: dict, ns: int | None = None) -> None:
+        """Write one JSON message on ``topic`` (``schema`` one of :data:`SCHEMAS`) at ``ns``."""
+        channel = self._channel(
+            topic,
+            schema,
+            "json",
+            lambda: self._writer.register_schema(schema, "jsonschema", to_json(SCHEMAS[schema])),
+        )
+        self._add(channel, ns, to_json(message))
+
+    def write_proto(self, topic: str, message: Any, ns: int | None = None) -> None:
+        """Write one Foxglove protobuf message on ``topic`` at ``ns``."""
+        name = type(message).DESCRIPTOR.full_name
+        channel = self._channel(topic, name, "protobuf", lambda: register_schema(self._writer, type(message)))
+        self._add(channel, ns, message.SerializeToString())
+
+    def event(self, level: str, text: str, ns: int | None = None) -> None:
+        """A ``foxglove.Log`` event on ``/log`` (level info, warning or error)."""
+        self.write_proto(TOPIC_LOG, log_message(time.time_ns() if ns is None else ns, level, text), ns)
 
     def playback(
         self,
         scene: ArmScene,
         t: np.ndarray,
         q: np.ndarray,
+        qd: np.ndarray,
+        tau: np.ndarray,
         target: np.ndarray,
         start_ns: int,
         path: np.ndarray | None = None,
-        prefix: str = "arm",
     ) -> None:
-        """/scene once, then /tf for configurations ``q`` ``(K, 4)`` at times ``t`` (s) from ``start_ns``.
+        """/scene once, then /tf and /joint_states for ``q``, ``qd``, ``tau`` ``(K, 4)`` at times ``t`` (s).
 
         ``path`` ``(K', 3)`` m, if given, is drawn as the effector's path.
         """
-        self.write(TOPIC_SCENE, "foxglove.SceneUpdate", scene.scene(target, start_ns, prefix, path=path), start_ns)
-        for tk, qk in zip(t, q, strict=True):
+        self.write_proto(TOPIC_SCENE, scene.scene(target, start_ns, path=path), start_ns)
+        for k, tk in enumerate(t):
             ns = start_ns + round(float(tk) * 1e9)
-            self.write(TOPIC_TF, "foxglove.FrameTransforms", scene.transforms(qk, ns), ns)
+            self.write_proto(TOPIC_TF, scene.transforms(q[k], ns), ns)
+            self.write_proto(TOPIC_JOINT_STATES, scene.joint_states(q[k], qd[k], tau[k], ns), ns)
 
     def close(self) -> None:
-        """Write the summary and footer; the file is then complete."""
+        """Write the last chunk, the summary and the footer; the file is then complete."""
         if not self.closed:
             self._writer.finish()
             self._file.close()
@@ -136,42 +178,113 @@ class McapLog:
 
 @dataclass
 class LogContents:
-    """Everything in an ikbench MCAP file, messages decoded from JSON, by topic."""
+    """Everything in an ikbench MCAP file by topic: JSON messages as dicts, protobuf ones decoded."""
 
     path: Path
     metadata: dict[str, str]
     attachments: dict[str, bytes]
-    messages: dict[str, list[dict]] = field(default_factory=dict)
+    messages: dict[str, list[Any]] = field(default_factory=dict)
     log_times: dict[str, list[int]] = field(default_factory=dict)
     schemas: dict[str, str] = field(default_factory=dict)
+    encodings: dict[str, str] = field(default_factory=dict)
+    truncated: bool = False  # the file had no complete summary: read record by record
+    damage: str = ""  # what stopped the scan of a truncated file
 
-    def one(self, topic: str) -> dict | None:
+    def one(self, topic: str) -> Any:
         """The last message on ``topic``, or None."""
         items = self.messages.get(topic)
         return items[-1] if items else None
 
+    @property
+    def count(self) -> int:
+        """Messages read, over all topics."""
+        return sum(map(len, self.messages.values()))
+
+
+class _JsonDecoderFactory(McapDecoderFactory):
+    """Decodes ikbench's JSON channels to dicts."""
+
+    def decoder_for(self, message_encoding: str, schema: Schema | None) -> Any:
+        return json.loads if message_encoding == "json" else None
+
+
+def _records(f: IO[bytes]) -> Iterator[Any]:
+    """Every record of an MCAP stream, chunks opened; stops (raising) at the first damaged one."""
+    for record in StreamReader(f, skip_magic=False, emit_chunks=True).records:
+        if isinstance(record, Chunk):
+            yield from breakup_chunk(record, validate_crc=True)
+        else:
+            yield record
+
+
+def _add_message(contents: LogContents, schema: Schema | None, channel: Channel, message: Message, value: Any) -> None:
+    topic = channel.topic
+    contents.messages.setdefault(topic, []).append(value)
+    contents.log_times.setdefault(topic, []).append(message.log_time)
+    contents.schemas[topic] = schema.name if schema is not None else ""
+    contents.encodings[topic] = channel.message_encoding
+
+
+def _scan(contents: LogContents, f: IO[bytes]) -> None:
+    """Read a file record by record, keeping every complete one (a file cut off by a crash)."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    factories = [DecoderFactory(), _JsonDecoderFactory()]
+    try:
+        for record in _records(f):
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message) and record.channel_id in channels:
+                channel = channels[record.channel_id]
+                schema = schemas.get(channel.schema_id)
+                decoders = (d.decoder_for(channel.message_encoding, schema) for d in factories)
+                decode = next((d for d in decoders if d is not None), bytes)
+                _add_message(contents, schema, channel, record, decode(record.data))
+            elif isinstance(record, Metadata):
+                contents.metadata.update({f"{record.name}.{k}": v for k, v in record.metadata.items()})
+            elif isinstance(record, Attachment):
+                contents.attachments[record.name] = bytes(record.data)
+    except Exception as exc:  # the cut: whatever the reader raises on a partial record
+        contents.damage = f"{type(exc).__name__}: {exc}"
+
 
 def read_log(path: str | Path) -> LogContents:
-    """Read and decode an ikbench MCAP file; InputError for a missing, foreign or damaged file."""
+    """Read and decode an ikbench MCAP file; InputError for a missing or foreign file.
+
+    A file without a readable summary (cut off by a crash) is scanned record by record:
+    ``truncated`` is then set and every complete message is kept.
+    """
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path} is a folder, not an MCAP log file")
     if not path.is_file():
         raise InputError(f"log file not found: {path}")
+    contents = LogContents(path, {}, {})
     try:
         with path.open("rb") as f:
-            reader = make_reader(f)
-            contents = LogContents(path, {}, {})
-            for record in reader.iter_metadata():
-                contents.metadata.update({f"{record.name}.{k}": v for k, v in record.metadata.items()})
-            for attachment in reader.iter_attachments():
-                contents.attachments[attachment.name] = bytes(attachment.data)
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
-                contents.messages.setdefault(channel.topic, []).append(json.loads(message.data))
-                contents.log_times.setdefault(channel.topic, []).append(message.log_time)
-                contents.schemas[channel.topic] = schema.name if schema is not None else ""
-    except Exception as exc:
-        # Damaged input surfaces as McapError, but also as struct, Unicode, JSON or
-        # assertion errors from deep in the reader: all mean "not a readable log".
-        raise InputError(f"{path} is not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+            if f.read(8) != b"\x89MCAP0\r\n":
+                raise InputError(f"{path} is not an MCAP file (no MCAP magic at its start)")
+            f.seek(0)
+            try:
+                reader = make_reader(f, decoder_factories=[DecoderFactory(), _JsonDecoderFactory()])
+                for record in reader.iter_metadata():
+                    contents.metadata.update({f"{record.name}.{k}": v for k, v in record.metadata.items()})
+                for attachment in reader.iter_attachments():
+                    contents.attachments[attachment.name] = bytes(attachment.data)
+                for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+                    _add_message(contents, schema, channel, message, decoded)
+            except Exception:  # no summary, a damaged index, a cut file: scan what is there
+                contents = LogContents(path, {}, {}, truncated=True)
+                f.seek(0)
+                _scan(contents, f)
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except McapError as exc:
+        raise InputError(f"{path} is not a readable MCAP file ({exc})") from None
+    if contents.truncated and contents.count == 0 and not contents.attachments:
+        raise InputError(f"{path} is not a readable MCAP file ({contents.damage or 'no complete record'})")
     return contents
 
 
@@ -190,8 +303,19 @@ class RunLog:
 
     @property
     def status(self) -> str:
-        """ "completed", "interrupted", or "incomplete" when there is no result."""
-        return self.result["status"] if self.result else "incomplete"
+        """The result's status ("completed", "interrupted"); "truncated" for a file cut off by a crash
+        before its result, "incomplete" for a complete file with no result."""
+        if self.result:
+            return str(self.result["status"])
+        return "truncated" if self.contents.truncated else "incomplete"
+
+    @property
+    def recovery(self) -> str:
+        """For a file cut off by a crash: what was recovered (empty for a complete file)."""
+        if not self.contents.truncated:
+            return ""
+        last = f", up to generation {self.generations[-1]['index']}" if self.generations else ""
+        return f"truncated: recovered {self.contents.count} messages{last}"
 
     def final_trajectory(self) -> dict:
         """The result's trajectory message, or the last best of a run with no result."""
@@ -201,8 +325,24 @@ class RunLog:
         return msg
 
 
+def sampled(msg: dict, samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """t ``(N,)`` s and q, qd, qdd ``(N, 4)`` at the samples of an ``ikbench.Trajectory`` message.
+
+    The logged samples when the message has them (a result), else rebuilt from its
+    representation at the ``samples`` sample times (a generation's best).
+    """
+    rows = msg.get("samples")
+    if rows:
+        t, q, qd, qdd = (np.asarray([r[k] for r in rows], dtype=float) for k in ("t", "q", "qd", "qdd"))
+        return t, q, qd, qdd
+    traj = trajectory_from_dict(msg["representation"])
+    t = time_grid(samples, traj.duration)
+    q, qd, qdd = traj.evaluate(t)
+    return t, q, qd, qdd
+
+
 def read_run(path: str | Path) -> RunLog:
-    """Read a ``run.mcap`` written by ``ikbench evolve``; InputError if it is not one."""
+    """Read a ``run.mcap`` written by ``ikbench evolve`` or ``optimize``; InputError if it is not one."""
     contents = read_log(path)
     config = contents.one(TOPIC_CONFIG)
     if config is None or MODEL_ATTACHMENT not in contents.attachments:

@@ -1,223 +1,215 @@
-"""Foxglove 3D messages for the arm: ``foxglove.FrameTransforms`` and ``foxglove.SceneUpdate``.
+"""Foxglove messages for the arm: ``/tf``, ``/scene``, ``/joint_states`` and ``/log``.
+
+Messages are Foxglove's own protobuf schemas from ``foxglove-schemas-protobuf``
+(published by Foxglove; ``mcap-protobuf-support`` registers their file descriptors in
+an MCAP file). That package carries exactly the ``foxglove.*`` message classes and
+nothing else, so the run log keeps its own writer (one MCAP file holding these
+protobuf channels beside ikbench's JSON channels); ``foxglove-sdk`` would bring a
+second writer, a server and a native extension for the same schemas.
 
 Frames and shapes come from the MuJoCo model (body offsets, joint axes, link geoms), so
-the scene is the arm that was simulated. Messages follow Foxglove's JSON layouts
-(times as ``{"sec", "nsec"}``, quaternions ``{"x", "y", "z", "w"}``); the JSON schemas
-below describe the fields we write.
+the scene is the arm that was simulated. A ``prefix`` (``"simulated/"`` for the
+validation log) renames every frame and places that arm's root beside the plan's, so
+two logs opened together show both arms side by side.
 """
 
 from __future__ import annotations
 
 import mujoco
 import numpy as np
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
+from foxglove_schemas_protobuf.CylinderPrimitive_pb2 import CylinderPrimitive
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.JointState_pb2 import JointState
+from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
+from foxglove_schemas_protobuf.KeyValuePair_pb2 import KeyValuePair
+from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.Point3_pb2 import Point3
+from foxglove_schemas_protobuf.Pose_pb2 import Pose
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+from google.protobuf.duration_pb2 import Duration
+from google.protobuf.timestamp_pb2 import Timestamp
 
-from ikbench.arm import LINK_BODIES
+from ikbench.arm import JOINTS, LINK_BODIES
 
 WORLD_FRAME = "world"
 EFFECTOR_FRAME = "effector"
 MIN_DRAWN_RADIUS = 0.025  # m: the real rods (1 cm) are hard to see at 3 m scale
+SIDE_BY_SIDE_M = 3.0  # a prefixed arm's root sits this far along +y from the world origin
+FLOOR_SIZE_M = 6.0
+LOG_LEVELS = {"info": Log.Level.INFO, "warning": Log.Level.WARNING, "error": Log.Level.ERROR}
 
 
-def _object(properties: dict, **extra: object) -> dict:
-    return {"type": "object", "properties": properties, **extra}
+def stamp(ns: int) -> Timestamp:
+    """A protobuf time from nanoseconds since the epoch."""
+    return Timestamp(seconds=int(ns // 1_000_000_000), nanos=int(ns % 1_000_000_000))
 
 
-_NUM = {"type": "number"}
-_TIME = _object({"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}})
-_VEC3 = _object({"x": _NUM, "y": _NUM, "z": _NUM})
-_QUAT = _object({"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM})
-_POSE = _object({"position": _VEC3, "orientation": _QUAT})
-_COLOR = _object({"r": _NUM, "g": _NUM, "b": _NUM, "a": _NUM})
-
-FRAME_TRANSFORMS_SCHEMA = _object(
-    {
-        "transforms": {
-            "type": "array",
-            "items": _object(
-                {
-                    "timestamp": _TIME,
-                    "parent_frame_id": {"type": "string"},
-                    "child_frame_id": {"type": "string"},
-                    "translation": _VEC3,
-                    "rotation": _QUAT,
-                }
-            ),
-        }
-    },
-    title="foxglove.FrameTransforms",
-    description="An array of FrameTransform messages",
-)
-
-SCENE_UPDATE_SCHEMA = _object(
-    {
-        "deletions": {
-            "type": "array",
-            "items": _object({"timestamp": _TIME, "type": {"type": "integer"}, "id": {"type": "string"}}),
-        },
-        "entities": {
-            "type": "array",
-            "items": _object(
-                {
-                    "timestamp": _TIME,
-                    "frame_id": {"type": "string"},
-                    "id": {"type": "string"},
-                    "lifetime": _TIME,
-                    "frame_locked": {"type": "boolean"},
-                    "metadata": {
-                        "type": "array",
-                        "items": _object({"key": {"type": "string"}, "value": {"type": "string"}}),
-                    },
-                    "spheres": {"type": "array", "items": _object({"pose": _POSE, "size": _VEC3, "color": _COLOR})},
-                    "cylinders": {
-                        "type": "array",
-                        "items": _object(
-                            {"pose": _POSE, "size": _VEC3, "bottom_scale": _NUM, "top_scale": _NUM, "color": _COLOR}
-                        ),
-                    },
-                    "lines": {
-                        "type": "array",
-                        "items": _object(
-                            {
-                                "type": {"type": "integer"},
-                                "pose": _POSE,
-                                "thickness": _NUM,
-                                "scale_invariant": {"type": "boolean"},
-                                "points": {"type": "array", "items": _VEC3},
-                                "color": _COLOR,
-                                "colors": {"type": "array", "items": _COLOR},
-                                "indices": {"type": "array", "items": {"type": "integer"}},
-                            }
-                        ),
-                    },
-                }
-            ),
-        },
-    },
-    title="foxglove.SceneUpdate",
-    description="An update to the entities displayed in a 3D scene",
-)
+def _vec(v: np.ndarray) -> Vector3:
+    return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
-def stamp(ns: int) -> dict:
-    """A Foxglove time from nanoseconds."""
-    return {"sec": int(ns // 1_000_000_000), "nsec": int(ns % 1_000_000_000)}
+def _point(v: np.ndarray) -> Point3:
+    return Point3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
-def _vec(v: np.ndarray) -> dict:
-    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+def _quat(wxyz: np.ndarray) -> Quaternion:
+    return Quaternion(x=float(wxyz[1]), y=float(wxyz[2]), z=float(wxyz[3]), w=float(wxyz[0]))
 
 
-def _quat(wxyz: np.ndarray) -> dict:
-    return {"x": float(wxyz[1]), "y": float(wxyz[2]), "z": float(wxyz[3]), "w": float(wxyz[0])}
+def _pose(position: np.ndarray, wxyz: np.ndarray | None = None) -> Pose:
+    return Pose(position=_vec(position), orientation=_quat(np.array([1.0, 0, 0, 0]) if wxyz is None else wxyz))
 
 
-_PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
-_IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+def _color(rgba: tuple[float, float, float, float]) -> Color:
+    return Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
 
 
-def entity(ns: int, frame_id: str, entity_id: str, frame_locked: bool, what: str = "", **primitives: list) -> dict:
-    """A ``foxglove.SceneEntity`` with every primitive list present (empty unless given)."""
-    out = {
-        "timestamp": stamp(ns),
-        "frame_id": frame_id,
-        "id": entity_id,
-        "lifetime": stamp(0),
-        "frame_locked": frame_locked,
-        "metadata": [{"key": "what", "value": what}] if what else [],
-    }
-    out.update({name: primitives.get(name, []) for name in _PRIMITIVES})
-    return out
+def log_message(ns: int, level: str, text: str, name: str = "ikbench") -> Log:
+    """A ``foxglove.Log`` event; ``level`` one of info, warning, error."""
+    return Log(timestamp=stamp(ns), level=LOG_LEVELS[level], message=text, name=name)
 
 
 class ArmScene:
-    """Builds /tf and /scene messages for one MuJoCo arm model."""
+    """Builds the Foxglove messages for one MuJoCo arm model, its frames named with ``prefix``."""
 
-    def __init__(self, model: mujoco.MjModel) -> None:
+    def __init__(self, model: mujoco.MjModel, prefix: str = "") -> None:
         self.model = model
+        self.prefix = prefix
         self.bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in LINK_BODIES]
-        self.parents = [WORLD_FRAME, *LINK_BODIES[:-1]]
+        self.root = f"{prefix}{WORLD_FRAME}" if prefix else WORLD_FRAME
+        self.frames = [f"{prefix}{b}" for b in LINK_BODIES]
+        self.parents = [self.root, *self.frames[:-1]]
+        self.effector_frame = f"{prefix}{EFFECTOR_FRAME}"
         self.joints = [int(model.body_jntadr[b]) for b in self.bodies]
+        self.joint_names = [
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or JOINTS[i] for i, j in enumerate(self.joints)
+        ]
         site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, EFFECTOR_FRAME)
         self.effector_offset = model.site_pos[site].copy()
+        foot = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "foot")
+        self.floor_z = float(model.site_pos[foot][2])
 
-    def transforms(self, q: np.ndarray, ns: int) -> dict:
+    def transforms(self, q: np.ndarray, ns: int) -> FrameTransforms:
         """``foxglove.FrameTransforms`` for configuration ``q`` ``(4,)`` rad at time ``ns``."""
+        t = stamp(ns)
         out = []
+        if self.prefix:
+            out.append(
+                FrameTransform(
+                    timestamp=t,
+                    parent_frame_id=WORLD_FRAME,
+                    child_frame_id=self.root,
+                    translation=_vec(np.array([0.0, SIDE_BY_SIDE_M, 0.0])),
+                    rotation=_quat(np.array([1.0, 0, 0, 0])),
+                )
+            )
         for name, parent, body, joint, angle in zip(
-            LINK_BODIES, self.parents, self.bodies, self.joints, q, strict=True
+            self.frames, self.parents, self.bodies, self.joints, q, strict=True
         ):
             turn = np.zeros(4)
             mujoco.mju_axisAngle2Quat(turn, self.model.jnt_axis[joint], float(angle))
             rot = np.zeros(4)
             mujoco.mju_mulQuat(rot, self.model.body_quat[body], turn)
             out.append(
-                {
-                    "timestamp": stamp(ns),
-                    "parent_frame_id": parent,
-                    "child_frame_id": name,
-                    "translation": _vec(self.model.body_pos[body]),
-                    "rotation": _quat(rot),
-                }
+                FrameTransform(
+                    timestamp=t,
+                    parent_frame_id=parent,
+                    child_frame_id=name,
+                    translation=_vec(self.model.body_pos[body]),
+                    rotation=_quat(rot),
+                )
             )
         out.append(
-            {
-                "timestamp": stamp(ns),
-                "parent_frame_id": LINK_BODIES[-1],
-                "child_frame_id": EFFECTOR_FRAME,
-                "translation": _vec(self.effector_offset),
-                "rotation": _quat(np.array([1.0, 0, 0, 0])),
-            }
+            FrameTransform(
+                timestamp=t,
+                parent_frame_id=self.frames[-1],
+                child_frame_id=self.effector_frame,
+                translation=_vec(self.effector_offset),
+                rotation=_quat(np.array([1.0, 0, 0, 0])),
+            )
         )
-        return {"transforms": out}
+        return FrameTransforms(transforms=out)
+
+    def joint_states(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, ns: int) -> JointStates:
+        """``foxglove.JointStates``: MuJoCo's joint names, position (rad), velocity (rad/s), effort (N m)."""
+        joints = [
+            JointState(name=n, position=float(a), velocity=float(v), effort=float(e))
+            for n, a, v, e in zip(self.joint_names, q, qd, tau, strict=True)
+        ]
+        return JointStates(timestamp=stamp(ns), joints=joints)
+
+    def _entity(self, ns: int, frame: str, name: str, what: str, frame_locked: bool = True) -> SceneEntity:
+        return SceneEntity(
+            timestamp=stamp(ns),
+            frame_id=frame,
+            id=f"{self.prefix}{name}",
+            lifetime=Duration(),
+            frame_locked=frame_locked,
+            metadata=[KeyValuePair(key="what", value=what)],
+        )
 
     def scene(
         self,
         target: np.ndarray,
         ns: int,
-        prefix: str = "arm",
         color: tuple[float, float, float, float] = (0.55, 0.6, 0.7, 1.0),
         path: np.ndarray | None = None,
-    ) -> dict:
-        """``foxglove.SceneUpdate``: the link cylinders in their frames, the target sphere,
-        and optionally the effector ``path`` ``(K, 3)`` m as a line in the world frame."""
-        rgba = dict(zip("rgba", map(float, color), strict=True))
+    ) -> SceneUpdate:
+        """``foxglove.SceneUpdate``: the links in their frames, the target, a floor at the foot of the
+        base and, if given, the effector ``path`` ``(K, 3)`` m as a line in the root frame."""
         entities = []
-        for name, body in zip(LINK_BODIES, self.bodies, strict=True):
-            cylinders = []
+        for frame, name, body in zip(self.frames, LINK_BODIES, self.bodies, strict=True):
+            e = self._entity(ns, frame, name, "link")
             for g in range(self.model.ngeom):
                 if self.model.geom_bodyid[g] != body or self.model.geom_type[g] != mujoco.mjtGeom.mjGEOM_CYLINDER:
                     continue
                 radius, half = self.model.geom_size[g][:2]
                 diameter = 2.0 * max(float(radius), MIN_DRAWN_RADIUS)
-                cylinders.append(
-                    {
-                        "pose": {
-                            "position": _vec(self.model.geom_pos[g]),
-                            "orientation": _quat(self.model.geom_quat[g]),
-                        },
-                        "size": {"x": diameter, "y": diameter, "z": 2.0 * float(half)},
-                        "bottom_scale": 1.0,
-                        "top_scale": 1.0,
-                        "color": rgba,
-                    }
+                e.cylinders.append(
+                    CylinderPrimitive(
+                        pose=_pose(self.model.geom_pos[g], self.model.geom_quat[g]),
+                        size=Vector3(x=diameter, y=diameter, z=2.0 * float(half)),
+                        bottom_scale=1.0,
+                        top_scale=1.0,
+                        color=_color(color),
+                    )
                 )
-            entities.append(entity(ns, name, f"{prefix}/{name}", True, "link", cylinders=cylinders))
-        sphere = {
-            "pose": {"position": _vec(target), "orientation": _IDENTITY},
-            "size": {"x": 0.12, "y": 0.12, "z": 0.12},
-            "color": {"r": 0.9, "g": 0.2, "b": 0.2, "a": 0.8},
-        }
-        entities.append(entity(ns, WORLD_FRAME, f"{prefix}/target", False, "target", spheres=[sphere]))
+            entities.append(e)
+        target_entity = self._entity(ns, self.root, "target", "target", frame_locked=False)
+        target_entity.spheres.append(
+            SpherePrimitive(
+                pose=_pose(target), size=Vector3(x=0.12, y=0.12, z=0.12), color=_color((0.9, 0.2, 0.2, 0.8))
+            )
+        )
+        entities.append(target_entity)
+        floor = self._entity(ns, self.root, "floor", "floor at the foot of the base", frame_locked=False)
+        floor.cubes.append(
+            CubePrimitive(
+                pose=_pose(np.array([0.0, 0.0, self.floor_z - 0.005])),
+                size=Vector3(x=FLOOR_SIZE_M, y=FLOOR_SIZE_M, z=0.01),
+                color=_color((0.8, 0.82, 0.85, 0.6)),
+            )
+        )
+        entities.append(floor)
         if path is not None:
-            line = {
-                "type": 0,
-                "pose": {"position": _vec(np.zeros(3)), "orientation": _IDENTITY},
-                "thickness": 0.01,
-                "scale_invariant": False,
-                "points": [_vec(p) for p in path],
-                "color": {"r": 0.2, "g": 0.5, "b": 0.9, "a": 1.0},
-                "colors": [],
-                "indices": [],
-            }
-            entities.append(entity(ns, WORLD_FRAME, f"{prefix}/effector_path", False, "effector path", lines=[line]))
-        return {"deletions": [], "entities": entities}
+            trail = self._entity(ns, self.root, "effector_path", "effector path", frame_locked=False)
+            trail.lines.append(
+                LinePrimitive(
+                    type=LinePrimitive.Type.LINE_STRIP,
+                    pose=_pose(np.zeros(3)),
+                    thickness=0.01,
+                    scale_invariant=False,
+                    points=[_point(p) for p in path],
+                    color=_color((0.2, 0.5, 0.9, 1.0)),
+                )
+            )
+            entities.append(trail)
+        return SceneUpdate(entities=entities)

@@ -91,12 +91,13 @@ class SplineTrajectory:
         return spline(t), spline(t, 1), spline(t, 2)
 
     def to_dict(self) -> dict:
-        """JSON-ready representation (radians, seconds)."""
+        """JSON-ready representation (radians, seconds): the knots as ``{"t", "q"}`` objects."""
+        t = time_grid(len(self.samples), self.duration)
         return {
             "kind": self.kind,
             "boundary": self.boundary,
             "duration": self.duration,
-            "samples": self.samples.tolist(),
+            "knots": [{"t": float(tk), "q": qk.tolist()} for tk, qk in zip(t, self.samples, strict=True)],
         }
 
 
@@ -133,12 +134,12 @@ class PolynomialTrajectory:
         return v0 @ self.coefficients, v1 @ self.coefficients, v2 @ self.coefficients
 
     def to_dict(self) -> dict:
-        """JSON-ready representation (radians, seconds)."""
+        """JSON-ready representation (radians, seconds): ``{"power": m, "a": a_m}`` objects, m = 0..N_T."""
         return {
             "kind": self.kind,
             "boundary": self.boundary,
             "duration": self.duration,
-            "coefficients": self.coefficients.tolist(),
+            "coefficients": [{"power": m, "a": a.tolist()} for m, a in enumerate(self.coefficients)],
         }
 
 
@@ -149,9 +150,14 @@ def trajectory_from_dict(d: dict) -> Trajectory:
     """Rebuild a trajectory from :meth:`to_dict` output (as stored in a run log)."""
     kind = d.get("kind")
     if kind == "spline":
-        return SplineTrajectory(np.asarray(d["samples"]), float(d["duration"]), d.get("boundary", "free"))
+        knots = np.asarray([k["q"] for k in d["knots"]], dtype=float)
+        return SplineTrajectory(knots, float(d["duration"]), d.get("boundary", "free"))
     if kind == "polynomial":
-        return PolynomialTrajectory(np.asarray(d["coefficients"]), float(d["duration"]), d.get("boundary", "free"))
+        ordered = sorted(d["coefficients"], key=lambda c: c["power"])
+        if [c["power"] for c in ordered] != list(range(len(ordered))):
+            raise ValueError("polynomial coefficients must have the powers 0..N_T")
+        coefficients = np.asarray([c["a"] for c in ordered], dtype=float)
+        return PolynomialTrajectory(coefficients, float(d["duration"]), d.get("boundary", "free"))
     raise ValueError(f"trajectory kind must be 'spline' or 'polynomial', got {kind!r}")
 
 

@@ -17,6 +17,7 @@ torques, as the SPEC asks of the model, even where q(t) touches a limit between 
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,11 +27,12 @@ import numpy as np
 from ikbench.arm import Arm, integral_rms, torque_rms_of
 from ikbench.errors import InputError
 from ikbench.model import inverse_dynamics
-from ikbench.runlog import PLAYBACK_RATE_HZ, McapLog, RunLog, read_run
+from ikbench.runlog import PLAYBACK_RATE_HZ, McapLog, RunLog, read_run, sampled
 from ikbench.scene import ArmScene
 from ikbench.trajectory import Trajectory, grid_times, trajectory_from_dict
 
 VALIDATION_LOG_NAME = "validation.mcap"
+SIMULATED_PREFIX = "simulated/"  # frame prefix of the simulated arm in validation.mcap
 DEFAULT_KP = 400.0  # N m / rad
 DEFAULT_KD = 40.0  # N m s / rad
 
@@ -105,7 +107,7 @@ def validate(
     plan, run_status = run.final_trajectory(), run.status
     try:
         traj: Trajectory = trajectory_from_dict(plan["representation"])
-        ts, qs, qds, qdds = (np.asarray(plan[k], dtype=float) for k in ("t", "q", "qd", "qdd"))
+        ts, qs, qds, qdds = sampled(plan, int(run.config["samples"]))
         logged_rms = float(plan["torque_rms"])
         target = np.asarray(run.config["target"], dtype=float)
         quadrature = int(run.config.get("quadrature", 0))
@@ -178,6 +180,8 @@ def validate(
         "run_log": str(run.path),
         "log": str(out / VALIDATION_LOG_NAME),
     }
+    if run.recovery:
+        summary["recovered"] = run.recovery
     _write_log(out / VALIDATION_LOG_NAME, run, arm, summary, ts, tau_an, tau_mj, closed, target)
     if figures:
         from ikbench.plot import plot_torques, plot_tracking
@@ -206,10 +210,20 @@ def _write_log(
     sim: Simulation,
     target: np.ndarray,
 ) -> None:
+    """validation.mcap: on its own time range after the run's, its frames prefixed ``simulated/``."""
+    if path.exists():
+        path.unlink()  # a validation log is derived from the run: replacing it loses nothing
     log = McapLog(path, run.model_xml)
     try:
-        t0 = run.contents.log_times.get("/ikbench/config", [0])[0]
+        last = max((max(v) for v in run.contents.log_times.values() if v), default=0)
+        t0 = max(time.time_ns(), last + 1)
         log.write("/validation/summary", "ikbench.ValidationSummary", summary, t0)
+        verdict = "passed" if summary["passed"] else "FAILED"
+        log.event(
+            "info" if summary["passed"] else "error",
+            f"validation {verdict}: relative torque-RMS difference {summary['relative_difference']:.3g}",
+            t0,
+        )
         for tk, a, m in zip(ts, tau_an, tau_mj, strict=True):
             log.write(
                 "/validation/torques",
@@ -223,15 +237,17 @@ def _write_log(
             log.write(
                 "/validation/simulated", "ikbench.SimulatedState", {"t": sim.t[k], "q": sim.q[k], "qd": sim.qd[k]}, ns
             )
-        arm = Arm.from_xml(run.model_xml)
+        applied = sim.feedforward + sim.feedback
+        effort = np.vstack([applied, applied[-1:]])[::stride]
         log.playback(
-            ArmScene(arm.model),
+            ArmScene(arm.model, prefix=SIMULATED_PREFIX),
             sim.t[::stride],
             sim.q[::stride],
+            sim.qd[::stride],
+            effort,
             target,
             t0,
             path=arm.effector(sim.q[::stride]),
-            prefix="simulated",
         )
     finally:
         log.close()

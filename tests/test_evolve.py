@@ -15,11 +15,20 @@ import pytest
 
 from ikbench.config import make_config
 from ikbench.evolve import evolve
-from ikbench.runlog import read_log, read_run
+from ikbench.runlog import read_log, read_run, sampled
 from ikbench.trajectory import trajectory_from_dict
 
 SMALL = {"population": 30, "generations": 4, "samples": 10}
-CHANNELS = {"/ikbench/config", "/ikbench/generation", "/ikbench/best", "/ikbench/result", "/tf", "/scene"}
+CHANNELS = {
+    "/ikbench/config",
+    "/ikbench/generation",
+    "/ikbench/best",
+    "/ikbench/result",
+    "/tf",
+    "/scene",
+    "/joint_states",
+    "/log",
+}
 SUMMARY_KEYS = (
     "status",
     "algorithm",
@@ -66,10 +75,13 @@ def test_log_has_every_channel_and_the_result_matches_the_summary(arm, tmp_path,
     assert summary["status"] == "completed"
     # the logged samples are the logged representation's, and the figures follow from them
     traj = trajectory_from_dict(result["representation"])
-    q, qd, qdd = traj.evaluate(np.asarray(result["t"]))
-    np.testing.assert_allclose(q, result["q"], atol=1e-12)
-    np.testing.assert_allclose(qd, result["qd"], atol=1e-9)
-    np.testing.assert_allclose(qdd, result["qdd"], atol=1e-7)
+    t, q_logged, qd_logged, qdd_logged = sampled(result, cfg.samples)
+    q, qd, qdd = traj.evaluate(t)
+    np.testing.assert_allclose(q, q_logged, atol=1e-12)
+    np.testing.assert_allclose(qd, qd_logged, atol=1e-9)
+    np.testing.assert_allclose(qdd, qdd_logged, atol=1e-7)
+    torque = np.asarray([s["torque"] for s in result["samples"]])
+    np.testing.assert_allclose(torque, arm.torques(q_logged, qd_logged, qdd_logged), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(arm.effector(q[-1]), summary["effector"], atol=1e-12)
     assert summary["error"] == pytest.approx(float(((arm.effector(q[-1]) - cfg.target) ** 2).sum()))
     assert summary["torque_rms"] == pytest.approx(float(arm.torque_rms(q, qd, qdd)), rel=1e-9)
@@ -78,7 +90,10 @@ def test_log_has_every_channel_and_the_result_matches_the_summary(arm, tmp_path,
     # playback: the last /tf puts the effector frame where the result says
     tf = run.contents.messages["/tf"]
     assert len(tf) == 101
-    assert {t["child_frame_id"] for t in tf[-1]["transforms"]} == {"link1", "link2", "link3", "link4", "effector"}
+    assert {t.child_frame_id for t in tf[-1].transforms} == {"link1", "link2", "link3", "link4", "effector"}
+    joints = run.contents.messages["/joint_states"]
+    assert len(joints) == 101 and [j.name for j in joints[-1].joints] == ["joint1", "joint2", "joint3", "joint4"]
+    np.testing.assert_allclose([j.position for j in joints[-1].joints], q[-1], atol=1e-12)
 
 
 def test_elitism_never_loses_the_best(arm, tmp_path):
@@ -223,15 +238,24 @@ def test_foxglove_reader_opens_the_log(arm, tmp_path):
     out = subprocess.run(["node", str(JS_CHECK), log], capture_output=True, text=True, env={**os.environ})
     assert out.returncode == 0, out.stderr
     digest = json.loads(out.stdout)
-    assert digest["footer"]
+    assert digest["chunks"] > 1 and digest["compression"] == ["zstd"]
     assert set(digest["topics"]) >= CHANNELS
-    assert digest["topics"]["/tf"]["schema"] == "foxglove.FrameTransforms"
-    assert digest["topics"]["/tf"]["schemaEncoding"] == "jsonschema"
+    ours = read_log(log)
+    for topic, entry in digest["topics"].items():
+        # every channel yields all its messages through the index, as the statistics say
+        assert entry["count"] == entry["statisticsCount"] == len(ours.messages[topic]) > 0, topic
+    for topic, schema in (
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/scene", "foxglove.SceneUpdate"),
+        ("/joint_states", "foxglove.JointStates"),
+        ("/log", "foxglove.Log"),
+    ):
+        assert digest["topics"][topic]["schema"] == schema
+        assert digest["topics"][topic]["schemaEncoding"] == digest["topics"][topic]["messageEncoding"] == "protobuf"
     assert digest["topics"]["/ikbench/result"]["messageEncoding"] == "json"
     assert digest["topics"]["/ikbench/result"]["last"]["status"] == "completed"
+    assert digest["schemaIssues"] == []
     assert [a["name"] for a in digest["attachments"]] == ["models/arm4dof.xml"]
-    scene = digest["topics"]["/scene"]["last"]
-    assert {e["id"] for e in scene["entities"]} >= {"arm/link1", "arm/link4", "arm/target"}
 
 
 def test_other_users_of_random_do_not_change_a_run(arm):

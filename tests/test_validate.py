@@ -61,7 +61,10 @@ def _doctor(src: Path, dst: Path, *, model_xml: str | None = None, result=None) 
         for msg, ns in zip(msgs, run.contents.log_times[topic], strict=True):
             if topic == "/ikbench/result" and result is not None:
                 msg = result(msg)
-            log.write(topic, run.contents.schemas[topic], msg, ns)
+            if run.contents.encodings[topic] == "protobuf":
+                log.write_proto(topic, msg, ns)
+            else:
+                log.write(topic, run.contents.schemas[topic], msg, ns)
     log.close()
     return dst
 
@@ -108,14 +111,13 @@ def test_the_tolerance_option_is_honoured(runs, tmp_path):
     assert cli("validate", str(doctored), "--tolerance", "0.05").returncode == 0
 
 
-@pytest.mark.parametrize("kind", ["missing", "garbage", "truncated", "empty", "foreign"])
+@pytest.mark.parametrize("kind", ["missing", "garbage", "empty", "foreign", "folder"])
 def test_bad_files_exit_2(runs, tmp_path, kind):
     path = tmp_path / "x.mcap"
     if kind == "garbage":
         path.write_bytes(b"this is not an mcap file at all" * 10)
-    elif kind == "truncated":
-        data = runs["cga", "simple"].read_bytes()
-        path.write_bytes(data[: len(data) // 2])
+    elif kind == "folder":
+        path.mkdir()
     elif kind == "empty":
         path.write_bytes(b"")
     elif kind == "foreign":
@@ -127,6 +129,26 @@ def test_bad_files_exit_2(runs, tmp_path, kind):
     assert out.returncode == 2
     assert "Traceback" not in out.stderr
     assert str(path) in out.stderr or "not found" in out.stderr
+
+
+@pytest.mark.parametrize("fraction", [0.35, 0.5, 0.62, 0.77, 0.9, 0.999])
+def test_a_log_cut_off_by_a_crash_validates_its_best_so_far_and_says_truncated(runs, tmp_path, fraction):
+    """A file cut at any byte after its first generation (kill -9, a full disk): exit 0 or 1, never 2."""
+    data = runs["cga", "torque-rms"].read_bytes()
+    path = tmp_path / "cut" / "run.mcap"
+    path.parent.mkdir()
+    path.write_bytes(data[: int(len(data) * fraction)])
+    run = read_run(path)
+    assert run.contents.truncated and run.status == "truncated" or run.result is not None
+    out = cli("validate", str(path), "--json")
+    assert out.returncode in (0, 1), out.stderr
+    assert "Traceback" not in out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["run_status"] in ("truncated", "completed")
+    assert summary["recovered"].startswith("truncated: recovered ")
+    assert "up to generation" in summary["recovered"]
+    plain = cli("validate", str(path))
+    assert "truncated: recovered" in plain.stdout
 
 
 def test_an_interrupted_run_validates_its_best_so_far_and_says_so(runs, tmp_path):

@@ -1,0 +1,159 @@
+"""The run log as Foxglove and other MCAP readers see it: complete schemas, one timeline, recovery."""
+
+import json
+from pathlib import Path
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+
+from ikbench.config import SETTING_NAMES, SETTING_SCHEMAS, make_config
+from ikbench.evolve import evolve, optimize_run
+from ikbench.runlog import CHUNK_SIZE, SCHEMAS, read_log, read_run
+from ikbench.validate import validate
+
+SMALL = {"population": 30, "generations": 12, "samples": 10}
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory) -> dict[str, Path]:
+    from ikbench import Arm
+
+    arm = Arm.load()
+    root = tmp_path_factory.mktemp("logs")
+    run = Path(evolve(make_config({**SMALL, "boundary": "rest"}, arm), root / "ga", arm, figures=False)["log"])
+    opt = optimize_run(
+        make_config({"algorithm": "optimize", "samples": 8, "starts": 2, "energy": "torque-rms"}, arm),
+        root / "opt",
+        arm,
+        figures=False,
+    )
+    return {
+        "run": run,
+        "optimize": Path(opt["log"]),
+        "validation": Path(validate(run, root / "val", figures=False)["log"]),
+    }
+
+
+def _json_channels(path: Path):
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.message_encoding == "json":
+                yield channel.topic, schema, json.loads(message.data)
+
+
+@pytest.mark.parametrize("which", ["run", "optimize", "validation"])
+def test_every_json_message_validates_against_its_own_schema(logs, which):
+    seen = set()
+    for topic, schema, message in _json_channels(logs[which]):
+        assert schema.encoding == "jsonschema"
+        spec = json.loads(schema.data)
+        assert spec == SCHEMAS[schema.name]  # the file carries the schema the code defines
+        jsonschema.validate(message, spec, cls=jsonschema.Draft202012Validator)
+        seen.add(topic)
+    assert seen
+
+
+def _walk(node: dict, where: str):
+    yield where, node
+    for key, child in node.get("properties", {}).items():
+        yield from _walk(child, f"{where}.{key}")
+    if "items" in node:
+        yield from _walk(node["items"], f"{where}[]")
+
+
+@pytest.mark.parametrize("name", sorted(SCHEMAS))
+def test_schemas_are_complete_and_foxglove_parsable(name):
+    """Every field typed and described, every object with properties, no array of arrays."""
+    for where, node in _walk(SCHEMAS[name], name):
+        assert "type" in node, where
+        if where != name and not where.endswith("[]"):
+            assert node.get("description"), where
+        if node["type"] == "object":
+            assert node.get("properties"), where
+            assert set(node["required"]) <= set(node["properties"]), where
+        if node["type"] == "array":
+            assert node["items"]["type"] != "array", where
+
+
+def test_every_setting_has_a_schema():
+    assert set(SETTING_SCHEMAS) == set(SETTING_NAMES)
+
+
+def test_one_timeline_playback_after_the_ga_and_validation_after_the_run(logs):
+    run = read_log(logs["run"])
+    ga_end = max(run.log_times["/ikbench/generation"] + run.log_times["/ikbench/result"])
+    assert min(run.log_times["/tf"]) > ga_end and min(run.log_times["/joint_states"]) > ga_end
+    assert min(run.log_times["/ikbench/config"]) <= min(run.log_times["/ikbench/generation"])
+    # the data section is in time order: the reader's file order is the time order
+    with logs["run"].open("rb") as f:
+        times = [m.log_time for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert times == sorted(times)
+    val = read_log(logs["validation"])
+    run_end = max(max(v) for v in run.log_times.values())
+    assert min(min(v) for v in val.log_times.values()) > run_end
+    frames = {t.child_frame_id for m in val.messages["/tf"] for t in m.transforms}
+    assert frames == {
+        "simulated/world",
+        "simulated/link1",
+        "simulated/link2",
+        "simulated/link3",
+        "simulated/link4",
+        "simulated/effector",
+    }
+    assert {e.id for e in val.messages["/scene"][0].entities} >= {"simulated/link1", "simulated/target"}
+
+
+def test_joint_states_carry_mujoco_joint_names_and_the_analytic_torques(logs):
+    from ikbench import Arm
+    from ikbench.trajectory import trajectory_from_dict
+
+    run = read_run(logs["run"])
+    states = run.contents.messages["/joint_states"]
+    times = run.contents.log_times["/joint_states"]
+    assert len(states) == 101  # 100 Hz over the 1 s motion
+    assert (times[-1] - times[0]) == pytest.approx(1e9, abs=2)
+    arm = Arm.from_xml(run.model_xml)
+    traj = trajectory_from_dict(run.result["representation"])
+    q, qd, qdd = traj.evaluate([0.5])
+    middle = states[50]
+    assert [j.name for j in middle.joints] == ["joint1", "joint2", "joint3", "joint4"]
+    assert [j.position for j in middle.joints] == pytest.approx(q[0].tolist(), abs=1e-12)
+    assert [j.effort for j in middle.joints] == pytest.approx(arm.torques(q, qd, qdd)[0].tolist(), abs=1e-9)
+
+
+def test_scene_has_links_target_floor_and_path(logs):
+    scene = read_log(logs["run"]).messages["/scene"][0]
+    by_id = {e.id: e for e in scene.entities}
+    assert {"link1", "link2", "link3", "link4", "target", "floor", "effector_path"} <= set(by_id)
+    assert by_id["floor"].cubes[0].pose.position.z < -0.99  # at the foot of the base, not through the shoulder
+    assert len(by_id["effector_path"].lines[0].points) == 101
+
+
+def test_log_events_mark_start_progress_and_end(logs):
+    events = [m.message for m in read_log(logs["run"]).messages["/log"]]
+    assert events[0].startswith("cga run started")
+    assert any(e.startswith("generation 10:") for e in events)
+    assert events[-1].startswith("run completed")
+
+
+def test_chunks_are_small_and_compressed(logs):
+    with logs["run"].open("rb") as f:
+        summary = make_reader(f).get_summary()
+    chunks = summary.chunk_indexes
+    assert len(chunks) > 3 and all(c.compression == "zstd" for c in chunks)
+    assert max(c.uncompressed_size for c in chunks) < 4 * CHUNK_SIZE
+    assert summary.statistics.message_count == sum(summary.statistics.channel_message_counts.values())
+
+
+def test_a_cut_file_is_recovered_record_by_record(logs, tmp_path):
+    data = logs["run"].read_bytes()
+    for fraction in (0.4, 0.7, 0.95):
+        cut = tmp_path / f"cut-{fraction}.mcap"
+        cut.write_bytes(data[: int(len(data) * fraction)])
+        run = read_run(cut)
+        assert run.contents.truncated and run.recovery.startswith("truncated: recovered ")
+        assert run.generations and [g["index"] for g in run.generations] == list(range(len(run.generations)))
+    full = read_run(logs["run"])
+    assert not full.contents.truncated and full.recovery == ""
