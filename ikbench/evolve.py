@@ -29,6 +29,7 @@ from ikbench.runlog import (
     TOPIC_RESULT,
     TOPIC_START,
     McapLog,
+    foxglove_layout,
 )
 from ikbench.scene import ArmScene
 from ikbench.solvers import SOLVERS, Best, Generation, make_solver, run_ga
@@ -118,6 +119,7 @@ def _summary(cfg: RunConfig, arm: Arm, best: Best, status: str, log_path: Path) 
         "torque_rms_dense": dense_torque_rms(arm, best.trajectory),
         "fitness_value": best.fitness,
         "log": str(log_path),
+        "foxglove_layout": str(foxglove_layout()),
     }
 
 

@@ -11,46 +11,80 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ikbench.arm import Arm
 from ikbench.errors import InputError
 
 FPS = 25
 SIZE = (480, 640)  # height, width in pixels
 FORMATS = (".gif", ".mp4")
+TRAIL_POINTS = 60  # effector positions drawn as the trail, at most
 
 
-def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, path: str | Path) -> Path:
-    """Render configurations ``q`` ``(K, 4)`` at times ``t`` (s) to ``path`` (.gif or .mp4), target marked."""
+def check_render_path(path: str | Path) -> Path:
+    """The animation's path if its type is one we write (.gif, .mp4); InputError before any work if not."""
     path = Path(path)
     if path.suffix.lower() not in FORMATS:
         raise InputError(f"--render: file must end in {' or '.join(FORMATS)}, got {path.name!r}")
+    if path.is_dir():
+        raise InputError(f"--render: {path} is a folder, not a file")
+    return path
+
+
+def _camera(points: np.ndarray, q: np.ndarray) -> mujoco.MjvCamera:
+    """A camera that frames ``points`` ``(K, 3)`` m (the arm over the whole motion, its base and the
+    target), looking across the plane the arm moves in."""
+    camera = mujoco.MjvCamera()
+    low, high = points.min(axis=0), points.max(axis=0)
+    camera.lookat[:] = 0.5 * (low + high)
+    camera.distance = 1.5 * float(np.max(high - low))  # MuJoCo's 45 degree field of view
+    camera.azimuth = float(np.degrees(np.mean(q[:, 0]))) + 90.0  # side-on to the mean plane of the motion
+    camera.elevation = -20.0
+    return camera
+
+
+def _marker(scene: mujoco.MjvScene, position: np.ndarray, radius: float, rgba: tuple[float, ...]) -> None:
+    if scene.ngeom < scene.maxgeom:
+        mujoco.mjv_initGeom(
+            scene.geoms[scene.ngeom],
+            mujoco.mjtGeom.mjGEOM_SPHERE,
+            np.array([radius, 0, 0]),
+            np.asarray(position, dtype=float),
+            np.eye(3).ravel(),
+            np.array(rgba, dtype=np.float32),
+        )
+        scene.ngeom += 1
+
+
+def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, path: str | Path) -> Path:
+    """Render configurations ``q`` ``(K, 4)`` at times ``t`` (s) to ``path`` (.gif or .mp4).
+
+    The links are drawn by the model's visual capsules; the target is a red sphere and the
+    effector's path so far a trail of small blue spheres.
+    """
+    path = check_render_path(path)
     try:
         import imageio.v3 as iio
     except ImportError:
         raise InputError("--render needs imageio: pip install 'ikbench[render]'") from None
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
-    camera = mujoco.MjvCamera()
-    camera.lookat[:] = (0.5, 0.5, 0.5)
-    camera.distance, camera.azimuth, camera.elevation = 6.0, 135.0, -20.0
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "effector")
+    arm = Arm.from_xml(xml)
+    points = np.concatenate([arm.joint_positions(q).reshape(-1, 3), np.asarray(target, dtype=float)[None]])
+    camera = _camera(points, q)
     frames = []
+    trail: list[np.ndarray] = []
     times = np.arange(0.0, t[-1] + 1e-9, 1.0 / FPS)
     with mujoco.Renderer(model, *SIZE) as renderer:
         for tk in times:
             k = min(int(np.searchsorted(t, tk)), len(t) - 1)
             data.qpos[:] = q[k]
             mujoco.mj_kinematics(model, data)
+            trail.append(data.site_xpos[site].copy())
             renderer.update_scene(data, camera)
-            scene = renderer.scene
-            if scene.ngeom < scene.maxgeom:
-                mujoco.mjv_initGeom(
-                    scene.geoms[scene.ngeom],
-                    mujoco.mjtGeom.mjGEOM_SPHERE,
-                    np.array([0.08, 0, 0]),
-                    np.asarray(target, dtype=float),
-                    np.eye(3).ravel(),
-                    np.array([0.9, 0.2, 0.2, 0.8], dtype=np.float32),
-                )
-                scene.ngeom += 1
+            _marker(renderer.scene, target, 0.08, (0.9, 0.2, 0.2, 0.8))
+            for p in trail[:: max(1, len(trail) // TRAIL_POINTS)]:
+                _marker(renderer.scene, p, 0.025, (0.2, 0.5, 0.95, 0.9))
             frames.append(renderer.render().copy())
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".gif":

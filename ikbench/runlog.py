@@ -24,6 +24,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
+from importlib import resources
 from pathlib import Path
 from typing import IO, Any
 
@@ -60,6 +61,12 @@ CHUNK_SIZE = 8 * 1024  # bytes: about one generation's messages (a best trajecto
 PLAYBACK_GAP_NS = 1_000_000_000  # the playback starts this long after the last GA message
 
 SCHEMAS: dict[str, dict] = {"ikbench.RunConfig": run_config_schema(SETTING_SCHEMAS), **MESSAGE_SCHEMAS}
+
+
+def foxglove_layout() -> Path:
+    """The Foxglove layout shipped with ikbench: 3D panel following the effector, plots of fitness per
+    generation, error, energy, joint torques and angles, the run's events."""
+    return Path(str(resources.files("ikbench") / "layouts" / "foxglove-layout.json"))
 
 
 def versions() -> dict[str, str]:

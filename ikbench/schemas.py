@@ -143,6 +143,7 @@ SUMMARY_FIELDS: dict[str, Schema] = {
     "distance_mm": num("distance of the effector to the target at T, mm"),
     "torque_rms_dense": num("torque RMS of q(t) on a 1 ms grid, N m"),
     "log": text("path of this log"),
+    "foxglove_layout": text("path of the Foxglove layout shipped with ikbench (import it in Foxglove)"),
     "generations": integer("generations of variation completed (0 for the optimiser)"),
     "evaluations": integer("trajectories scored"),
     "elapsed_s": num("solver wall time, s"),

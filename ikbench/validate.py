@@ -103,6 +103,10 @@ def validate(
     for name, gain in (("kp", kp), ("kd", kd)):
         if not (np.isfinite(gain) and gain >= 0):
             raise InputError(f"{name} must be a number >= 0, got {gain}")
+    if render is not None:
+        from ikbench.render import check_render_path
+
+        check_render_path(render)
     run = read_run(log)
     plan, run_status = run.final_trajectory(), run.status
     try:

@@ -32,6 +32,11 @@
     <joint type="hinge" limited="true" damping="0" frictionloss="0" armature="0"/>
     <geom type="cylinder" size="0.01" mass="1.0" contype="0" conaffinity="0" rgba="0.2 0.35 0.75 1"/>
     <site size="0.02" rgba="0.9 0.3 0.2 1"/>
+    <!-- Visual only: capsules thick enough to see in a rendering; no mass, no contact, so the
+         dynamics are the rods' alone (tests: mj_inverse unchanged to 1e-12 without them). -->
+    <default class="visual">
+      <geom type="capsule" size="0.07" mass="0" contype="0" conaffinity="0" group="1" rgba="0.08 0.15 0.5 1"/>
+    </default>
   </default>
 
   <worldbody>
@@ -41,17 +46,21 @@
     <body name="link1" pos="0 0 0">
       <joint name="joint1" axis="0 0 1" range="-180 180"/>
       <geom name="link1" fromto="0 0 -1.0 0 0 0"/>
+      <geom name="link1_visual" class="visual" fromto="0 0 -1.0 0 0 0"/>
       <site name="shoulder" pos="0 0 0"/>
       <body name="link2" pos="0 0 0">
         <joint name="joint2" axis="0 -1 0" range="-90 90"/>
         <geom name="link2" fromto="0 0 0 1.0 0 0"/>
+        <geom name="link2_visual" class="visual" fromto="0 0 0 1.0 0 0"/>
         <body name="link3" pos="1.0 0 0">
           <joint name="joint3" axis="0 -1 0" range="-90 90"/>
           <geom name="link3" fromto="0 0 0 1.0 0 0"/>
+          <geom name="link3_visual" class="visual" fromto="0 0 0 1.0 0 0"/>
           <site name="elbow" pos="0 0 0"/>
           <body name="link4" pos="1.0 0 0">
             <joint name="joint4" axis="0 -1 0" range="-90 90"/>
             <geom name="link4" fromto="0 0 0 1.0 0 0"/>
+            <geom name="link4_visual" class="visual" fromto="0 0 0 1.0 0 0"/>
             <site name="wrist" pos="0 0 0"/>
             <site name="effector" pos="1.0 0 0"/>
           </body>

@@ -190,3 +190,23 @@ def test_a_model_with_a_different_structure_is_refused(tmp_path):
     path.write_text(xml)
     with pytest.raises(ValueError, match="joint3 must be a hinge"):
         Arm.load(path)
+
+
+def test_visual_capsules_change_no_torque(arm):
+    """The model's visual-only capsules (rendering) carry no mass: mj_inverse is the same without them."""
+    import re
+
+    import mujoco
+
+    from ikbench.bench import random_states
+    from ikbench.model import inverse_dynamics
+
+    assert 'class="visual"' in arm.xml
+    bare_xml = re.sub(r'\s*<geom name="link\d_visual"[^>]*/>', "", arm.xml)
+    assert "_visual" not in bare_xml
+    bare = mujoco.MjModel.from_xml_string(bare_xml)
+    q, qd, qdd = (a.reshape(-1, 4) for a in random_states(arm, (50,), seed=3))
+    np.testing.assert_allclose(
+        inverse_dynamics(arm.model, q, qd, qdd), inverse_dynamics(bare, q, qd, qdd), rtol=0, atol=1e-12
+    )
+    np.testing.assert_array_equal(arm.model.body_mass, bare.body_mass)

@@ -157,3 +157,58 @@ def test_a_cut_file_is_recovered_record_by_record(logs, tmp_path):
         assert run.generations and [g["index"] for g in run.generations] == list(range(len(run.generations)))
     full = read_run(logs["run"])
     assert not full.contents.truncated and full.recovery == ""
+
+
+def test_the_shipped_foxglove_layout_refers_to_channels_and_fields_a_run_has(logs):
+    from ikbench.runlog import foxglove_layout
+
+    layout = json.loads(foxglove_layout().read_text())
+    panels = set(layout["configById"])
+
+    def leaves(node):
+        if isinstance(node, str):
+            yield node
+        else:
+            yield from leaves(node["first"])
+            yield from leaves(node["second"])
+
+    assert set(leaves(layout["layout"])) == panels
+    assert {p.split("!")[0] for p in panels} >= {"3D", "Plot"}
+    assert layout["configById"]["3D!ikbench"]["followTf"] == "effector"
+    run = read_log(logs["run"])
+    for panel, config in layout["configById"].items():
+        for path in config.get("paths", []):
+            topic, _, field = path["value"].partition(".")
+            assert topic in run.messages, (panel, topic)
+            if topic.startswith("/ikbench/"):
+                assert field in SCHEMAS[run.schemas[topic]]["properties"], (panel, field)
+            else:  # /joint_states.joints[i].effort
+                joint = run.messages[topic][-1].joints[int(field.split("[")[1].split("]")[0])]
+                assert hasattr(joint, field.rsplit(".", 1)[1]), (panel, field)
+
+
+def test_evolve_prints_the_layout_path(tmp_path):
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ikbench.cli",
+            "evolve",
+            "--population",
+            "10",
+            "--generations",
+            "1",
+            "--samples",
+            "6",
+            "--out",
+            str(tmp_path / "r"),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr
+    line = next(x for x in out.stdout.splitlines() if x.startswith("foxglove_layout"))
+    assert Path(line.split()[-1]).is_file()

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -139,7 +140,7 @@ def test_a_log_cut_off_by_a_crash_validates_its_best_so_far_and_says_truncated(r
     path.parent.mkdir()
     path.write_bytes(data[: int(len(data) * fraction)])
     run = read_run(path)
-    assert run.contents.truncated and run.status == "truncated" or run.result is not None
+    assert (run.contents.truncated and run.status == "truncated") or run.result is not None
     out = cli("validate", str(path), "--json")
     assert out.returncode in (0, 1), out.stderr
     assert "Traceback" not in out.stderr
@@ -186,11 +187,16 @@ def test_evolve_validate_and_figures_and_render(tmp_path):
 
     frames = iio.imread(tmp_path / "move.gif")
     assert frames.shape[0] >= 20 and frames.shape[-1] == 3
-    assert frames[0].std() > 0 and np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 0  # it moves
+    # the arm is drawn thick enough to see: first and last frames differ by several grey levels
+    assert frames[0].std() > 0 and np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 2.0
     video = cli("validate", summary["log"], "--render", str(tmp_path / "move.mp4"), "--out", str(tmp_path / "v2"))
     assert video.returncode == 0, video.stderr
     import imageio.v2 as iio2
 
     with iio2.get_reader(tmp_path / "move.mp4") as reader:
         assert reader.count_frames() == len(frames) and reader.get_data(0).shape == frames[0].shape
-    assert cli("validate", summary["log"], "--render", str(tmp_path / "x.avi")).returncode == 2
+    started = time.perf_counter()
+    wrong = cli("validate", summary["log"], "--render", str(tmp_path / "x.avi"), "--out", str(tmp_path / "v3"))
+    assert wrong.returncode == 2 and "must end in .gif or .mp4" in wrong.stderr
+    assert not (tmp_path / "v3").exists()  # refused before any work
+    assert time.perf_counter() - started < 30
