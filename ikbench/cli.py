@@ -224,8 +224,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 def _cmd_plot(args: argparse.Namespace) -> int:
     from ikbench.plot import plot_run
+    from ikbench.runlog import read_run
 
-    for path in plot_run(args.log, args.out):
+    run = read_run(args.log)
+    if run.recovery:
+        print(f"{run.path}: {run.recovery}", file=sys.stderr)
+    for path in plot_run(run, args.out):
         print(path)
     return 0
 

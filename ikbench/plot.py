@@ -167,10 +167,10 @@ def plot_convergence(run: RunLog, path: Path) -> Path:
     return path
 
 
-def plot_run(log: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """Draw ``joints.png``, ``arm.png`` and ``convergence.png`` from a run log into ``out_dir``
-    (default: beside the log); returns their paths."""
-    run = read_run(log)
+def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None) -> list[Path]:
+    """Draw ``joints.png``, ``arm.png`` and ``convergence.png`` from a run log (a path, or one already
+    read) into ``out_dir`` (default: beside the log); returns their paths."""
+    run = log if isinstance(log, RunLog) else read_run(log)
     out = Path(out_dir) if out_dir is not None else run.path.parent
     out.mkdir(parents=True, exist_ok=True)
     arm = Arm.from_xml(run.model_xml)

@@ -36,8 +36,8 @@ def test_a_heavier_link_in_the_model_changes_the_torques(arm, tmp_path):
         default_model_path()
         .read_text()
         .replace(
-            'fromto="0 0 0 1.0 0 0"/>\n        <body name="link3"',
-            'fromto="0 0 0 1.0 0 0" mass="2.0"/>\n        <body name="link3"',
+            '<geom name="link2" fromto="0 0 0 1.0 0 0"/>',
+            '<geom name="link2" fromto="0 0 0 1.0 0 0" mass="2.0"/>',
         )
     )
     assert xml != default_model_path().read_text()
