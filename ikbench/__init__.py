@@ -8,8 +8,21 @@ if not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
 from importlib import metadata as _metadata
+from typing import TYPE_CHECKING, Any
 
-from ikbench.arm import Arm
+if TYPE_CHECKING:
+    from ikbench.arm import Arm
+
+
+def __getattr__(name: str) -> Any:
+    # ``ikbench.Arm`` on first use: importing the package (e.g. the command line) stays fast,
+    # so Ctrl-C in the first moments reaches the command line's own handler.
+    if name == "Arm":
+        from ikbench.arm import Arm
+
+        return Arm
+    raise AttributeError(f"module 'ikbench' has no attribute {name!r}")
+
 
 try:
     __version__ = _metadata.version("ikbench")  # the one place it is set: pyproject.toml

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import signal
 import sys
-from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ikbench.errors import InputError
 
@@ -52,29 +53,58 @@ OPTIMIZE_OPTIONS = {
 OPTIMIZE_OPTIONS["--starts"] = ("starts", {"type": int, "help": "local refinements from diverse starts"})
 
 
-class _StopFlag:
-    """SIGINT sets the flag (the GA stops after the current generation); a second one kills."""
+class _Stop:
+    """SIGINT and SIGTERM ask the work to stop after the current generation (start, run): the log is
+    closed as interrupted and the exit code is 128 + the signal's number (130, 143). A second
+    Ctrl-C stops at once."""
 
     def __init__(self) -> None:
-        self.stop = False
+        self.signum: int | None = None
+        self._previous: dict[int, object] = {}
 
-    def __call__(self, signum: int, frame: object) -> None:
-        self.stop = True
-        signal.signal(signal.SIGINT, signal.SIG_DFL)
-        print("\ninterrupt: finishing the current generation and closing the log", file=sys.stderr)
+    @property
+    def stop(self) -> bool:
+        return self.signum is not None
+
+    def _handle(self, signum: int, frame: object) -> None:
+        self.signum = signum
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        print(f"\n{signal.Signals(signum).name}: finishing the current step and closing the log", file=sys.stderr)
+
+    def __enter__(self) -> _Stop:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
+
+    def exit_code(self, interrupted: bool) -> int:
+        """0, or 128 + the signal that interrupted the work."""
+        return 128 + self.signum if interrupted and self.signum is not None else (130 if interrupted else 0)
 
 
-def _progress(total: int) -> Callable[[Generation], None]:
-    def show(record: Generation) -> None:
-        print(
-            f"\rgen {record.index:4d}/{total}  best {record.best_fitness:.5g}  "
-            f"e {record.best_error:.3e} m^2  energy {record.best_energy:.4g}",
-            end="",
-            file=sys.stderr,
-            flush=True,
-        )
+class _Bar:
+    """A tqdm progress bar on stderr when stderr is a terminal; silent otherwise (never on stdout)."""
 
-    return show
+    def __init__(self, total: int, unit: str) -> None:
+        self._bar = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, unit=unit, file=sys.stderr, dynamic_ncols=True, leave=False)
+
+    def update(self, done: int, note: str = "") -> None:
+        if self._bar is not None:
+            self._bar.n = done
+            if note:
+                self._bar.set_postfix_str(note, refresh=False)
+            self._bar.refresh()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
 
 
 def _print_table(rows: dict) -> None:
@@ -140,30 +170,24 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     settings["algorithm"] = "optimize"
     arm = Arm.load()
     cfg = make_config(settings, arm)
-    flag = _StopFlag()
-    previous = signal.signal(signal.SIGINT, flag)
-    try:
-        summary = optimize_run(
-            cfg,
-            args.out,
-            arm,
-            command_line=["ikbench", *sys.argv[1:]],
-            progress=_start_progress if sys.stderr.isatty() else None,
-            should_stop=lambda: flag.stop,
-        )
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if sys.stderr.isatty():
-        print(file=sys.stderr)
-    code = 130 if summary["status"] == "interrupted" else 0
+    bar = _Bar(cfg.starts, "start")
+    with _Stop() as stop:
+        try:
+            summary = optimize_run(
+                cfg,
+                args.out,
+                arm,
+                command_line=["ikbench", *sys.argv[1:]],
+                progress=lambda done, total: bar.update(done),
+                should_stop=lambda: stop.stop,
+            )
+        finally:
+            bar.close()
+    code = stop.exit_code(summary["status"] == "interrupted")
     if args.validate:
         code = _validate_into(summary, code)
     _print_run(args, summary)
     return code
-
-
-def _start_progress(done: int, total: int) -> None:
-    print(f"\rstart {done}/{total}", end="", file=sys.stderr, flush=True)
 
 
 def _cmd_evolve(args: argparse.Namespace) -> int:
@@ -174,23 +198,25 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
     settings = _settings(args, EVOLVE_OPTIONS)
     arm = Arm.load()
     cfg = make_config(settings, arm)
-    flag = _StopFlag()
-    previous = signal.signal(signal.SIGINT, flag)
-    try:
-        summary = evolve(
-            cfg,
-            args.out,
-            arm,
-            command_line=["ikbench", *sys.argv[1:]],
-            progress=_progress(cfg.n_generations) if sys.stderr.isatty() else None,
-            should_stop=lambda: flag.stop,
-            reference=args.reference,
-        )
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if sys.stderr.isatty():
-        print(file=sys.stderr)
-    code = 130 if summary["status"] == "interrupted" else 0
+    bar = _Bar(cfg.n_generations + 1, "gen")
+
+    def progress(record: Generation) -> None:
+        bar.update(record.index + 1, f"best {record.best_fitness:.5g}, e {record.best_error:.2e} m^2")
+
+    with _Stop() as stop:
+        try:
+            summary = evolve(
+                cfg,
+                args.out,
+                arm,
+                command_line=["ikbench", *sys.argv[1:]],
+                progress=progress,
+                should_stop=lambda: stop.stop,
+                reference=args.reference,
+            )
+        finally:
+            bar.close()
+    code = stop.exit_code(summary["status"] == "interrupted")
     if args.validate:
         code = _validate_into(summary, code)
     _print_run(args, summary)
@@ -252,16 +278,36 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+# argparse takes "-3e1" or "-inf" for an option (it knows only -3 and -3.5 as numbers): these are numbers too.
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+
+def _numbers_may_be_negative(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    parser._negative_number_matcher = _NEGATIVE_NUMBER
+    return parser
+
+
+def _path(text: str) -> Path:
+    """An argparse type for file and folder options: an empty name is refused (Path("") is ".")."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty name is not a path")
+    return Path(text)
+
+
+def _sub(sub: argparse._SubParsersAction, name: str, **kwargs: Any) -> argparse.ArgumentParser:
+    return _numbers_may_be_negative(sub.add_parser(name, **kwargs))
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser for every subcommand."""
-    parser = argparse.ArgumentParser(prog="ikbench", description=__doc__)
+    parser = _numbers_may_be_negative(argparse.ArgumentParser(prog="ikbench", description=__doc__))
     sub = parser.add_subparsers(dest="command", required=True)
 
-    evolve = sub.add_parser("evolve", help="plan a motion with a genetic algorithm and log it to MCAP")
-    evolve.add_argument("--config", type=Path, help="TOML file of settings (flags override it)")
+    evolve = _sub(sub, "evolve", help="plan a motion with a genetic algorithm and log it to MCAP")
+    evolve.add_argument("--config", type=_path, help="TOML file of settings (flags override it)")
     for option, (_, kwargs) in EVOLVE_OPTIONS.items():
         evolve.add_argument(option, default=None, **kwargs)
-    evolve.add_argument("--out", type=Path, help="output folder (default runs/<UTC time>-<algorithm>-s<seed>/)")
+    evolve.add_argument("--out", type=_path, help="output folder (default runs/<UTC time>-<algorithm>-s<seed>/)")
     evolve.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     evolve.add_argument("--validate", action="store_true", help="validate the result in MuJoCo right after")
     evolve.add_argument(
@@ -269,42 +315,42 @@ def build_parser() -> argparse.ArgumentParser:
     )
     evolve.set_defaults(func=_cmd_evolve)
 
-    optimize = sub.add_parser("optimize", help="the reference optimum of a problem (gradient method, many starts)")
-    optimize.add_argument("--config", type=Path, help="TOML file of settings (flags override it)")
+    optimize = _sub(sub, "optimize", help="the reference optimum of a problem (gradient method, many starts)")
+    optimize.add_argument("--config", type=_path, help="TOML file of settings (flags override it)")
     for option, (_, kwargs) in OPTIMIZE_OPTIONS.items():
         optimize.add_argument(option, default=None, **kwargs)
-    optimize.add_argument("--out", type=Path, help="output folder (default runs/<UTC time>-optimize-s<seed>/)")
+    optimize.add_argument("--out", type=_path, help="output folder (default runs/<UTC time>-optimize-s<seed>/)")
     optimize.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     optimize.add_argument("--validate", action="store_true", help="validate the optimum in MuJoCo right after")
     optimize.set_defaults(func=_cmd_optimize)
 
-    validate = sub.add_parser("validate", help="replay a run's best trajectory in MuJoCo and check the torques")
-    validate.add_argument("log", type=Path, metavar="RUN.mcap")
+    validate = _sub(sub, "validate", help="replay a run's best trajectory in MuJoCo and check the torques")
+    validate.add_argument("log", type=_path, metavar="RUN.mcap")
     validate.add_argument("--tolerance", type=float, default=1e-9, help="relative torque-RMS tolerance (1e-9)")
     validate.add_argument("--kp", type=float, default=400.0, help="PD proportional gain, N m/rad (400)")
     validate.add_argument("--kd", type=float, default=40.0, help="PD derivative gain, N m s/rad (40)")
-    validate.add_argument("--render", type=Path, metavar="FILE.gif", help="animation by MuJoCo's renderer")
-    validate.add_argument("--out", type=Path, help="output folder (default: beside the run)")
+    validate.add_argument("--render", type=_path, metavar="FILE.gif", help="animation by MuJoCo's renderer")
+    validate.add_argument("--out", type=_path, help="output folder (default: beside the run)")
     validate.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     validate.set_defaults(func=_cmd_validate)
 
-    sweep = sub.add_parser("sweep", help="run a grid of settings x seeds (the report's tables: table-4.1 ...)")
+    sweep = _sub(sub, "sweep", help="run a grid of settings x seeds (the report's tables: table-4.1 ...)")
     sweep.add_argument("grid", metavar="GRID.toml", help="a grid file, or table-4.1 ... table-4.6")
     sweep.add_argument("--workers", type=int, help="local worker processes (default: the machine's cores)")
     sweep.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
     sweep.add_argument(
         "--out",
-        type=Path,
+        type=_path,
         help="output folder (default runs/sweep-<name>-<UTC time>/); re-running into it skips complete runs",
     )
     sweep.add_argument("--json", action="store_true", help="print one JSON object")
     sweep.set_defaults(func=_cmd_sweep)
 
-    plot = sub.add_parser("plot", help="redraw a run's figures from its log")
-    plot.add_argument("log", type=Path, metavar="RUN.mcap")
-    plot.add_argument("--out", type=Path, help="output folder (default: beside the log)")
+    plot = _sub(sub, "plot", help="redraw a run's figures from its log")
+    plot.add_argument("log", type=_path, metavar="RUN.mcap")
+    plot.add_argument("--out", type=_path, help="output folder (default: beside the log)")
     plot.set_defaults(func=_cmd_plot)
-    bench = sub.add_parser("bench", help="speed benchmarks")
+    bench = _sub(sub, "bench", help="speed benchmarks")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--quick", action="store_true", help="fewer repeats, no GA runs (a smoke test)")
     bench.set_defaults(func=_cmd_bench)
@@ -313,12 +359,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
-    args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
-    except InputError as exc:
-        print(f"ikbench {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        args = build_parser().parse_args(argv)
+        try:
+            return int(args.func(args))
+        except InputError as exc:
+            print(f"ikbench {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+    except KeyboardInterrupt:  # Ctrl-C before the work's own handler is in place (imports, checks)
+        print("\nikbench: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # stdout closed early (| head): nothing more to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

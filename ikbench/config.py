@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -120,6 +121,8 @@ def _number(name: str, value: object, *, integer: bool = False) -> float | int:
     if not math.isfinite(float(value)):
         raise InputError(f"{name} must be finite, got {value!r}")
     if integer:
+        if isinstance(value, int | np.integer):
+            return int(value)  # exact, however many digits
         if float(value) != int(value):
             raise InputError(f"{name} must be a whole number, got {value!r}")
         return int(value)
@@ -208,8 +211,20 @@ def _check_ranges(cfg: RunConfig, arm: Arm) -> None:
     for name in ("duration", "sigma_mut", "eta", "sigma_error", "sigma_energy"):
         if getattr(cfg, name) <= 0:
             raise InputError(f"{name} must be > 0, got {getattr(cfg, name)}")
-    if cfg.seed < 0:
-        raise InputError(f"seed must be >= 0, got {cfg.seed}")
+    if not 0 <= cfg.seed <= MAX_SEED:
+        raise InputError(f"seed must be a whole number in [0, {MAX_SEED}] (2^64 - 1), got {cfg.seed}")
+    for name in ("sigma_error", "sigma_energy"):
+        if getattr(cfg, name) > MAX_SIGMA:
+            raise InputError(
+                f"{name} must be at most {MAX_SIGMA:g} (its square must be a finite number), got {getattr(cfg, name):g}"
+            )
+    need, have = memory_estimate(cfg), available_memory()
+    if need > 0.8 * have:
+        raise InputError(
+            f"this run needs about {need / 2**30:.3g} GiB of memory (population {cfg.population}, "
+            f"{cfg.samples} samples, quadrature {cfg.quadrature}, duration {cfg.duration:g} s); "
+            f"this machine has {have / 2**30:.3g} GiB available"
+        )
     lo, hi = np.degrees(arm.lower), np.degrees(arm.upper)
     for i, (v, a, b) in enumerate(zip(cfg.start, lo, hi, strict=True)):
         if not a - 1e-9 <= v <= b + 1e-9:
@@ -225,6 +240,37 @@ def _check_ranges(cfg: RunConfig, arm: Arm) -> None:
         raise InputError(f"target z = {target[2]:g} m is below the foot of the base (z >= {-arm.lengths[0]:g} m)")
 
 
+MAX_SEED = 2**64 - 1
+MAX_SIGMA = 1e100
+_WORKING_COPIES = 40  # float arrays of a population's trajectories alive at once in a generation (measured order)
+_DENSE_COPIES = 30  # arrays of the 1 ms dense evaluation, the playback and MuJoCo's replay
+
+
+def memory_estimate(cfg: RunConfig) -> int:
+    """Bytes a run needs at its peak: the population's trajectories on the evaluation grid, or the
+    dense (1 ms) evaluation, playback and MuJoCo replay of the result, whichever is larger."""
+    points = cfg.samples if cfg.quadrature == 0 else cfg.quadrature * (cfg.samples - 1)
+    population = cfg.population if cfg.algorithm in GA_ALGORITHMS else 8 * cfg.samples  # optimize: one gradient
+    ga = population * max(points, cfg.samples, cfg.coefficients) * 4 * 8 * _WORKING_COPIES
+    dense = (cfg.duration / 1e-3 + 1) * 4 * 8 * _DENSE_COPIES
+    return int(max(ga, dense))
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new process (MemAvailable, else the physical memory)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return 2**40  # unknown: do not refuse
+
+
 def read_toml(path: str | Path) -> dict:
     """The flat table of settings in a TOML file (InputError if missing or malformed)."""
     path = Path(path)
@@ -233,6 +279,10 @@ def read_toml(path: str | Path) -> dict:
             data = tomllib.load(f)
     except FileNotFoundError:
         raise InputError(f"config file not found: {path}") from None
+    except IsADirectoryError:
+        raise InputError(f"config file {path} is a folder, not a TOML file") from None
+    except OSError as exc:
+        raise InputError(f"config file {path} cannot be read ({exc.strerror or exc})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"config file {path} is not valid TOML: {exc}") from None
     nested = [k for k, v in data.items() if isinstance(v, dict)]

@@ -18,6 +18,7 @@ import numpy as np
 from ikbench.arm import Arm
 from ikbench.config import RunConfig
 from ikbench.errors import InputError
+from ikbench.files import prepare_out_dir
 from ikbench.fitness import Objective, dense_torque_rms
 from ikbench.grading import grade, optimum_record, problem_of, reference_optimum
 from ikbench.optimize import LocalResult, optimize
@@ -91,11 +92,10 @@ def trajectory_message(best: Best, cfg: RunConfig, arm: Arm, generation: int | N
 
 def _claim(cfg: RunConfig, out_dir: str | Path | None) -> Path:
     """The run's log path in a new or empty-of-logs folder (InputError if a log is there)."""
-    out = Path(out_dir) if out_dir is not None else default_out_dir(cfg)
+    out = prepare_out_dir(out_dir if out_dir is not None else default_out_dir(cfg))
     log_path = out / RUN_LOG_NAME
-    if log_path.exists():
+    if log_path.exists():  # checked again, atomically, when the log is created (McapLog)
         raise InputError(f"{log_path} already exists; choose another --out (nothing was overwritten)")
-    out.mkdir(parents=True, exist_ok=True)
     return log_path
 
 

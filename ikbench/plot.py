@@ -18,6 +18,7 @@ import numpy as np
 
 from ikbench.arm import Arm
 from ikbench.errors import InputError
+from ikbench.files import prepare_out_dir
 from ikbench.runlog import TOPIC_START, RunLog, read_run, sampled
 from ikbench.trajectory import trajectory_from_dict
 
@@ -171,9 +172,11 @@ def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None) -> lis
     """Draw ``joints.png``, ``arm.png`` and ``convergence.png`` from a run log (a path, or one already
     read) into ``out_dir`` (default: beside the log); returns their paths."""
     run = log if isinstance(log, RunLog) else read_run(log)
-    out = Path(out_dir) if out_dir is not None else run.path.parent
-    out.mkdir(parents=True, exist_ok=True)
-    arm = Arm.from_xml(run.model_xml)
+    out = prepare_out_dir(out_dir if out_dir is not None else run.path.parent)
+    try:
+        arm = Arm.from_xml(run.model_xml)
+    except ValueError as exc:
+        raise InputError(f"{run.path}: the attached model cannot be used ({exc})") from None
     return [
         plot_joints(run, arm, out / "joints.png"),
         plot_arm(run, arm, out / "arm.png"),

@@ -35,6 +35,7 @@ from ikbench.arm import Arm
 from ikbench.config import SETTING_NAMES, RunConfig, make_config
 from ikbench.errors import InputError
 from ikbench.evolve import RUN_LOG_NAME, evolve
+from ikbench.files import prepare_out_dir
 from ikbench.grading import grade, problem_of, reference_optimum
 from ikbench.optimize import Problem
 from ikbench.report import report_tables
@@ -42,7 +43,7 @@ from ikbench.runlog import read_run
 
 ROW_FIELDS = ("error", "distance_mm", "simple_energy", "torque_rms", "torque_rms_dense", "elapsed_s", "status")
 GRADE_FIELDS = ("energy_optimised", "reference_energy", "optimality_ratio", "comparable")
-CELL_FIGURES = ("error", "simple_energy", "torque_rms", "optimality_ratio")
+CELL_FIGURES = ("error", "distance_mm", "simple_energy", "torque_rms", "optimality_ratio")
 ENERGY_FIELD = {"simple": "simple_energy", "torque-rms": "torque_rms"}
 
 
@@ -237,8 +238,7 @@ def sweep(
     workers = workers if workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
-    out = Path(out_dir) if out_dir is not None else default_sweep_dir(grid)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_out_dir(out_dir if out_dir is not None else default_sweep_dir(grid))
     runs = grid.runs
     tasks = [({**grid.base, **cell, "seed": seed}, str(run_dir(out, cell, seed))) for cell, seed in runs]
     show = _progress_printer(len(tasks)) if (progress if progress is not None else sys.stderr.isatty()) else None
@@ -355,7 +355,8 @@ def _pm(mean: float, std: float) -> str:
 
 def write_table(path: Path, grid: Grid, cells: list[dict]) -> Path:
     """table.md: mean ± std per cell (and the report's figures when the grid names its table)."""
-    head = [*grid.axes, "runs", "error e [m²]", "simple energy", "torque RMS [N m]", "E / E*", "E*", "baseline"]
+    head = [*grid.axes, "runs", "error e [m²]", "distance [mm]", "simple energy", "torque RMS [N m]", "E / E*"]
+    head += ["E*", "baseline"]
     head.append("runs within 1 mm")
     with_report = any("report_error_mean" in c for c in cells)
     if with_report:

@@ -26,6 +26,7 @@ import numpy as np
 
 from ikbench.arm import Arm, integral_rms, torque_rms_of
 from ikbench.errors import InputError
+from ikbench.files import prepare_out_dir
 from ikbench.model import inverse_dynamics
 from ikbench.runlog import PLAYBACK_RATE_HZ, McapLog, RunLog, read_run, sampled
 from ikbench.scene import ArmScene
@@ -108,6 +109,7 @@ def validate(
 
         check_render_path(render)
     run = read_run(log)
+    out = prepare_out_dir(out_dir if out_dir is not None else run.path.parent)
     plan, run_status = run.final_trajectory(), run.status
     try:
         traj: Trajectory = trajectory_from_dict(plan["representation"])
@@ -153,8 +155,6 @@ def validate(
     feedback_share = float(np.linalg.norm(closed.feedback) / max(float(np.linalg.norm(applied)), 1e-300))
 
     passed = bool(relative <= tolerance)
-    out = Path(out_dir) if out_dir is not None else run.path.parent
-    out.mkdir(parents=True, exist_ok=True)
     summary = {
         "passed": passed,
         "tolerance": tolerance,

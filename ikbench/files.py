@@ -1,0 +1,31 @@
+"""Output folders, checked: the one place a command makes the folder it writes into.
+
+Every problem is an :class:`~ikbench.errors.InputError` naming the path and what is
+wrong (an empty name, a file where a folder should be, a path under a file, a folder
+that cannot be created or written), raised before any work starts.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ikbench.errors import InputError
+
+
+def prepare_out_dir(path: str | Path, option: str = "--out") -> Path:
+    """``path`` as an existing, writable folder (made if missing); InputError otherwise."""
+    if str(path).strip() == "":
+        raise InputError(f"{option} must name a folder, got an empty name")
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{option} {out} is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise InputError(f"{option} {out}: a part of the path is a file, not a folder") from None
+    except OSError as exc:
+        raise InputError(f"{option} {out}: cannot create the folder ({exc.strerror or exc})") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise InputError(f"{option} {out}: the folder is not writable")
+    return out
