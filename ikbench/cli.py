@@ -239,13 +239,20 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from ikbench.sweep import load_grid, sweep
 
     grid = load_grid(args.grid)
-    result = sweep(grid, args.out, args.workers, args.scheduler)
+    bar = _Bar(len(grid.runs), "run")
+    with _Stop() as stop:
+        try:
+            result = sweep(
+                grid, args.out, args.workers, args.scheduler, lambda done, _: bar.update(done), lambda: stop.stop
+            )
+        finally:
+            bar.close()
     if args.json:
         print(json.dumps(result))
     else:
         print(Path(result["table_md"]).read_text())
         _print_table({k: v for k, v in result.items() if k != "cells"})
-    return 0
+    return stop.exit_code(result["status"] == "interrupted")
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:

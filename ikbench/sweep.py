@@ -19,11 +19,12 @@ import itertools
 import json
 import os
 import shutil
+import signal
 import sys
 import time
 import tomllib
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import resources
@@ -31,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ikbench import __version__
 from ikbench.arm import Arm
 from ikbench.config import SETTING_NAMES, RunConfig, make_config
 from ikbench.errors import InputError
@@ -120,6 +122,12 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
         or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
     ):
         raise InputError(f"grid {name_or_path}: [run] seeds must be a list of whole numbers >= 0, got {seeds!r}")
+    for key, values in (("[run] seeds", seeds), *((f"[axes] {k}", v) for k, v in axes.items())):
+        seen: list = []
+        for v in values:
+            if v in seen:
+                raise InputError(f"grid {name_or_path}: {key} lists {v!r} twice; each value must appear once")
+            seen.append(v)
     table = run.get("report_table")
     if table is not None and table not in report_tables()["tables"]:
         raise InputError(
@@ -149,36 +157,75 @@ def run_dir(out: Path, cell: dict, seed: int) -> Path:
     return out / f"{cell_key(cell)}-s{seed}"
 
 
-def _completed_summary(log: Path) -> dict | None:
-    """The result of a complete run log, or None (missing, unreadable, unfinished)."""
+def _row(result: dict, log: Path, skipped: bool) -> dict:
+    return {**{k: result[k] for k in ROW_FIELDS}, "log": str(log), "skipped": skipped}
+
+
+def reusable_result(log: Path, cfg: RunConfig, arm: Arm) -> dict | None:
+    """The result of ``log`` if it is a complete run of exactly ``cfg`` (same ikbench version and model).
+
+    None when there is nothing to reuse (no log, an unreadable, unfinished or interrupted
+    one: it is replaced). InputError when a complete run there was made with other
+    settings, another ikbench version or another model: reusing it would mix results.
+    """
     if not log.is_file():
         return None
     try:
         run = read_run(log)
     except InputError:
         return None
-    return run.result if run.result and run.result["status"] == "completed" else None
+    if not run.result or run.result["status"] != "completed":
+        return None
+    want = json.loads(json.dumps(cfg.to_dict()))
+    for key in sorted(set(want) | set(run.config), key=lambda k: list(want).index(k) if k in want else 999):
+        if run.config.get(key) != want.get(key):
+            raise InputError(
+                f"{log} was made with {key} = {run.config.get(key)!r}, the grid now asks {want.get(key)!r}; "
+                "sweep into another --out (nothing was overwritten)"
+            )
+    if run.metadata.get("ikbench.ikbench") != __version__:
+        raise InputError(
+            f"{log} was made by ikbench {run.metadata.get('ikbench.ikbench')}, this is {__version__}; "
+            "sweep into another --out (nothing was overwritten)"
+        )
+    if run.model_xml != arm.xml:
+        raise InputError(f"{log} was made with another model file; sweep into another --out (nothing was overwritten)")
+    return run.result
 
 
-def run_one(settings: dict, out_dir: str) -> dict:
-    """Run one evolve (no figures) into ``out_dir`` unless its log is complete; return its row.
+def run_one(settings: dict, out_dir: str, should_stop: Callable[[], bool] | None = None) -> dict:
+    """Run one evolve (no figures) into ``out_dir``, replacing a leftover of an interrupted sweep.
 
-    A leftover from an interrupted sweep (an unfinished or unreadable log) is replaced.
     Top level and picklable: it is what the worker processes or Dask workers execute.
     """
     out = Path(out_dir)
-    log = out / RUN_LOG_NAME
-    done = _completed_summary(log)
-    skipped = done is not None
-    if done is None:
-        if out.exists():
-            shutil.rmtree(out)
-        done = evolve(make_config(settings), out, figures=False)
-    return {**{k: done[k] for k in ROW_FIELDS}, "log": str(log), "skipped": skipped}
+    if out.exists():
+        shutil.rmtree(out)
+    done = evolve(make_config(settings), out, figures=False, should_stop=should_stop)
+    return _row(done, out / RUN_LOG_NAME, False)
 
 
-def _execute(tasks: list[tuple[dict, str]], workers: int, scheduler: str | None) -> Iterator[tuple[int, dict]]:
-    """Yield (task index, row) as runs finish, on local processes or a Dask cluster."""
+def _worker_init() -> None:
+    """A worker process: dies with the sweep's main process (Linux), leaves Ctrl-C and SIGTERM to it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG: killed when the parent dies, even by kill -9
+        if os.getppid() == 1:  # the parent died before the call
+            os._exit(1)
+
+
+def _execute(
+    tasks: list[tuple[int, dict, str]], workers: int, scheduler: str | None, should_stop: Callable[[], bool]
+) -> Iterator[tuple[int, dict]]:
+    """Yield (task index, row) as runs finish, on local processes or a Dask cluster.
+
+    Once ``should_stop()`` is true no run is started any more: queued runs are cancelled
+    (on a cluster, its futures), running ones finish and are yielded.
+    """
     if scheduler is not None:
         try:
             from distributed import Client
@@ -190,33 +237,42 @@ def _execute(tasks: list[tuple[dict, str]], workers: int, scheduler: str | None)
         except OSError as exc:
             raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         with client:
-            futures = [client.submit(run_one, s, d, pure=False) for s, d in tasks]
-            index = {f.key: i for i, f in enumerate(futures)}
+            futures = [client.submit(run_one, s, d, pure=False) for _, s, d in tasks]
+            index = {f.key: i for (i, _, _), f in zip(tasks, futures, strict=True)}
+            done_keys = set()
             for future in dask_completed(futures):
-                yield index[future.key], future.result()
+                done_keys.add(future.key)
+                if future.status == "finished":
+                    yield index[future.key], future.result()
+                if should_stop():
+                    client.cancel([f for f in futures if f.key not in done_keys])
+                    break
         return
     if workers == 1:
-        for i, (s, d) in enumerate(tasks):
-            yield i, run_one(s, d)
+        for i, s, d in tasks:
+            if should_stop():
+                return
+            row = run_one(s, d, should_stop)
+            if row["status"] == "completed":
+                yield i, row
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        pending = {pool.submit(run_one, s, d): i for i, (s, d) in enumerate(tasks)}
-        for done in as_completed(pending):
-            yield pending[done], done.result()
-
-
-def _progress_printer(total: int) -> Callable[[int, float], None]:
-    def show(done: int, started: float) -> None:
-        elapsed = time.perf_counter() - started
-        eta = elapsed / done * (total - done) if done else float("nan")
-        print(
-            f"\rsweep: {done}/{total} runs, {elapsed:.0f} s elapsed, ETA {eta:.0f} s ",
-            end="",
-            file=sys.stderr,
-            flush=True,
-        )
-
-    return show
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
+    try:
+        pending = {pool.submit(run_one, s, d): i for i, s, d in tasks}
+        stopping = False
+        while pending:
+            finished, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+            for future in finished:
+                i = pending.pop(future)
+                if not future.cancelled():
+                    yield i, future.result()
+            if should_stop() and not stopping:
+                stopping = True
+                for future in list(pending):
+                    if future.cancel():
+                        pending.pop(future)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def default_sweep_dir(grid: Grid, root: str | Path = "runs") -> Path:
@@ -229,30 +285,46 @@ def sweep(
     out_dir: str | Path | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
-    progress: bool | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> dict:
     """Run every (cell, seed) of ``grid`` not already complete in ``out_dir``; write the tables.
 
-    Returns the paths written, the per-cell means and the sweep's wall time.
+    A complete run already in ``out_dir`` is reused only if it was made with exactly this
+    cell's settings (InputError otherwise, before any work). ``progress(done, total)``
+    sees each finished run; once ``should_stop()`` is true no run starts any more and the
+    tables cover what completed (``status`` "interrupted"). Returns the paths written,
+    the per-cell means and the sweep's wall time.
     """
     workers = workers if workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
     out = prepare_out_dir(out_dir if out_dir is not None else default_sweep_dir(grid))
+    arm = Arm.load()
     runs = grid.runs
-    tasks = [({**grid.base, **cell, "seed": seed}, str(run_dir(out, cell, seed))) for cell, seed in runs]
-    show = _progress_printer(len(tasks)) if (progress if progress is not None else sys.stderr.isatty()) else None
-    rows: list[dict | None] = [None] * len(tasks)
+    rows: list[dict | None] = [None] * len(runs)
+    tasks: list[tuple[int, dict, str]] = []
+    for i, (cell, seed) in enumerate(runs):
+        settings = {**grid.base, **cell, "seed": seed}
+        folder = run_dir(out, cell, seed)
+        done = reusable_result(folder / RUN_LOG_NAME, make_config(settings, arm), arm)
+        if done is not None:
+            rows[i] = {**cell, "seed": seed, **_row(done, folder / RUN_LOG_NAME, True)}
+        else:
+            tasks.append((i, settings, str(folder)))
+    stop = should_stop or (lambda: False)
     started = time.perf_counter()
-    for done, (i, row) in enumerate(_execute(tasks, workers, scheduler), start=1):
+    finished = len(runs) - len(tasks)
+    if progress is not None:
+        progress(finished, len(runs))
+    for i, row in _execute(tasks, workers, scheduler, stop):
         cell, seed = runs[i]
         rows[i] = {**cell, "seed": seed, **row}
-        if show:
-            show(done, started)
-    if show:
-        print(file=sys.stderr)
+        finished += 1
+        if progress is not None:
+            progress(finished, len(runs))
     complete = [r for r in rows if r is not None]
-    references = grade_rows(grid, complete)
+    references = grade_rows(grid, complete, arm)
     wall = time.perf_counter() - started
     cells = cell_statistics(grid, complete, references)
     paths = {
@@ -261,6 +333,7 @@ def sweep(
         "figure": str(plot_cells(out / "error_vs_energy.png", grid, cells)),
     }
     return {
+        "status": "completed" if len(complete) == len(runs) else "interrupted",
         "grid": grid.name,
         "out": str(out),
         **paths,

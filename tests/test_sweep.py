@@ -58,7 +58,7 @@ def test_the_six_report_grids_ship_and_match_the_report(arm):
 
 def test_local_runs_write_the_tables_and_resume(grid_file, tmp_path, arm):
     grid = load_grid(str(grid_file), arm)
-    first = sweep(grid, tmp_path / "out", workers=2, progress=False)
+    first = sweep(grid, tmp_path / "out", workers=2)
     assert first["runs"] == 8 and first["skipped"] == 0
     rows = _figures(first)
     assert len(rows) == 8
@@ -74,7 +74,7 @@ def test_local_runs_write_the_tables_and_resume(grid_file, tmp_path, arm):
         p.unlink()
     missing.rmdir()
     truncated.write_bytes(truncated.read_bytes()[:1000])
-    again = sweep(grid, tmp_path / "out", workers=1, progress=False)
+    again = sweep(grid, tmp_path / "out", workers=1)
     assert again["runs"] == 8 and again["skipped"] == 6
     assert _figures(again) == rows
 
@@ -82,11 +82,11 @@ def test_local_runs_write_the_tables_and_resume(grid_file, tmp_path, arm):
 def test_same_numbers_on_a_dask_cluster(grid_file, tmp_path, arm):
     distributed = pytest.importorskip("distributed")
     grid = load_grid(str(grid_file), arm)
-    local = sweep(grid, tmp_path / "local", workers=1, progress=False)
+    local = sweep(grid, tmp_path / "local", workers=1)
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
     ) as cluster:
-        remote = sweep(grid, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+        remote = sweep(grid, tmp_path / "dask", scheduler=cluster.scheduler_address)
     assert remote["scheduler"].startswith("tcp://127.0.0.1")
     assert _figures(remote) == _figures(local)
 
@@ -121,3 +121,29 @@ def test_cli_json_and_unknown_grid(grid_file, tmp_path):
     bad = cli("sweep", "table-9.9")
     assert bad.returncode == 2 and "table-4.1" in bad.stderr
     assert cli("sweep", str(grid_file), "--workers", "0").returncode == 2
+
+
+def test_a_rerun_with_other_settings_is_refused_before_any_work(grid_file, tmp_path, arm):
+    """A complete run made with generations = 3 is not reused for a grid that now asks 5."""
+    sweep(load_grid(str(grid_file), arm), tmp_path / "out", workers=2)
+    before = {p: p.stat().st_mtime_ns for p in (tmp_path / "out").rglob("run.mcap")}
+    changed = tmp_path / "changed.toml"
+    changed.write_text(GRID.replace("generations = 3", "generations = 5"))
+    out = cli("sweep", str(changed), "--out", str(tmp_path / "out"))
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "generations = 3" in out.stderr and "asks 5" in out.stderr and "run.mcap" in out.stderr
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "out").rglob("run.mcap")} == before  # nothing touched
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ("seeds = [1, 2]", "seeds = [1, 1]", "[run] seeds lists 1 twice"),
+        ("lambda = [0.1, 0.01]", "lambda = [0.1, 0.1]", "[axes] lambda lists 0.1 twice"),
+    ],
+)
+def test_duplicate_seeds_or_axis_values_are_refused(tmp_path, old, new, message):
+    path = tmp_path / "dup.toml"
+    path.write_text(GRID.replace(old, new))
+    out = cli("sweep", str(path), "--out", str(tmp_path / "out"))
+    assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr
