@@ -16,6 +16,15 @@ from ikbench.errors import InputError
 if TYPE_CHECKING:
     from ikbench.solvers import Generation
 
+
+def _interrupted_while_starting(signum: int, frame: object) -> None:
+    # Ctrl-C before main() runs: leave quietly rather than with an import's traceback.
+    os.write(2, b"\nikbench: interrupted\n")
+    os._exit(130)
+
+
+signal.signal(signal.SIGINT, _interrupted_while_starting)
+
 # evolve option -> (setting name, argparse keyword arguments)
 EVOLVE_OPTIONS: dict[str, tuple[str, dict]] = {
     "--algorithm": ("algorithm", {"choices": ["cga", "poly"]}),
@@ -366,6 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         args = build_parser().parse_args(argv)
         try:
