@@ -120,6 +120,6 @@ def grade(energy: float, distance_mm: float, reference: dict) -> dict:
     if not comparable:
         block["note"] = (
             f"the result ends {distance_mm:.1f} mm from the target (> {COMPARABLE_MM:g} mm): it solved an easier "
-            f"problem than E* (exact reach), so optimality_ratio {ratio:.3g} overstates it"
+            f"problem than E* (exact reach), so optimality_ratio {ratio:.3g} flatters it"
         )
     return block
