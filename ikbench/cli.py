@@ -25,6 +25,17 @@ def _interrupted_while_starting(signum: int, frame: object) -> None:
 
 signal.signal(signal.SIGINT, _interrupted_while_starting)
 
+
+def _number_or_silverman(text: str) -> float | str:
+    """A kernel width (a number) or ``silverman`` (Silverman's rule each generation)."""
+    if text.strip().lower() == "silverman":
+        return "silverman"
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'silverman', got {text!r}") from None
+
+
 # evolve option -> (setting name, argparse keyword arguments)
 EVOLVE_OPTIONS: dict[str, tuple[str, dict]] = {
     "--algorithm": ("algorithm", {"choices": ["cga", "poly"]}),
@@ -45,8 +56,10 @@ EVOLVE_OPTIONS: dict[str, tuple[str, dict]] = {
     "--coefficients": ("coefficients", {"type": int, "help": "polynomial degree N_T"}),
     "--sigma-mut": ("sigma_mut", {"type": float}),
     "--eta": ("eta", {"type": float}),
-    "--sigma-error": ("sigma_error", {"type": float}),
-    "--sigma-energy": ("sigma_energy", {"type": float}),
+    "--sigma-error": ("sigma_error", {"type": _number_or_silverman, "metavar": "S|silverman"}),
+    "--sigma-energy": ("sigma_energy", {"type": _number_or_silverman, "metavar": "S|silverman"}),
+    "--reach": ("reach", {"choices": ["penalty", "exact"], "help": "exact: the final sample on the IK set"}),
+    "--polish": ("polish", {"type": int, "metavar": "K", "help": "refine the elite every K generations"}),
     "--init": ("init", {"choices": ["gauss", "tanh"]}),
     "--quadrature": (
         "quadrature",

@@ -30,6 +30,9 @@ FITNESSES = ("mse", "inverse", "correntropy")
 ENERGIES = ("simple", "torque-rms")
 INITS = ("gauss", "tanh")
 BOUNDARIES = ("free", "rest")
+SIGMA_RULES = ("fixed", "silverman")
+REACHES = ("penalty", "exact")
+POLISH_ITERATIONS = 100  # SLSQP iterations of one polish of the elite
 MAX_QUADRATURE = 16  # Gauss-Legendre nodes per segment; more adds cost, not accuracy, for cubics
 DEFAULT_GENERATIONS = {"cga": 50, "poly": 70, "optimize": 0}
 
@@ -62,6 +65,10 @@ class RunConfig:
     boundary: str = "free"  # end conditions of q(t): "free" (the report's) or "rest" (qd(0) = qd(T) = 0)
     quadrature: int = 0  # energies at the samples (0) or at K Gauss-Legendre nodes per segment
     starts: int = DEFAULT_STARTS  # the reference optimiser's local refinements (optimize, --reference)
+    sigma_error_rule: str = "fixed"  # "silverman": sigma_1 from the population's errors each generation
+    sigma_energy_rule: str = "fixed"  # "silverman": sigma_2 from the population's energies each generation
+    reach: str = "penalty"  # "penalty" (the report's (21)) or "exact" (the final sample on the target's IK set)
+    polish: int = 0  # memetic: refine the elite by the optimiser every K generations and at the end (0: never)
 
     @property
     def n_generations(self) -> int:
@@ -108,6 +115,10 @@ SETTING_SCHEMAS: dict[str, Schema] = {
     "boundary": text("end conditions: free (the report's) or rest (qd(0) = qd(T) = 0)", BOUNDARIES),
     "quadrature": integer("Gauss-Legendre nodes per segment of the evaluation grid (0: the samples)"),
     "starts": integer("local refinements of the reference optimiser"),
+    "sigma_error_rule": text("sigma_1 of (24): fixed, or Silverman's rule on each generation's errors", SIGMA_RULES),
+    "sigma_energy_rule": text("sigma_2 of (24): fixed, or Silverman's rule on each generation's energies", SIGMA_RULES),
+    "reach": text("penalty: the report's (21); exact: the final sample on the target's IK set", REACHES),
+    "polish": integer("refine the elite by the reference optimiser every K generations and at the end (0: never)"),
 }
 
 SETTING_NAMES: tuple[str, ...] = tuple(
@@ -163,6 +174,15 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
         kw["energy"] = _choice("energy", s["energy"], ENERGIES)
     if "init" in s:
         kw["init"] = _choice("init", s["init"], INITS)
+    for name in ("sigma_error", "sigma_energy"):
+        if s.get(name) == "silverman":  # sigma_error = "silverman": the rule, not a value
+            s.pop(name)
+            s[f"{name}_rule"] = "silverman"
+    for name in ("sigma_error_rule", "sigma_energy_rule"):
+        if name in s:
+            kw[name] = _choice(name, s[name], SIGMA_RULES)
+    if "reach" in s:
+        kw["reach"] = _choice("reach", s["reach"], REACHES)
     if "boundary" in s:
         kw["boundary"] = _choice("boundary", s["boundary"], BOUNDARIES)
     if "target" in s:
@@ -172,7 +192,7 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
     for name in ("lambda", "duration", "pci", "pcc", "pmi", "pmc", "sigma_mut", "eta", "sigma_error", "sigma_energy"):
         if name in s:
             kw["lambda_" if name == "lambda" else name] = _number(name, s[name])
-    for name in ("population", "samples", "coefficients", "seed", "quadrature", "starts"):
+    for name in ("population", "samples", "coefficients", "seed", "quadrature", "starts", "polish"):
         if name in s:
             kw[name] = _number(name, s[name], integer=True)
     if s.get("generations") is not None:
@@ -193,6 +213,15 @@ def _check_ranges(cfg: RunConfig, arm: Arm) -> None:
         raise InputError(f"population must be >= 2, got {cfg.population}")
     if cfg.starts < 1:
         raise InputError(f"starts must be >= 1, got {cfg.starts}")
+    if cfg.polish < 0:
+        raise InputError(f"polish must be >= 0 generations (0: never), got {cfg.polish}")
+    if cfg.reach == "exact" and cfg.algorithm == "poly":
+        raise InputError(
+            "reach exact is for the CGA (and cmaes): the polynomial GA's regularisation (31)-(32) scales the "
+            "coefficients, which moves the final configuration off the target"
+        )
+    if cfg.polish and cfg.algorithm not in ("cga",):
+        raise InputError(f"polish refines the CGA's spline samples; algorithm {cfg.algorithm!r} has none to refine")
     if cfg.algorithm in GA_ALGORITHMS and cfg.n_generations < 1:
         raise InputError(f"generations must be >= 1, got {cfg.n_generations}")
     if cfg.samples < 4:

@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from ikbench.arm import Arm
-from ikbench.config import RunConfig
+from ikbench.config import POLISH_ITERATIONS, RunConfig
 from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
 from ikbench.fitness import Objective, dense_torque_rms
 from ikbench.grading import grade, optimum_record, problem_of, reference_optimum
-from ikbench.optimize import LocalResult, optimize
+from ikbench.optimize import LocalResult, Transcription, optimize, refine
 from ikbench.runlog import (
     PLAYBACK_RATE_HZ,
     TOPIC_BEST,
@@ -34,6 +34,7 @@ from ikbench.runlog import (
 )
 from ikbench.scene import ArmScene
 from ikbench.solvers import SOLVERS, Best, Generation, make_solver, run_ga
+from ikbench.solvers.cga import CGA
 from ikbench.trajectory import SplineTrajectory, Trajectory, grid_times, spline_operators, time_grid
 
 RUN_LOG_NAME = "run.mcap"
@@ -61,6 +62,9 @@ def objective_of(cfg: RunConfig) -> Objective:
         cfg.sigma_error,
         cfg.sigma_energy,
         weights,
+        silverman_error=cfg.sigma_error_rule == "silverman",
+        silverman_energy=cfg.sigma_energy_rule == "silverman",
+        energy_only=cfg.reach == "exact",
     )
 
 
@@ -88,6 +92,20 @@ def trajectory_message(best: Best, cfg: RunConfig, arm: Arm, generation: int | N
             for k in range(len(t))
         ]
     return msg
+
+
+def polisher(cfg: RunConfig, arm: Arm, solver: CGA) -> Callable[[np.ndarray], tuple[np.ndarray, int]]:
+    """The memetic polish of a CGA run: a few SLSQP iterations of the reference optimiser (least
+    energy at exact reach) from an individual; returns its genome and the trajectories evaluated
+    (each exact gradient, by complex steps through the batched model, counts as one)."""
+    transcription = Transcription(arm, problem_of(cfg))
+
+    def polish(genome: np.ndarray) -> tuple[np.ndarray, int]:
+        before = transcription.evaluations
+        result = refine(transcription, solver.samples(genome)[0], max_iterations=POLISH_ITERATIONS)
+        return solver.genome_of(result.samples), transcription.evaluations - before
+
+    return polish
 
 
 def _claim(cfg: RunConfig, out_dir: str | Path | None) -> Path:
@@ -196,11 +214,26 @@ def evolve(
             if progress is not None:
                 progress(record)
 
-        outcome = run_ga(solver, objective, arm, cfg.n_generations, cfg.seed, on_generation, should_stop)
+        outcome = run_ga(
+            solver,
+            objective,
+            arm,
+            cfg.n_generations,
+            cfg.seed,
+            on_generation,
+            should_stop,
+            polish=polisher(cfg, arm, solver) if cfg.polish and isinstance(solver, CGA) else None,
+            polish_every=cfg.polish,
+        )
         if outcome.status == "interrupted":
             log.event("warning", f"interrupted after generation {outcome.generations}")
         summary = _summary(cfg, arm, outcome.best, outcome.status, log_path)
-        summary.update(generations=outcome.generations, evaluations=outcome.evaluations, elapsed_s=outcome.elapsed_s)
+        summary.update(
+            generations=outcome.generations,
+            evaluations=outcome.evaluations,
+            polish_evaluations=outcome.polish_evaluations,
+            elapsed_s=outcome.elapsed_s,
+        )
         _finish(log, cfg, arm, outcome.best, summary, reference)
     except Exception as exc:
         log.event("error", f"{type(exc).__name__}: {exc}")

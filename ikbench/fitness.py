@@ -28,6 +28,21 @@ class Scores:
     fitness: np.ndarray
     error: np.ndarray  # e, m^2
     energy: np.ndarray  # the energy that was optimised
+    sigma_error: float = float("nan")  # sigma_1 used by (24) (Silverman's rule, or the fixed value)
+    sigma_energy: float = float("nan")  # sigma_2 used by (24)
+
+
+def silverman(values: np.ndarray) -> float:
+    """Silverman's rule of thumb for a kernel width: 0.9 min(std, IQR / 1.34) n^(-1/5).
+
+    Falls back to the standard deviation when the IQR is 0, and to a tiny positive width
+    for a population whose values are all equal.
+    """
+    values = np.asarray(values, dtype=float)
+    std = float(values.std(ddof=1)) if len(values) > 1 else 0.0
+    q75, q25 = np.percentile(values, [75.0, 25.0])
+    spread = min(std, (q75 - q25) / 1.34) if q75 > q25 else std
+    return max(0.9 * spread * len(values) ** (-0.2), 1e-12)
 
 
 @dataclass(frozen=True)
@@ -41,6 +56,9 @@ class Objective:
     sigma_error: float = 5.0
     sigma_energy: float = 100.0
     weights: np.ndarray | None = None  # (M,) the evaluation grid's weights; None: the samples' plain mean
+    silverman_error: bool = False  # sigma_1 from the population's errors each generation (Silverman's rule)
+    silverman_energy: bool = False  # sigma_2 from the population's energies
+    energy_only: bool = False  # exact reach: every individual reaches, the fitness is the energy term alone
 
     @property
     def maximise(self) -> bool:
@@ -52,17 +70,19 @@ class Objective:
         """DEAP fitness weight: +1 maximise, -1 minimise."""
         return 1.0 if self.maximise else -1.0
 
-    def combine(self, error: np.ndarray, energy: np.ndarray) -> np.ndarray:
-        """f from e and E by (21) with (22), (23) or (24)."""
-        lam = self.lambda_
+    def combine(self, error: np.ndarray, energy: np.ndarray, sigmas: tuple[float, float] | None = None) -> np.ndarray:
+        """f from e and E by (21) with (22), (23) or (24); ``sigmas`` (sigma_1, sigma_2) override the fixed ones.
+
+        With ``energy_only`` (exact reach) f is the energy term alone: E, 1/(1+E) or exp(-E^2/(2 sigma_2^2)).
+        """
+        lam = 1.0 if self.energy_only else self.lambda_
+        s1, s2 = sigmas if sigmas is not None else (self.sigma_error, self.sigma_energy)
         if self.fitness == "mse":
             return (1 - lam) * error + lam * energy
         if self.fitness == "inverse":
             return (1 - lam) / (1 + error) + lam / (1 + energy)
         if self.fitness == "correntropy":
-            return (1 - lam) * np.exp(-error / (2 * self.sigma_error**2)) + lam * np.exp(
-                -(energy**2) / (2 * self.sigma_energy**2)
-            )
+            return (1 - lam) * np.exp(-error / (2 * s1 * s1)) + lam * np.exp(-(energy**2) / (2 * s2 * s2))
         raise ValueError(f"fitness must be one of {', '.join(MAXIMISED)}, got {self.fitness!r}")
 
     def energies(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -86,7 +106,9 @@ class Objective:
         """Scores of a population: final configurations ``(P, 4)`` rad, trajectories on the grid ``(P, M, 4)``."""
         error = self.error_of(arm, final)
         energy = self.energy_of(arm, q, qd, qdd)
-        return Scores(self.combine(error, energy), error, energy)
+        s1 = silverman(error) if self.silverman_error else self.sigma_error
+        s2 = silverman(energy) if self.silverman_energy else self.sigma_energy
+        return Scores(self.combine(error, energy, (s1, s2)), error, energy, s1, s2)
 
     def best_index(self, fitness: np.ndarray) -> int:
         """Index of the best value in ``fitness``."""

@@ -132,3 +132,53 @@ def self_motion_tangent(arm: Arm, q: np.ndarray) -> np.ndarray:
     n = np.cross(jr, jz)
     n = n / n.sum(axis=-1, keepdims=True)
     return np.concatenate([np.zeros((*q.shape[:-1], 1)), n], axis=-1)
+
+
+class ReachMap:
+    """One gene u in [0, 1] for a configuration at the target: the feasible arcs of the IK set end to end.
+
+    Every u maps to a configuration within the joint limits whose effector is at the target
+    to round-off (the exact-reach encoding of ``--reach exact``); :meth:`gene` maps a
+    configuration at the target back to its u.
+    """
+
+    def __init__(self, arm: Arm, target: np.ndarray, start_base: float, resolution: int = 1440) -> None:
+        self.arm = arm
+        self.ik = ik_set(arm, np.asarray(target, dtype=float), start_base, resolution)
+        self.arcs = self.ik.arcs()
+        if not self.arcs:
+            raise ValueError(f"no configuration within the joint limits reaches the target {list(target)}")
+        lengths = np.array([max(hi - lo, 1e-9) for _, _, lo, hi in self.arcs])
+        self.offsets = np.concatenate([[0.0], np.cumsum(lengths)])
+        self.total = float(self.offsets[-1])
+
+    def final(self, u: np.ndarray) -> np.ndarray:
+        """Configurations ``(P, 4)`` rad at the target for genes ``u`` ``(P,)`` (clipped to [0, 1])."""
+        s = np.clip(np.asarray(u, dtype=float), 0.0, 1.0) * self.total
+        k = np.clip(np.searchsorted(self.offsets, s, side="right") - 1, 0, len(self.arcs) - 1)
+        out = np.empty((len(s), 4))
+        for i, (branch, elbow, lo, hi) in enumerate(self.arcs):
+            mine = k == i
+            if mine.any():
+                phi = np.clip(lo + (s[mine] - self.offsets[i]), lo, hi)
+                out[mine] = self.ik.final(branch, elbow, phi, self.arm)[0]
+        return out
+
+    def gene(self, q: np.ndarray) -> float:
+        """The u of a configuration ``(4,)`` at the target (its arc by branch and elbow; phi clipped into it)."""
+        base = np.asarray(self.ik.base)
+        branch = int(np.argmin(np.abs(_wrap(q[0] - base))))
+        elbow = 1.0 if q[2] >= 0 else -1.0
+        phi = float(_wrap(np.array(q[1] + q[2] + q[3])))
+        best: tuple[float, float] | None = None
+        for i, (b, e, lo, hi) in enumerate(self.arcs):
+            if b != branch or e != elbow:
+                continue
+            for candidate in (phi, phi + 2 * np.pi):
+                clipped = min(max(candidate, lo), hi)
+                gap = abs(clipped - candidate)
+                if best is None or gap < best[0]:
+                    best = (gap, (self.offsets[i] + clipped - lo) / self.total)
+        if best is None:  # that branch/elbow has no arc: the nearest point of any arc
+            return 0.5
+        return float(np.clip(best[1], 0.0, 1.0))

@@ -145,7 +145,8 @@ SUMMARY_FIELDS: dict[str, Schema] = {
     "log": text("path of this log"),
     "foxglove_layout": text("path of the Foxglove layout shipped with ikbench (import it in Foxglove)"),
     "generations": integer("generations of variation completed (0 for the optimiser)"),
-    "evaluations": integer("trajectories scored"),
+    "evaluations": integer("trajectories scored (the polish's included)"),
+    "polish_evaluations": integer("trajectories the memetic polish scored"),
     "elapsed_s": num("solver wall time, s"),
     "reference": REFERENCE,
     "baseline": BASELINE,
@@ -155,7 +156,15 @@ SUMMARY_FIELDS: dict[str, Schema] = {
     "iterations": integer("SLSQP iterations over all starts"),
     "constraint_violation": num("|effector - target| at the optimum, m"),
 }
-OPTIMIZE_ONLY = ("baseline", "solver_status", "starts", "local_optima", "iterations", "constraint_violation")
+OPTIMIZE_ONLY = (
+    "polish_evaluations",
+    "baseline",
+    "solver_status",
+    "starts",
+    "local_optima",
+    "iterations",
+    "constraint_violation",
+)
 
 
 def run_config_schema(settings: dict[str, Schema]) -> Schema:
@@ -177,6 +186,8 @@ SCHEMAS: dict[str, Schema] = {
             "best_simple_energy": num("simple energy of the best individual, 2 x J"),
             "best_torque_rms": num("torque RMS of the best individual, N m"),
             "elapsed_s": num("time since the GA started, s"),
+            "sigma_error": num("sigma_1 of (24) used this generation (Silverman's rule or the fixed value), m^2"),
+            "sigma_energy": num("sigma_2 of (24) used this generation, energy units"),
         },
         title="ikbench.Generation",
     ),

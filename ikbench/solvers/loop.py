@@ -99,6 +99,8 @@ class Generation:
     best_simple_energy: float
     best_torque_rms: float
     elapsed_s: float
+    sigma_error: float  # sigma_1 of (24) used this generation
+    sigma_energy: float  # sigma_2 of (24) used this generation
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -114,6 +116,7 @@ class Outcome:
     evaluations: int
     elapsed_s: float
     logbook: tools.Logbook = field(repr=False)
+    polish_evaluations: int = 0  # trajectories the memetic polish evaluated (in evaluations too)
 
 
 def run_ga(
@@ -124,6 +127,8 @@ def run_ga(
     seed: int,
     on_generation: Callable[[Generation, Best], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    polish: Callable[[np.ndarray], tuple[np.ndarray, int]] | None = None,
+    polish_every: int = 0,
 ) -> Outcome:
     """Evolve for ``generations`` generations after the initial population.
 
@@ -131,6 +136,12 @@ def run_ga(
     the first offspring, one batched evaluation. ``on_generation`` sees every
     generation (0 = the initial population); ``should_stop`` is asked after each and
     ends the run early as "interrupted".
+
+    Memetic (Lamarckian) search: every ``polish_every`` generations and at the last,
+    ``polish(genome)`` refines the generation's best and returns it with the trajectories
+    it evaluated; the result replaces that individual if its fitness is better (so a
+    polish never makes the elite worse). Its evaluations count in ``evaluations`` and in
+    ``polish_evaluations``.
     """
     deap_random = _DeapRandom(seed)
     rng = np.random.default_rng(seed)
@@ -141,7 +152,7 @@ def run_ga(
 
     t0 = time.perf_counter()
     genome = solver.initialize(rng)
-    evaluations = 0
+    evaluations = polish_evaluations = 0
     status = "completed"
     done = 0
     best: Best | None = None
@@ -153,6 +164,18 @@ def run_ga(
             genome[0] = hall[0].genome
         scores = objective.evaluate(arm, solver.final(genome), *solver.trajectories(genome))
         evaluations += len(genome)
+        if polish is not None and polish_every > 0 and gen > 0 and (gen % polish_every == 0 or gen == generations):
+            k = objective.best_index(scores.fitness)
+            candidate, cost = polish(genome[k])
+            one = candidate[None]
+            error = objective.error_of(arm, solver.final(one))
+            energy = objective.energy_of(arm, *solver.trajectories(one))
+            fitness = objective.combine(error, energy, (scores.sigma_error, scores.sigma_energy))
+            polish_evaluations += cost + 1
+            evaluations += cost + 1
+            if (fitness[0] > scores.fitness[k]) if objective.maximise else (fitness[0] < scores.fitness[k]):
+                genome[k] = candidate
+                scores.fitness[k], scores.error[k], scores.energy[k] = fitness[0], error[0], energy[0]
         population = []
         for i, value in enumerate(scores.fitness.tolist()):
             ind = individual_type([i])
@@ -173,6 +196,8 @@ def run_ga(
             best_simple_energy=best.simple_energy,
             best_torque_rms=best.torque_rms,
             elapsed_s=time.perf_counter() - t0,
+            sigma_error=scores.sigma_error,
+            sigma_energy=scores.sigma_energy,
         )
         logbook.record(
             gen=gen,
@@ -190,7 +215,7 @@ def run_ga(
             status = "interrupted"
             break
     assert best is not None
-    return Outcome(status, best, done, evaluations, time.perf_counter() - t0, logbook)
+    return Outcome(status, best, done, evaluations, time.perf_counter() - t0, logbook, polish_evaluations)
 
 
 def best_of(
