@@ -38,7 +38,7 @@ def _number_or_silverman(text: str) -> float | str:
 
 # evolve option -> (setting name, argparse keyword arguments)
 EVOLVE_OPTIONS: dict[str, tuple[str, dict]] = {
-    "--algorithm": ("algorithm", {"choices": ["cga", "poly"]}),
+    "--algorithm": ("algorithm", {"choices": ["cga", "poly", "nsga2", "cmaes"]}),
     "--fitness": ("fitness", {"choices": ["mse", "inverse", "correntropy"]}),
     "--energy": ("energy", {"choices": ["simple", "torque-rms"]}),
     "--boundary": ("boundary", {"choices": ["free", "rest"], "help": "free (the report's) or rest: qd(0) = qd(T) = 0"}),

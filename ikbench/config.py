@@ -23,8 +23,8 @@ from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.schemas import Schema, integer, num, text, vector
 
-ALGORITHMS = ("cga", "poly", "optimize")  # "optimize": the reference optimiser (ikbench optimize)
-GA_ALGORITHMS = ("cga", "poly")
+ALGORITHMS = ("cga", "poly", "nsga2", "cmaes", "optimize")  # "optimize": the reference optimiser
+GA_ALGORITHMS = ("cga", "poly", "nsga2", "cmaes")  # what ikbench evolve runs
 DEFAULT_STARTS = 24  # local refinements of the reference optimiser
 FITNESSES = ("mse", "inverse", "correntropy")
 ENERGIES = ("simple", "torque-rms")
@@ -34,7 +34,7 @@ SIGMA_RULES = ("fixed", "silverman")
 REACHES = ("penalty", "exact")
 POLISH_ITERATIONS = 100  # SLSQP iterations of one polish of the elite
 MAX_QUADRATURE = 16  # Gauss-Legendre nodes per segment; more adds cost, not accuracy, for cubics
-DEFAULT_GENERATIONS = {"cga": 50, "poly": 70, "optimize": 0}
+DEFAULT_GENERATIONS = {"cga": 50, "poly": 70, "nsga2": 50, "cmaes": 50, "optimize": 0}
 
 
 @dataclass(frozen=True)
@@ -215,6 +215,12 @@ def _check_ranges(cfg: RunConfig, arm: Arm) -> None:
         raise InputError(f"starts must be >= 1, got {cfg.starts}")
     if cfg.polish < 0:
         raise InputError(f"polish must be >= 0 generations (0: never), got {cfg.polish}")
+    if cfg.algorithm == "nsga2" and cfg.population % 4:
+        raise InputError(
+            f"nsga2 needs a population that is a multiple of 4 (DEAP's selTournamentDCD), got {cfg.population}"
+        )
+    if cfg.algorithm == "nsga2" and cfg.reach == "exact":
+        raise InputError("nsga2 trades the error against the energy: reach exact would make every error 0; use penalty")
     if cfg.reach == "exact" and cfg.algorithm == "poly":
         raise InputError(
             "reach exact is for the CGA (and cmaes): the polynomial GA's regularisation (31)-(32) scales the "

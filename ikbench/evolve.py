@@ -26,6 +26,7 @@ from ikbench.runlog import (
     PLAYBACK_RATE_HZ,
     TOPIC_BEST,
     TOPIC_CONFIG,
+    TOPIC_FRONT,
     TOPIC_GENERATION,
     TOPIC_RESULT,
     TOPIC_START,
@@ -35,6 +36,8 @@ from ikbench.runlog import (
 from ikbench.scene import ArmScene
 from ikbench.solvers import SOLVERS, Best, Generation, make_solver, run_ga
 from ikbench.solvers.cga import CGA
+from ikbench.solvers.cmaes import run_cmaes
+from ikbench.solvers.nsga2 import FrontRecord, run_nsga2
 from ikbench.trajectory import SplineTrajectory, Trajectory, grid_times, spline_operators, time_grid
 
 RUN_LOG_NAME = "run.mcap"
@@ -214,17 +217,31 @@ def evolve(
             if progress is not None:
                 progress(record)
 
-        outcome = run_ga(
-            solver,
-            objective,
-            arm,
-            cfg.n_generations,
-            cfg.seed,
-            on_generation,
-            should_stop,
-            polish=polisher(cfg, arm, solver) if cfg.polish and isinstance(solver, CGA) else None,
-            polish_every=cfg.polish,
-        )
+        def on_front(front: FrontRecord) -> None:
+            log.write(TOPIC_FRONT, "ikbench.Front", front.to_dict())
+
+        if cfg.algorithm == "cmaes":
+            assert isinstance(solver, CGA)
+            outcome = run_cmaes(
+                solver, objective, arm, cfg.n_generations, cfg.seed, cfg.population, on_generation, should_stop
+            )
+        elif cfg.algorithm == "nsga2":
+            assert isinstance(solver, CGA)
+            outcome = run_nsga2(
+                solver, objective, arm, cfg.n_generations, cfg.seed, on_generation, should_stop, on_front
+            )
+        else:
+            outcome = run_ga(
+                solver,
+                objective,
+                arm,
+                cfg.n_generations,
+                cfg.seed,
+                on_generation,
+                should_stop,
+                polish=polisher(cfg, arm, solver) if cfg.polish and isinstance(solver, CGA) else None,
+                polish_every=cfg.polish,
+            )
         if outcome.status == "interrupted":
             log.event("warning", f"interrupted after generation {outcome.generations}")
         summary = _summary(cfg, arm, outcome.best, outcome.status, log_path)

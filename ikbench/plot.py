@@ -19,7 +19,7 @@ import numpy as np
 from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
-from ikbench.runlog import TOPIC_START, RunLog, read_run, sampled
+from ikbench.runlog import TOPIC_FRONT, TOPIC_START, RunLog, read_run, sampled
 from ikbench.trajectory import trajectory_from_dict
 
 JOINT_COLORS = ("tab:blue", "tab:green", "tab:red", "tab:purple")
@@ -168,6 +168,43 @@ def plot_convergence(run: RunLog, path: Path) -> Path:
     return path
 
 
+def plot_front(run: RunLog, path: Path) -> Path:
+    """NSGA-II's final front (error vs energy, log scales), with E* when the run was graded."""
+    fronts = run.contents.messages.get(TOPIC_FRONT, [])
+    if not fronts:
+        raise InputError(f"{run.path} has no {TOPIC_FRONT} messages to plot")
+    fig, ax = plt.subplots(figsize=(8, 5.5), constrained_layout=True)
+    first, last = fronts[0], fronts[-1]
+    for front, style, label in ((first, "x", "initial front"), (last, "o-", "final front")):
+        e = [max(m["error"], 1e-30) for m in front["members"]]
+        f = [m["energy"] for m in front["members"]]
+        note = f"generation {front['index']}, hypervolume {front['hypervolume']:.4g}"
+        ax.plot(f, e, style, ms=4, label=f"{label} ({note})")
+    if run.result:
+        ax.plot(
+            run.result["torque_rms" if run.config["energy"] == "torque-rms" else "simple_energy"],
+            max(run.result["error"], 1e-30),
+            "*",
+            ms=14,
+            color="tab:red",
+            label="the run's best (within 1 mm)",
+        )
+        ref = run.result.get("reference")
+        if ref:
+            ax.axvline(ref["energy"], color="k", ls="--", lw=1, label=f"E* = {ref['energy']:.4g} (exact reach)")
+    ax.axhline(1e-6, color="0.5", ls=":", lw=1, label="1 mm from the target")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(f"energy ({run.config['energy']})")
+    ax.set_ylabel("error e [m²]")
+    ax.set_title("NSGA-II: the error-energy front")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(loc="best", fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None) -> list[Path]:
     """Draw ``joints.png``, ``arm.png`` and ``convergence.png`` from a run log (a path, or one already
     read) into ``out_dir`` (default: beside the log); returns their paths."""
@@ -177,11 +214,14 @@ def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None) -> lis
         arm = Arm.from_xml(run.model_xml)
     except ValueError as exc:
         raise InputError(f"{run.path}: the attached model cannot be used ({exc})") from None
-    return [
+    paths = [
         plot_joints(run, arm, out / "joints.png"),
         plot_arm(run, arm, out / "arm.png"),
         plot_convergence(run, out / "convergence.png"),
     ]
+    if run.contents.messages.get(TOPIC_FRONT):
+        paths.append(plot_front(run, out / "front.png"))
+    return paths
 
 
 def plot_torques(

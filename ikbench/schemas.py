@@ -132,7 +132,7 @@ REFERENCE = obj(
 
 SUMMARY_FIELDS: dict[str, Schema] = {
     "status": text("how the run ended", ("completed", "interrupted")),
-    "algorithm": text("solver", ("cga", "poly", "optimize")),
+    "algorithm": text("solver", ("cga", "poly", "nsga2", "cmaes", "optimize")),
     "fitness": text("fitness form (21)-(24), or energy for the reference optimiser"),
     "energy": text("the optimised energy", ("simple", "torque-rms")),
     "boundary": text("end conditions", ("free", "rest")),
@@ -202,6 +202,22 @@ SCHEMAS: dict[str, Schema] = {
         {**SUMMARY_FIELDS, **TRAJECTORY_FIELDS},
         optional=("reference", *OPTIMIZE_ONLY),
         title="ikbench.Result",
+    ),
+    "ikbench.Front": obj(
+        "NSGA-II's first front of one generation",
+        {
+            "index": integer("generation, 0 = initial population"),
+            "hypervolume": num("area dominated by the front within the reference point, m^2 x energy units"),
+            "reference_point": obj(
+                "the fixed reference point of the hypervolume (the initial population's worst, x 1.1)",
+                {"error": num("e, m^2"), "energy": num("energy")},
+            ),
+            "members": array_of(
+                obj("A front member", {"error": num("its e, m^2"), "energy": num("its energy")}),
+                "the front, by increasing error",
+            ),
+        },
+        title="ikbench.Front",
     ),
     "ikbench.OptimizeStart": obj(
         "One start of the reference optimiser, refined by SLSQP",

@@ -1,4 +1,5 @@
-"""The genetic algorithms: the continuous GA and the polynomial GA, and their shared loop."""
+"""The evolutionary solvers: the report's CGA and polynomial GA (their shared DEAP loop), NSGA-II and
+CMA-ES over the CGA's representation."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from ikbench.solvers.cga import CGA
 from ikbench.solvers.loop import Best, Generation, Outcome, Solver, run_ga
 from ikbench.solvers.poly import PolynomialGA
 
-SOLVERS: dict[str, type] = {"cga": CGA, "poly": PolynomialGA}
+# algorithm -> the representation it searches (NSGA-II and CMA-ES use the CGA's)
+SOLVERS: dict[str, type] = {"cga": CGA, "poly": PolynomialGA, "nsga2": CGA, "cmaes": CGA}
 
 
 def make_solver(cfg: RunConfig, arm: Arm) -> Solver:

@@ -18,7 +18,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from deap import base, creator, tools
@@ -36,16 +36,20 @@ class _DeapRandom:
     def __init__(self, seed: int) -> None:
         self._state = random.Random(seed).getstate()
 
-    def tournament(self, population: list, tournsize: int = 3) -> list:
-        """DEAP's tournament selection of ``len(population)`` individuals, on this stream."""
+    def run(self, tool: Callable[..., list], *args: Any, **kwargs: Any) -> list:
+        """Call a DEAP tool that draws from ``random`` on this stream."""
         with _RANDOM_LOCK:
             saved = random.getstate()
             random.setstate(self._state)
             try:
-                return tools.selTournament(population, k=len(population), tournsize=tournsize)
+                return tool(*args, **kwargs)
             finally:
                 self._state = random.getstate()
                 random.setstate(saved)
+
+    def tournament(self, population: list, tournsize: int = 3) -> list:
+        """DEAP's tournament selection of ``len(population)`` individuals, on this stream."""
+        return self.run(tools.selTournament, population, k=len(population), tournsize=tournsize)
 
 
 class Solver(Protocol):
