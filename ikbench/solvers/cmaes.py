@@ -23,7 +23,7 @@ from ikbench.optimize import blend
 from ikbench.solvers.cga import CGA
 from ikbench.solvers.loop import Best, Generation, Outcome, best_of
 
-SIGMA0 = 0.3  # initial step size (rad; the gene u shares it over its [0, 1] range)
+SIGMA0 = 0.01  # initial step (rad; u shares it). Measured: 0.3 and 0.05 spend the budget shrinking the noise
 
 
 class CMAESMap:

@@ -1,0 +1,139 @@
+"""Beyond the report's GA: exact reach, memetic polish, NSGA-II, CMA-ES, Silverman kernel widths."""
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ikbench import Arm
+from ikbench.config import make_config
+from ikbench.errors import InputError
+from ikbench.evolve import evolve, objective_of, polisher
+from ikbench.fitness import silverman
+from ikbench.inverse import ReachMap
+from ikbench.runlog import read_run
+from ikbench.solvers import make_solver, run_ga
+from ikbench.solvers.nsga2 import hypervolume_2d
+
+SMALL = {"population": 24, "generations": 6, "samples": 8}
+ARM = Arm.load()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.3, 2.9), st.floats(-np.pi, np.pi), st.floats(-1.4, 1.4), st.integers(0, 2**31 - 1))
+def test_exact_reach_maps_every_gene_onto_the_target_within_the_limits(radius, azimuth, elevation, seed):
+    target = radius * np.array(
+        [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
+    )
+    if target[2] < -ARM.lengths[0]:
+        return
+    try:
+        reach = ReachMap(ARM, target, np.pi / 2)
+    except ValueError:
+        return  # no configuration within the limits reaches it
+    u = np.random.default_rng(seed).uniform(0, 1, 200)
+    q = reach.final(u)
+    assert np.linalg.norm(ARM.effector(q) - target, axis=1).max() <= 1e-9
+    assert (q >= ARM.lower - 1e-12).all() and (q <= ARM.upper + 1e-12).all()
+    back = np.array([reach.gene(x) for x in q[:20]])
+    np.testing.assert_allclose(reach.final(back), q[:20], atol=1e-9)
+
+
+def test_every_individual_of_every_generation_reaches_with_exact_reach(tmp_path):
+    cfg = make_config({**SMALL, "reach": "exact", "boundary": "rest"}, ARM)
+    solver = make_solver(cfg, ARM)
+    worst = []
+    rng = np.random.default_rng(0)
+    genome = solver.initialize(rng)
+    for _ in range(5):
+        d = np.linalg.norm(ARM.effector(solver.final(genome)) - cfg.target, axis=1)
+        worst.append(d.max())
+        genome = solver.vary(genome[rng.integers(0, len(genome), len(genome))], rng)
+    assert max(worst) <= 1e-9
+    # the run: every generation's best reaches, and the fitness is the energy alone
+    run = read_run(evolve(cfg, tmp_path / "exact", ARM, figures=False)["log"])
+    assert all(g["best_error"] <= 1e-18 for g in run.generations)
+    assert all(g["best_fitness"] == pytest.approx(g["best_energy"]) for g in run.generations)
+
+
+def test_polish_never_makes_the_elite_worse_and_counts_its_evaluations():
+    cfg = make_config({**SMALL, "reach": "exact", "boundary": "rest", "energy": "torque-rms", "polish": 2}, ARM)
+    solver = make_solver(cfg, ARM)
+    plain = run_ga(make_solver(cfg, ARM), objective_of(cfg), ARM, cfg.n_generations, cfg.seed)
+    calls = []
+    polish = polisher(cfg, ARM, solver)
+
+    def counted(genome):
+        before = solver.samples(genome)[0]
+        out, cost = polish(genome)
+        calls.append((before, out, cost))
+        return out, cost
+
+    memetic = run_ga(solver, objective_of(cfg), ARM, cfg.n_generations, cfg.seed, polish=counted, polish_every=2)
+    assert len(calls) == 3  # generations 2, 4, 6 (the last)
+    assert memetic.polish_evaluations == sum(c for _, _, c in calls) + len(calls) > 0
+    assert memetic.evaluations == plain.evaluations + memetic.polish_evaluations
+    assert memetic.best.energy <= plain.best.energy + 1e-9  # here much lower: the polish converges the elite
+    best = list(memetic.logbook.select("best"))
+    assert all(b <= a + 1e-9 for a, b in itertools.pairwise(best))
+
+
+def test_nsga2_front_is_non_dominated_and_its_hypervolume_never_falls(tmp_path):
+    cfg = make_config({**SMALL, "algorithm": "nsga2", "energy": "torque-rms", "generations": 8}, ARM)
+    summary = evolve(cfg, tmp_path / "n", ARM, figures=True)
+    run = read_run(summary["log"])
+    fronts = run.contents.messages["/ikbench/front"]
+    assert len(fronts) == 9
+    hv = [f["hypervolume"] for f in fronts]
+    assert all(b >= a - 1e-9 * max(1.0, a) for a, b in itertools.pairwise(hv))
+    assert len({(f["reference_point"]["error"], f["reference_point"]["energy"]) for f in fronts}) == 1
+    points = np.array([[m["error"], m["energy"]] for m in fronts[-1]["members"]])
+    for p in points:
+        dominated = (points <= p).all(axis=1) & (points < p).any(axis=1)
+        assert not dominated.any()
+    assert any(p.endswith("front.png") for p in summary["figures"])
+
+
+def test_hypervolume_of_known_points():
+    assert hypervolume_2d(np.array([[1.0, 3.0], [2.0, 1.0]]), (4.0, 4.0)) == pytest.approx(3 * 1 + 2 * 2)
+    assert hypervolume_2d(np.array([[5.0, 5.0]]), (4.0, 4.0)) == 0.0
+
+
+def test_cmaes_spends_the_ga_budget_and_reaches_exactly(tmp_path):
+    cfg = make_config({**SMALL, "algorithm": "cmaes", "reach": "exact", "energy": "torque-rms"}, ARM)
+    summary = evolve(cfg, tmp_path / "c", ARM, figures=False)
+    assert summary["evaluations"] == cfg.population * (cfg.n_generations + 1)
+    assert summary["distance_mm"] <= 1e-6
+    again = evolve(cfg, tmp_path / "c2", ARM, figures=False)
+    assert again["torque_rms"] == summary["torque_rms"]  # seeded
+
+
+def test_silverman_width_equals_the_formula_on_a_known_sample(tmp_path):
+    x = np.array([1.0, 2.0, 3.0, 4.0, 100.0])
+    std = x.std(ddof=1)
+    iqr = np.percentile(x, 75) - np.percentile(x, 25)
+    assert silverman(x) == pytest.approx(0.9 * min(std, iqr / 1.34) * 5 ** (-0.2))
+    assert silverman(np.full(10, 3.0)) > 0  # a converged population keeps a positive width
+    cfg = make_config({**SMALL, "fitness": "correntropy", "sigma_error": "silverman", "sigma_energy": 7.0}, ARM)
+    assert cfg.sigma_error_rule == "silverman" and cfg.sigma_energy_rule == "fixed"
+    run = read_run(evolve(cfg, tmp_path / "s", ARM, figures=False)["log"])
+    assert all(g["sigma_energy"] == 7.0 for g in run.generations)
+    assert len({g["sigma_error"] for g in run.generations}) > 1  # set from each generation's errors
+
+
+@pytest.mark.parametrize(
+    ("settings_", "message"),
+    [
+        ({"algorithm": "poly", "reach": "exact"}, "reach exact is for the CGA"),
+        ({"algorithm": "poly", "polish": 5}, "polish refines the CGA"),
+        ({"algorithm": "nsga2", "population": 30}, "multiple of 4"),
+        ({"algorithm": "nsga2", "reach": "exact"}, "every error 0"),
+        ({"reach": "sometimes"}, "reach must be one of penalty, exact"),
+        ({"sigma_error": "wide"}, "sigma_error must be a number"),
+    ],
+)
+def test_bad_combinations_are_refused(settings_, message):
+    with pytest.raises(InputError, match=message):
+        make_config(settings_, ARM)
