@@ -25,7 +25,7 @@ import time
 import tomllib
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from importlib import resources
 from pathlib import Path
@@ -43,7 +43,16 @@ from ikbench.optimize import Problem
 from ikbench.report import report_tables
 from ikbench.runlog import read_run
 
-ROW_FIELDS = ("error", "distance_mm", "simple_energy", "torque_rms", "torque_rms_dense", "elapsed_s", "status")
+ROW_FIELDS = (
+    "error",
+    "distance_mm",
+    "simple_energy",
+    "torque_rms",
+    "torque_rms_dense",
+    "evaluations",
+    "elapsed_s",
+    "status",
+)
 GRADE_FIELDS = ("energy_optimised", "reference_energy", "optimality_ratio", "comparable")
 CELL_FIGURES = ("error", "distance_mm", "simple_energy", "torque_rms", "optimality_ratio")
 ENERGY_FIELD = {"simple": "simple_energy", "torque-rms": "torque_rms"}
@@ -58,6 +67,12 @@ class Grid:
     axes: dict[str, list]
     seeds: list[int]
     report_table: str | None = None
+    variants: dict[str, dict] = field(default_factory=dict)  # [variants.<name>]: settings taken together
+
+    def settings(self, cell: dict, seed: int) -> dict:
+        """The run settings of a cell: base, then the cell's variant, then its axis values, and the seed."""
+        variant = self.variants.get(cell["variant"], {}) if "variant" in cell else {}
+        return {**self.base, **variant, **{k: v for k, v in cell.items() if k != "variant"}, "seed": seed}
 
     def cells(self) -> list[dict]:
         """Every combination of the axes, in file order (first axis slowest)."""
@@ -92,10 +107,21 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"grid {name_or_path}: not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - {"base", "axes", "run"})
+    unknown = sorted(set(data) - {"base", "axes", "run", "variants"})
     if unknown:
-        raise InputError(f"grid {name_or_path}: unknown table(s) {', '.join(unknown)}; allowed: base, axes, run")
+        raise InputError(
+            f"grid {name_or_path}: unknown table(s) {', '.join(unknown)}; allowed: base, axes, run, variants"
+        )
     base, axes, run = data.get("base", {}), data.get("axes", {}), data.get("run", {})
+    variants = data.get("variants", {})
+    if not isinstance(variants, dict) or not all(isinstance(v, dict) for v in variants.values()):
+        raise InputError(f"grid {name_or_path}: [variants.<name>] must be tables of settings")
+    if "variant" in axes:
+        raise InputError(f"grid {name_or_path}: 'variant' is not a setting; name variants as [variants.<name>]")
+    for vname, vsettings in variants.items():
+        bad = sorted(set(vsettings) - set(SETTING_NAMES))
+        if bad:
+            raise InputError(f"grid {name_or_path}: unknown setting(s) in [variants.{vname}]: {', '.join(bad)}")
     for table, keys in (("base", base), ("axes", axes)):
         bad = sorted(set(keys) - set(SETTING_NAMES))
         if bad:
@@ -133,11 +159,13 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
         raise InputError(
             f"grid {name_or_path}: report_table {table!r} is not one of {', '.join(report_tables()['tables'])}"
         )
-    grid = Grid(name, base, axes, seeds, table)
+    if variants:
+        axes = {"variant": list(variants), **axes}
+    grid = Grid(name, base, axes, seeds, table, variants)
     arm = arm or Arm.load()
     for cell, seed in grid.runs:
         try:
-            make_config({**base, **cell, "seed": seed}, arm)
+            make_config(grid.settings(cell, seed), arm)
         except InputError as exc:
             raise InputError(f"grid {name_or_path}, cell {cell_key(cell)}: {exc}") from None
     return grid
@@ -305,7 +333,7 @@ def sweep(
     rows: list[dict | None] = [None] * len(runs)
     tasks: list[tuple[int, dict, str]] = []
     for i, (cell, seed) in enumerate(runs):
-        settings = {**grid.base, **cell, "seed": seed}
+        settings = grid.settings(cell, seed)
         folder = run_dir(out, cell, seed)
         done = reusable_result(folder / RUN_LOG_NAME, make_config(settings, arm), arm)
         if done is not None:
@@ -348,7 +376,7 @@ def sweep(
 
 
 def _cell_config(grid: Grid, cell: dict, arm: Arm, seed: int = 0) -> RunConfig:
-    return make_config({**grid.base, **cell, "seed": seed}, arm)
+    return make_config(grid.settings(cell, seed), arm)
 
 
 def grade_rows(grid: Grid, rows: list[dict], arm: Arm | None = None) -> dict[str, dict]:

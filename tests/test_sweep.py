@@ -46,8 +46,8 @@ def _figures(result: dict) -> list[tuple]:
 
 
 def test_the_six_report_grids_ship_and_match_the_report(arm):
-    assert builtin_grids() == ["solution-quality", *(f"table-4.{i}" for i in range(1, 7))]
-    for name in builtin_grids()[1:]:
+    assert builtin_grids() == ["beyond", "solution-quality", *(f"table-4.{i}" for i in range(1, 7))]
+    for name in builtin_grids()[2:]:
         grid = load_grid(name, arm)
         assert len(grid.cells()) == 16 and grid.seeds == [1, 2, 3, 4] and len(grid.runs) == 64
         assert grid.base["population"] == 300 and grid.base["samples"] == 20
@@ -147,3 +147,14 @@ def test_duplicate_seeds_or_axis_values_are_refused(tmp_path, old, new, message)
     path.write_text(GRID.replace(old, new))
     out = cli("sweep", str(path), "--out", str(tmp_path / "out"))
     assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr
+
+
+def test_variants_take_their_settings_together(arm):
+    grid = load_grid("beyond", arm)
+    assert grid.axes["variant"] == ["report-cga", "exact", "exact-polish", "nsga2", "cmaes"]
+    assert len(grid.cells()) == 5 * 2 * 4 and grid.seeds == list(range(1, 9))
+    cell = {"variant": "exact-polish", "boundary": "rest", "target": [1.0, 1.0, 2.0]}
+    settings = grid.settings(cell, 3)
+    assert settings["reach"] == "exact" and settings["polish"] == 10 and settings["population"] == 100
+    assert settings["boundary"] == "rest" and settings["seed"] == 3 and "variant" not in settings
+    assert "variant=exact-polish" in run_dir(Path("x"), cell, 3).name
