@@ -202,6 +202,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
                 command_line=["ikbench", *sys.argv[1:]],
                 progress=lambda done, total: bar.update(done),
                 should_stop=lambda: stop.stop,
+                front=args.front,
             )
         finally:
             bar.close()
@@ -349,6 +350,9 @@ def build_parser() -> argparse.ArgumentParser:
     for option, (_, kwargs) in OPTIMIZE_OPTIONS.items():
         optimize.add_argument(option, default=None, **kwargs)
     optimize.add_argument("--out", type=_path, help="output folder (default runs/<UTC time>-optimize-s<seed>/)")
+    optimize.add_argument(
+        "--front", action="store_true", help="also the reference error-energy front (epsilon-constraint)"
+    )
     optimize.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     optimize.add_argument("--validate", action="store_true", help="validate the optimum in MuJoCo right after")
     optimize.set_defaults(func=_cmd_optimize)

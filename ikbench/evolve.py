@@ -21,7 +21,7 @@ from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
 from ikbench.fitness import Objective, dense_torque_rms
 from ikbench.grading import grade, optimum_record, problem_of, reference_optimum
-from ikbench.optimize import LocalResult, Transcription, optimize, refine
+from ikbench.optimize import LocalResult, Transcription, optimize, reference_front, refine
 from ikbench.runlog import (
     PLAYBACK_RATE_HZ,
     TOPIC_BEST,
@@ -272,8 +272,12 @@ def optimize_run(
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     figures: bool = True,
+    front: bool = False,
 ) -> dict:
     """The reference optimum of ``cfg``'s problem as a run: ``run.mcap`` like evolve's, figures, summary.
+
+    With ``front`` the summary also has ``front``: the reference error-energy front by the
+    epsilon-constraint method (:func:`ikbench.optimize.reference_front`), drawn in ``front.png``.
 
     Summary: evolve's keys (algorithm ``"optimize"``, fitness_value = E*, generations 0)
     plus solver_status, starts, local_optima, iterations, constraint_violation (m) and
@@ -333,6 +337,8 @@ def optimize_run(
             constraint_violation=opt.constraint_violation,
             baseline=record["baseline"],
         )
+        if front:
+            summary["front"] = reference_front(arm, opt)
         _finish(log, cfg, arm, best, summary, reference=False)
     except Exception as exc:
         log.event("error", f"{type(exc).__name__}: {exc}")

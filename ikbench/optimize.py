@@ -218,11 +218,26 @@ class LocalResult:
     message: str
 
 
-def refine(tr: Transcription, samples0: np.ndarray, max_iterations: int = 500, tolerance: float = 1e-12) -> LocalResult:
-    """SLSQP from samples ``(N, 4)``: least energy subject to exact reach, within the limits."""
+def refine(
+    tr: Transcription,
+    samples0: np.ndarray,
+    max_iterations: int = 500,
+    tolerance: float = 1e-12,
+    epsilon: float | None = None,
+) -> LocalResult:
+    """SLSQP from samples ``(N, 4)``: least energy subject to exact reach (or to e <= ``epsilon`` m^2,
+    the epsilon-constraint of a front), within the limits."""
     x0 = np.clip(tr.x_of(samples0), tr.lower, tr.upper)
     bounds = list(zip(tr.lower, tr.upper, strict=True))
-    constraint = NonlinearConstraint(tr.reach, 0.0, 0.0, jac=tr.reach_jacobian)
+    if epsilon is None:
+        constraint = NonlinearConstraint(tr.reach, 0.0, 0.0, jac=tr.reach_jacobian)
+    else:
+        constraint = NonlinearConstraint(
+            lambda x: np.array([float(tr.reach(x) @ tr.reach(x))]),
+            -np.inf,
+            epsilon,
+            jac=lambda x: (2.0 * tr.reach(x) @ tr.reach_jacobian(x))[None, :],
+        )
     iterations, success, message = 0, True, ""
     # The objective is scaled to ~1 at the start; the simple energy is solved once per
     # smoothing width eps (continuation), each stage from the previous one's result.
@@ -261,6 +276,30 @@ def refine(tr: Transcription, samples0: np.ndarray, max_iterations: int = 500, t
         iterations=iterations,
         message=message,
     )
+
+
+FRONT_EPSILONS = tuple(10.0 ** np.arange(-8.0, 0.5, 1.0))  # m^2: e bounds of the reference front
+
+
+def reference_front(arm: Arm, optimum: Optimum, epsilons: tuple[float, ...] = FRONT_EPSILONS) -> list[dict[str, float]]:
+    """The error-energy front by the epsilon-constraint method: least energy subject to e <= epsilon.
+
+    Each epsilon, from the smallest, starts from the previous one's result (the first from
+    the exact-reach optimum, feasible for all); returns ``{"epsilon", "error", "energy"}`` for each.
+    """
+    tr = Transcription(arm, optimum.problem)
+    samples = optimum.samples
+    out: list[dict[str, float]] = []
+    for epsilon in (float(e) for e in sorted(epsilons)):
+        result = refine(tr, samples, epsilon=epsilon)
+        error = float(tr.error(result.samples))
+        if error <= epsilon * (1 + 1e-6) and result.energy <= (out[-1]["energy"] if out else np.inf) + 1e-9:
+            samples = result.samples
+            out.append({"epsilon": epsilon, "error": error, "energy": result.energy})
+        else:  # did not improve on the tighter bound's point, which is feasible here too
+            previous = out[-1] if out else {"error": optimum.error, "energy": optimum.energy}
+            out.append({"epsilon": epsilon, "error": previous["error"], "energy": previous["energy"]})
+    return out
 
 
 def spread(ik: IKSet, count: int) -> np.ndarray:

@@ -171,11 +171,21 @@ def plot_convergence(run: RunLog, path: Path) -> Path:
 def plot_front(run: RunLog, path: Path) -> Path:
     """NSGA-II's final front (error vs energy, log scales), with E* when the run was graded."""
     fronts = run.contents.messages.get(TOPIC_FRONT, [])
-    if not fronts:
-        raise InputError(f"{run.path} has no {TOPIC_FRONT} messages to plot")
+    reference = (run.result or {}).get("front")
+    if not fronts and not reference:
+        raise InputError(f"{run.path} has no {TOPIC_FRONT} messages or reference front to plot")
     fig, ax = plt.subplots(figsize=(8, 5.5), constrained_layout=True)
-    first, last = fronts[0], fronts[-1]
-    for front, style, label in ((first, "x", "initial front"), (last, "o-", "final front")):
+    if reference:
+        ax.plot(
+            [p["energy"] for p in reference],
+            [max(p["error"], 1e-30) for p in reference],
+            "s--",
+            ms=4,
+            color="k",
+            label="reference front (epsilon-constraint, ikbench optimize --front)",
+        )
+    shown = ((fronts[0], "x", "initial front"), (fronts[-1], "o-", "final front")) if fronts else ()
+    for front, style, label in shown:
         e = [max(m["error"], 1e-30) for m in front["members"]]
         f = [m["energy"] for m in front["members"]]
         note = f"generation {front['index']}, hypervolume {front['hypervolume']:.4g}"
@@ -197,7 +207,7 @@ def plot_front(run: RunLog, path: Path) -> Path:
     ax.set_yscale("log")
     ax.set_xlabel(f"energy ({run.config['energy']})")
     ax.set_ylabel("error e [m²]")
-    ax.set_title("NSGA-II: the error-energy front")
+    ax.set_title("The error-energy front")
     ax.grid(alpha=0.3, which="both")
     ax.legend(loc="best", fontsize=8)
     fig.savefig(path, dpi=110)
@@ -219,7 +229,7 @@ def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None) -> lis
         plot_arm(run, arm, out / "arm.png"),
         plot_convergence(run, out / "convergence.png"),
     ]
-    if run.contents.messages.get(TOPIC_FRONT):
+    if run.contents.messages.get(TOPIC_FRONT) or (run.result or {}).get("front"):
         paths.append(plot_front(run, out / "front.png"))
     return paths
 

@@ -155,8 +155,16 @@ SUMMARY_FIELDS: dict[str, Schema] = {
     "local_optima": integer("distinct local optima among the starts"),
     "iterations": integer("SLSQP iterations over all starts"),
     "constraint_violation": num("|effector - target| at the optimum, m"),
+    "front": array_of(
+        obj(
+            "A point of the reference front: least energy subject to e <= epsilon",
+            {"epsilon": num("the bound on e, m^2"), "error": num("e reached, m^2"), "energy": num("its energy")},
+        ),
+        "the reference error-energy front (optimize --front)",
+    ),
 }
 OPTIMIZE_ONLY = (
+    "front",
     "polish_evaluations",
     "baseline",
     "solver_status",

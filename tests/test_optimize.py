@@ -1,5 +1,6 @@
 """ikbench optimize: exact gradients, IK, optimality (KKT-level checks), two start sets agreeing, grading, cache."""
 
+import itertools
 import json
 import subprocess
 import sys
@@ -227,3 +228,35 @@ def test_optimize_cli_prints_one_json_summary(tmp_path):
         [sys.executable, "-m", "ikbench.cli", "optimize", "--starts", "0"], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "starts must be >= 1" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_reference_front_by_epsilon_constraint(arm, rest_optimum, tmp_path):
+    from ikbench.optimize import reference_front
+
+    front = reference_front(arm, rest_optimum, (1e-6, 1e-3, 1e-1))
+    assert [p["epsilon"] for p in front] == [1e-6, 1e-3, 1e-1]
+    assert all(p["error"] <= p["epsilon"] * (1 + 1e-6) for p in front)
+    energies = [p["energy"] for p in front]
+    assert energies[0] <= rest_optimum.energy + 1e-9  # looser reach, no more energy
+    assert all(b <= a + 1e-9 for a, b in itertools.pairwise(energies))
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ikbench.cli",
+            "optimize",
+            "--samples",
+            "8",
+            "--starts",
+            "1",
+            "--front",
+            "--out",
+            str(tmp_path / "f"),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert len(summary["front"]) >= 5 and any(p.endswith("front.png") for p in summary["figures"])
