@@ -139,3 +139,24 @@ def test_sbx_children_spread_around_the_parents():
     c1, c2 = children[0::2, 0], children[1::2, 0]
     np.testing.assert_allclose(c1 + c2, 1.0, atol=1e-12)  # SBX preserves the parents' mean
     assert 0.3 < np.mean((c1 > 0) & (c1 < 1)) < 1.0  # mostly between them, sometimes beyond
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(2, 700), st.integers(0, 2**31 - 1), st.sampled_from([-1.0, 1.0]))
+def test_vectorised_tournament_is_deaps_exactly(n, seed, weight):
+    """The loop's tournament draws what DEAP's selTournament draws, from the same stream, and leaves it
+    in the same state: seeded runs keep their numbers."""
+    from ikbench.solvers.loop import _DeapRandom, _deap_types
+
+    _, individual = _deap_types(weight)
+    values = np.random.default_rng(seed).integers(0, 10, n).astype(float)  # ties on purpose
+    population = []
+    for i, v in enumerate(values):
+        ind = individual([i])
+        ind.fitness.values = (v,)
+        population.append(ind)
+    deap_way, ours = _DeapRandom(seed), _DeapRandom(seed)
+    for _ in range(3):
+        expected = [ind[0] for ind in deap_way.tournament(population, 3)]
+        assert ours.tournament_indices(weight * values, 3).tolist() == expected
+    assert ours._random.getstate() == deap_way._random.getstate()

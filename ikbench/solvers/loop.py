@@ -34,22 +34,50 @@ class _DeapRandom:
     """A private stream of the global ``random`` module for DEAP's operators."""
 
     def __init__(self, seed: int) -> None:
-        self._state = random.Random(seed).getstate()
+        self._random = random.Random(seed)
 
     def run(self, tool: Callable[..., list], *args: Any, **kwargs: Any) -> list:
         """Call a DEAP tool that draws from ``random`` on this stream."""
         with _RANDOM_LOCK:
             saved = random.getstate()
-            random.setstate(self._state)
+            random.setstate(self._random.getstate())
             try:
                 return tool(*args, **kwargs)
             finally:
-                self._state = random.getstate()
+                self._random.setstate(random.getstate())
                 random.setstate(saved)
 
     def tournament(self, population: list, tournsize: int = 3) -> list:
         """DEAP's tournament selection of ``len(population)`` individuals, on this stream."""
         return self.run(tools.selTournament, population, k=len(population), tournsize=tournsize)
+
+    def tournament_indices(self, weighted: np.ndarray, tournsize: int = 3) -> np.ndarray:
+        """Exactly what :meth:`tournament` selects (the same draws from the same stream), as indices.
+
+        ``weighted`` ``(P,)`` is each individual's fitness times its DEAP weight. DEAP's
+        ``selTournament`` draws each entrant by ``random.choice``, i.e. ``getrandbits(k)`` with
+        k = P.bit_length(), redrawn while >= P; each such call takes one 32-bit word of the
+        Mersenne Twister, its top k bits. Here the words come in bulk, the accepted ones are
+        picked in numpy, and the stream is advanced by exactly the words DEAP would have used.
+        The winner is the first entrant of highest weighted fitness, as ``max`` picks it.
+        """
+        n = len(weighted)
+        bits, need = n.bit_length(), n * tournsize
+        state = self._random.getstate()
+        words = 2 * need
+        while True:
+            raw = self._random.getrandbits(32 * words).to_bytes(4 * words, "little")
+            drawn = np.frombuffer(raw, dtype="<u4") >> np.uint32(32 - bits)
+            accepted = np.flatnonzero(drawn < n)
+            if len(accepted) >= need:
+                break
+            self._random.setstate(state)
+            words *= 2
+        used = int(accepted[need - 1]) + 1
+        self._random.setstate(state)
+        self._random.getrandbits(32 * used)  # advance by exactly the words DEAP would draw
+        entrants = drawn[accepted[:need]].astype(np.intp).reshape(n, tournsize)
+        return entrants[np.arange(n), np.argmax(weighted[entrants], axis=1)]
 
 
 class Solver(Protocol):
@@ -160,11 +188,11 @@ def run_ga(
     status = "completed"
     done = 0
     best: Best | None = None
-    population: list = []
+    weighted = np.empty(0)
     for gen in range(generations + 1):
         if gen > 0:
-            chosen = deap_random.tournament(population, tournsize=3)
-            genome = solver.vary(genome[[ind[0] for ind in chosen]], rng)
+            chosen = deap_random.tournament_indices(weighted, tournsize=3)  # DEAP's selTournament, exactly
+            genome = solver.vary(genome[chosen], rng)
             genome[0] = hall[0].genome
         scores = objective.evaluate(arm, solver.final(genome), *solver.trajectories(genome))
         evaluations += len(genome)
@@ -180,14 +208,12 @@ def run_ga(
             if (fitness[0] > scores.fitness[k]) if objective.maximise else (fitness[0] < scores.fitness[k]):
                 genome[k] = candidate
                 scores.fitness[k], scores.error[k], scores.energy[k] = fitness[0], error[0], energy[0]
-        population = []
-        for i, value in enumerate(scores.fitness.tolist()):
-            ind = individual_type([i])
-            ind.fitness.values = (value,)
-            ind.genome = genome[i]
-            population.append(ind)
-        hall.update(population)
-        k = objective.best_index(scores.fitness)
+        weighted = objective.weight * scores.fitness
+        k = int(np.argmax(weighted))  # the first of the best, as DEAP's HallOfFame.update meets it
+        elite = individual_type([k])
+        elite.fitness.values = (float(scores.fitness[k]),)
+        elite.genome = genome[k].copy()
+        hall.update([elite])  # only the generation's best can enter a hall of one
         best = best_of(solver, objective, arm, genome[k], scores.fitness[k], scores.error[k], scores.energy[k])
         record = Generation(
             index=gen,
