@@ -165,7 +165,11 @@ class ReachMap:
         return out
 
     def gene(self, q: np.ndarray) -> float:
-        """The u of a configuration ``(4,)`` at the target (its arc by branch and elbow; phi clipped into it)."""
+        """The u of a configuration ``(4,)`` at the target (its arc by branch and elbow; phi clipped into it).
+
+        Where arcs meet (joint-limit corners), ``final(gene(q))`` may be another configuration of
+        the set: equally at the target, not necessarily ``q``.
+        """
         base = np.asarray(self.ik.base)
         branch = int(np.argmin(np.abs(_wrap(q[0] - base))))
         elbow = 1.0 if q[2] >= 0 else -1.0

@@ -146,7 +146,7 @@ def test_sbx_children_spread_around_the_parents():
 def test_vectorised_tournament_is_deaps_exactly(n, seed, weight):
     """The loop's tournament draws what DEAP's selTournament draws, from the same stream, and leaves it
     in the same state: seeded runs keep their numbers."""
-    from ikbench.solvers.loop import _DeapRandom, _deap_types
+    from ikbench.solvers.loop import _deap_types, _DeapRandom
 
     _, individual = _deap_types(weight)
     values = np.random.default_rng(seed).integers(0, 10, n).astype(float)  # ties on purpose
