@@ -111,6 +111,15 @@ def polisher(cfg: RunConfig, arm: Arm, solver: CGA) -> Callable[[np.ndarray], tu
     return polish
 
 
+def _with_figures(summary: dict, log_path: Path, figures: bool) -> dict:
+    """The summary, with the figures drawn from the closed log beside it when asked."""
+    if figures:
+        from ikbench.plot import plot_run
+
+        summary["figures"] = [str(p) for p in plot_run(log_path, log_path.parent)]
+    return summary
+
+
 def _claim(cfg: RunConfig, out_dir: str | Path | None) -> Path:
     """The run's log path in a new or empty-of-logs folder (InputError if a log is there)."""
     out = prepare_out_dir(out_dir if out_dir is not None else default_out_dir(cfg))
@@ -257,11 +266,7 @@ def evolve(
         raise
     finally:
         log.close()
-    if figures:
-        from ikbench.plot import plot_run
-
-        summary["figures"] = [str(p) for p in plot_run(log_path, log_path.parent)]
-    return summary
+    return _with_figures(summary, log_path, figures)
 
 
 def optimize_run(
@@ -345,8 +350,4 @@ def optimize_run(
         raise
     finally:
         log.close()
-    if figures:
-        from ikbench.plot import plot_run
-
-        summary["figures"] = [str(p) for p in plot_run(log_path, log_path.parent)]
-    return summary
+    return _with_figures(summary, log_path, figures)

@@ -21,7 +21,7 @@ from ikbench.arm import Arm
 from ikbench.fitness import Objective
 from ikbench.optimize import blend
 from ikbench.solvers.cga import CGA
-from ikbench.solvers.loop import Best, Generation, Outcome, best_of
+from ikbench.solvers.loop import Best, Generation, Outcome, best_of, generation_record, report
 
 SIGMA0 = 0.01  # initial step (rad; u shares it). Measured: 0.3 and 0.05 spend the budget shrinking the noise
 
@@ -100,25 +100,9 @@ def run_cmaes(
         k = objective.best_index(scores.fitness)
         if best is None or sign * scores.fitness[k] < sign * best.fitness:
             best = best_of(solver, objective, arm, genome[k], scores.fitness[k], scores.error[k], scores.energy[k])
-        record = Generation(
-            index=gen,
-            evaluations=evaluations,
-            best_fitness=best.fitness,
-            mean_fitness=float(scores.fitness.mean()),
-            worst_fitness=float(scores.fitness.min() if objective.maximise else scores.fitness.max()),
-            best_error=best.error,
-            best_energy=best.energy,
-            best_simple_energy=best.simple_energy,
-            best_torque_rms=best.torque_rms,
-            elapsed_s=time.perf_counter() - t0,
-            sigma_error=scores.sigma_error,
-            sigma_energy=scores.sigma_energy,
-        )
-        logbook.record(gen=gen, evals=evaluations, best=best.fitness, error=best.error, energy=best.energy)
         done = gen
-        if on_generation is not None:
-            on_generation(record, best)
-        if should_stop is not None and should_stop() and gen < generations:
+        record = generation_record(gen, evaluations, best, scores.fitness, objective, t0, scores)
+        if report(record, best, logbook, on_generation, should_stop) and gen < generations:
             status = "interrupted"
             break
     assert best is not None

@@ -24,7 +24,7 @@ import numpy as np
 from deap import base, creator, tools
 
 from ikbench.arm import Arm
-from ikbench.fitness import Objective
+from ikbench.fitness import Objective, Scores
 from ikbench.trajectory import Trajectory
 
 _RANDOM_LOCK = threading.Lock()
@@ -215,37 +215,61 @@ def run_ga(
         elite.genome = genome[k].copy()
         hall.update([elite])  # only the generation's best can enter a hall of one
         best = best_of(solver, objective, arm, genome[k], scores.fitness[k], scores.error[k], scores.energy[k])
-        record = Generation(
-            index=gen,
-            evaluations=evaluations,
-            best_fitness=best.fitness,
-            mean_fitness=float(scores.fitness.mean()),
-            worst_fitness=float(scores.fitness.min() if objective.maximise else scores.fitness.max()),
-            best_error=best.error,
-            best_energy=best.energy,
-            best_simple_energy=best.simple_energy,
-            best_torque_rms=best.torque_rms,
-            elapsed_s=time.perf_counter() - t0,
-            sigma_error=scores.sigma_error,
-            sigma_energy=scores.sigma_energy,
-        )
-        logbook.record(
-            gen=gen,
-            evals=evaluations,
-            best=record.best_fitness,
-            mean=record.mean_fitness,
-            worst=record.worst_fitness,
-            error=record.best_error,
-            energy=record.best_energy,
-        )
         done = gen
-        if on_generation is not None:
-            on_generation(record, best)
-        if should_stop is not None and should_stop() and gen < generations:
+        record = generation_record(gen, evaluations, best, scores.fitness, objective, t0, scores)
+        if report(record, best, logbook, on_generation, should_stop) and gen < generations:
             status = "interrupted"
             break
     assert best is not None
     return Outcome(status, best, done, evaluations, time.perf_counter() - t0, logbook, polish_evaluations)
+
+
+def generation_record(
+    index: int,
+    evaluations: int,
+    best: Best,
+    fitness: np.ndarray,
+    objective: Objective,
+    started: float,
+    scores: Scores | None = None,
+) -> Generation:
+    """A generation's figures: its best, the population's mean and worst ``fitness``, the sigmas used."""
+    return Generation(
+        index=index,
+        evaluations=evaluations,
+        best_fitness=best.fitness,
+        mean_fitness=float(fitness.mean()),
+        worst_fitness=float(fitness.min() if objective.maximise else fitness.max()),
+        best_error=best.error,
+        best_energy=best.energy,
+        best_simple_energy=best.simple_energy,
+        best_torque_rms=best.torque_rms,
+        elapsed_s=time.perf_counter() - started,
+        sigma_error=scores.sigma_error if scores is not None else objective.sigma_error,
+        sigma_energy=scores.sigma_energy if scores is not None else objective.sigma_energy,
+    )
+
+
+def report(
+    record: Generation,
+    best: Best,
+    logbook: tools.Logbook,
+    on_generation: Callable[[Generation, Best], None] | None,
+    should_stop: Callable[[], bool] | None,
+) -> bool:
+    """Log a generation (DEAP's logbook, the callback); True when the run should stop after it."""
+    logbook.record(
+        gen=record.index,
+        evals=record.evaluations,
+        best=record.best_fitness,
+        mean=record.mean_fitness,
+        worst=record.worst_fitness,
+        error=record.best_error,
+        energy=record.best_energy,
+    )
+    if on_generation is not None:
+        on_generation(record, best)
+    return should_stop is not None and should_stop()
 
 
 def best_of(

@@ -21,7 +21,7 @@ from deap import base, creator, tools
 from ikbench.arm import Arm
 from ikbench.fitness import Objective
 from ikbench.solvers.cga import CGA
-from ikbench.solvers.loop import Best, Generation, Outcome, _DeapRandom, best_of
+from ikbench.solvers.loop import Best, Generation, Outcome, _DeapRandom, best_of, generation_record, report
 
 NEAR_M2 = 1e-6  # (1 mm)^2: a front member this close to the target counts as reaching it
 REFERENCE_MARGIN = 1.1  # the hypervolume's reference point: the initial population's worst, times this
@@ -117,27 +117,11 @@ def run_nsga2(
         best = best_of(solver, objective, arm, chosen.genome, fitness, e, f)
         values = np.array([ind.fitness.values for ind in population])
         combined = objective.combine(values[:, 0], values[:, 1])
-        record = Generation(
-            index=gen,
-            evaluations=evaluations,
-            best_fitness=fitness,
-            mean_fitness=float(combined.mean()),
-            worst_fitness=float(combined.min() if objective.maximise else combined.max()),
-            best_error=best.error,
-            best_energy=best.energy,
-            best_simple_energy=best.simple_energy,
-            best_torque_rms=best.torque_rms,
-            elapsed_s=time.perf_counter() - t0,
-            sigma_error=objective.sigma_error,
-            sigma_energy=objective.sigma_energy,
-        )
-        logbook.record(gen=gen, evals=evaluations, front=len(front), error=best.error, energy=best.energy)
         done = gen
         if on_front is not None:
             on_front(FrontRecord(gen, points[:, 0], points[:, 1], hypervolume_2d(points, reference), reference))
-        if on_generation is not None:
-            on_generation(record, best)
-        if should_stop is not None and should_stop() and gen < generations:
+        record = generation_record(gen, evaluations, best, combined, objective, t0)
+        if report(record, best, logbook, on_generation, should_stop) and gen < generations:
             status = "interrupted"
             break
     assert best is not None
