@@ -69,15 +69,37 @@ def _run(arm: Arm, settings: dict) -> Outcome:
     return run_ga(make_solver(cfg, arm), objective_of(cfg), arm, cfg.n_generations, cfg.seed)
 
 
+def _variant_loop_s(arm: Arm, settings: dict) -> float:
+    """Solver wall time (s) of one run of any variant (NSGA-II, CMA-ES, polish), logging aside."""
+    import tempfile
+
+    from ikbench.evolve import evolve
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return float(evolve(make_config(settings, arm), tmp, arm, figures=False)["elapsed_s"])
+
+
+PHYSICAL = {"boundary": "rest", "energy": "torque-rms", "quadrature": 4}
+VARIANTS = {
+    "exact_s": {"algorithm": "cga", "reach": "exact", **PHYSICAL},
+    "exact_polish_s": {"algorithm": "cga", "reach": "exact", "polish": 10, "population": 100, **PHYSICAL},
+    "nsga2_s": {"algorithm": "nsga2", **PHYSICAL},
+    "cmaes_s": {"algorithm": "cmaes", "reach": "exact", **PHYSICAL},
+}
+
+
 def bench_ga_speed(arm: Arm) -> dict:
-    """GA loop wall time (s) of default runs: CGA with each energy, the polynomial GA."""
+    """GA loop wall time (s) of default runs (CGA and polynomial GA with each energy), best of two;
+    and one run of each variant of the ``beyond`` grid on the physical benchmark."""
     cases = {
         "cga_simple_s": {"algorithm": "cga"},
         "cga_torque_rms_s": {"algorithm": "cga", "energy": "torque-rms"},
         "poly_simple_s": {"algorithm": "poly"},
         "poly_torque_rms_s": {"algorithm": "poly", "energy": "torque-rms"},
     }
-    return {name: min(_run(arm, s).elapsed_s for _ in range(2)) for name, s in cases.items()}
+    out = {name: min(_run(arm, s).elapsed_s for _ in range(2)) for name, s in cases.items()}
+    out.update({name: _variant_loop_s(arm, s) for name, s in VARIANTS.items()})
+    return out
 
 
 # The report's rows the quality benchmark is held against (Tables 4.2 and 4.1).
