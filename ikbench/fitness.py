@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ikbench.arm import Arm, integral_rms
+from ikbench.arm import Arm, integral_rms, torque_rms_of
 from ikbench.trajectory import Trajectory
 
 MAXIMISED = {"mse": False, "inverse": True, "correntropy": True}
@@ -85,21 +85,23 @@ class Objective:
             return (1 - lam) * np.exp(-error / (2 * s1 * s1)) + lam * np.exp(-(energy**2) / (2 * s2 * s2))
         raise ValueError(f"fitness must be one of {', '.join(MAXIMISED)}, got {self.fitness!r}")
 
+    # The solvers' arrays are well-formed by construction: the arm's unchecked inner functions
+    # save the per-call checks in the GA's hot loop (they were a tenth of its time).
     def energies(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Simple energy (20) and torque RMS (18, N m) of trajectories on the grid ``(P, M, 4)`` -> ``(P,)`` each."""
-        return arm.simple_energy(q, qd), arm.torque_rms(q, qd, qdd, self.weights)
+        return arm._simple_energy(q, qd), torque_rms_of(arm._torques(q, qd, qdd), self.weights)
 
     def energy_of(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """The optimised energy of trajectories on the grid ``(P, M, 4)`` -> ``(P,)``."""
         if self.energy == "simple":
-            return arm.simple_energy(q, qd)
+            return arm._simple_energy(q, qd)
         if self.energy == "torque-rms":
-            return arm.torque_rms(q, qd, qdd, self.weights)
+            return torque_rms_of(arm._torques(q, qd, qdd), self.weights)
         raise ValueError(f"energy must be 'simple' or 'torque-rms', got {self.energy!r}")
 
     def error_of(self, arm: Arm, final: np.ndarray) -> np.ndarray:
         """e = |r_target - r(theta(T))|^2 (m^2) of final configurations ``(P, 4)`` -> ``(P,)``."""
-        diff = arm.effector(final) - self.target
+        diff = arm._effector(final) - self.target
         return (diff * diff).sum(-1)
 
     def evaluate(self, arm: Arm, final: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> Scores:

@@ -188,6 +188,7 @@ def run_ga(
     status = "completed"
     done = 0
     best: Best | None = None
+    best_genome = np.empty(0)
     weighted = np.empty(0)
     for gen in range(generations + 1):
         if gen > 0:
@@ -214,7 +215,10 @@ def run_ga(
         elite.fitness.values = (float(scores.fitness[k]),)
         elite.genome = genome[k].copy()
         hall.update([elite])  # only the generation's best can enter a hall of one
-        best = best_of(solver, objective, arm, genome[k], scores.fitness[k], scores.error[k], scores.energy[k])
+        if best is None or best.fitness != float(scores.fitness[k]) or not np.array_equal(best_genome, genome[k]):
+            # a new best (the elite kept its place: the same record, no need to build it again)
+            best = best_of(solver, objective, arm, genome[k], scores.fitness[k], scores.error[k], scores.energy[k])
+            best_genome = genome[k].copy()
         done = gen
         record = generation_record(gen, evaluations, best, scores.fitness, objective, t0, scores)
         if report(record, best, logbook, on_generation, should_stop) and gen < generations:
