@@ -36,7 +36,7 @@ from scipy.optimize import NonlinearConstraint, minimize
 from ikbench.arm import Arm
 from ikbench.config import DEFAULT_STARTS
 from ikbench.inverse import IKSet, ik_set
-from ikbench.trajectory import EvaluationGrid, SplineTrajectory, evaluation_grid
+from ikbench.trajectory import EvaluationGrid, SplineTrajectory, blend, evaluation_grid
 
 REACH_TOLERANCE_M = 1e-6  # a result counts as feasible within 1 micrometre (e <= 1e-12 m^2)
 _STEP = 1e-30  # complex step
@@ -67,17 +67,6 @@ class Problem:
             "energy": self.energy,
             "quadrature": self.quadrature,
         }
-
-
-def blend(start: np.ndarray, finals: np.ndarray, t: np.ndarray, boundary: str) -> np.ndarray:
-    """Joint-space interpolation from ``start`` ``(4,)`` to each of ``finals`` ``(K, 4)`` at ``t`` -> ``(K, N, 4)``.
-
-    Linear in time for ``free``; smoothstep 3s^2 - 2s^3 for ``rest`` (at rest at both ends).
-    """
-    s = (t - t[0]) / (t[-1] - t[0])
-    if boundary == "rest":
-        s = s * s * (3.0 - 2.0 * s)
-    return start + (finals - start)[:, None, :] * s[None, :, None]
 
 
 class Transcription:

@@ -65,6 +65,17 @@ def spline_operators(samples: int, duration: float, boundary: str = "free") -> t
     return _spline_operators(int(samples), float(duration), boundary)
 
 
+def blend(start: np.ndarray, finals: np.ndarray, t: np.ndarray, boundary: str) -> np.ndarray:
+    """Joint-space interpolation from ``start`` ``(4,)`` to each of ``finals`` ``(K, 4)`` at ``t`` -> ``(K, N, 4)``.
+
+    Linear in time for ``free``; smoothstep 3s^2 - 2s^3 for ``rest`` (at rest at both ends).
+    """
+    s = (t - t[0]) / (t[-1] - t[0])
+    if boundary == "rest":
+        s = s * s * (3.0 - 2.0 * s)
+    return start + (finals - start)[:, None, :] * s[None, :, None]
+
+
 @dataclass(frozen=True)
 class SplineTrajectory:
     """q(t) as a cubic spline through samples ``(N, 4)`` rad over [0, duration] s."""

@@ -19,9 +19,9 @@ from deap import tools
 
 from ikbench.arm import Arm
 from ikbench.fitness import Objective
-from ikbench.optimize import blend
 from ikbench.solvers.cga import CGA
 from ikbench.solvers.loop import Best, Generation, Outcome, best_of, generation_record, report
+from ikbench.trajectory import blend
 
 SIGMA0 = 0.01  # initial step (rad; u shares it). Measured: 0.3 and 0.05 spend the budget shrinking the noise
 
