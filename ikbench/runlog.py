@@ -59,6 +59,7 @@ TOPIC_JOINT_STATES = "/joint_states"
 TOPIC_LOG = "/log"
 PLAYBACK_RATE_HZ = 100.0  # /tf and /joint_states messages per second of trajectory time
 CHUNK_SIZE = 8 * 1024  # bytes: about one generation's messages (a best trajectory is ~7 kB of JSON)
+WHOLE_FILE_CHUNK_SIZE = 1024 * 1024  # a log written in one go (validation.mcap): MCAP's default
 PLAYBACK_GAP_NS = 1_000_000_000  # the playback starts this long after the last GA message
 
 SCHEMAS: dict[str, dict] = {"ikbench.RunConfig": run_config_schema(SETTING_SCHEMAS), **MESSAGE_SCHEMAS}
@@ -98,7 +99,11 @@ def to_json(obj: object) -> bytes:
 class McapLog:
     """An MCAP run log: JSON and Foxglove protobuf channels, the model attached; channels made on first use."""
 
-    def __init__(self, path: str | Path, model_xml: str, command_line: list[str] | None = None) -> None:
+    def __init__(
+        self, path: str | Path, model_xml: str, command_line: list[str] | None = None, chunk_size: int = CHUNK_SIZE
+    ) -> None:
+        """``chunk_size``: small for a log written as a run goes (a crash loses one chunk), larger for
+        one written at once (better compression)."""
         self.path = Path(path)
         try:
             self._file: IO[bytes] = self.path.open("xb")  # exclusive creation: a log is never overwritten
@@ -106,7 +111,7 @@ class McapLog:
             raise InputError(f"{self.path} already exists; choose another --out (nothing was overwritten)") from None
         except OSError as exc:
             raise InputError(f"cannot create the log {self.path}: {exc.strerror or exc}") from None
-        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, enable_crcs=True)
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True)
         self._writer.start(profile="", library=f"ikbench {versions()['ikbench']}")
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}

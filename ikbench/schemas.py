@@ -286,13 +286,4 @@ SCHEMAS: dict[str, Schema] = {
         },
         title="ikbench.TorqueSample",
     ),
-    "ikbench.SimulatedState": obj(
-        "One step of MuJoCo's forward simulation of the plan",
-        {
-            "t": num("time, s"),
-            "q": vector(4, f"joint angles, rad, {JOINTS4}"),
-            "qd": vector(4, f"joint velocities, rad/s, {JOINTS4}"),
-        },
-        title="ikbench.SimulatedState",
-    ),
 }

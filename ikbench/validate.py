@@ -28,7 +28,7 @@ from ikbench.arm import Arm, integral_rms, torque_rms_of
 from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
 from ikbench.model import inverse_dynamics
-from ikbench.runlog import PLAYBACK_RATE_HZ, McapLog, RunLog, read_run, sampled
+from ikbench.runlog import PLAYBACK_RATE_HZ, WHOLE_FILE_CHUNK_SIZE, McapLog, RunLog, read_run, sampled
 from ikbench.scene import ArmScene
 from ikbench.trajectory import Trajectory, grid_times, trajectory_from_dict
 
@@ -217,7 +217,7 @@ def _write_log(
     """validation.mcap: on its own time range after the run's, its frames prefixed ``simulated/``."""
     if path.exists():
         path.unlink()  # a validation log is derived from the run: replacing it loses nothing
-    log = McapLog(path, run.model_xml)
+    log = McapLog(path, run.model_xml, chunk_size=WHOLE_FILE_CHUNK_SIZE)
     try:
         last = max((max(v) for v in run.contents.log_times.values() if v), default=0)
         t0 = max(time.time_ns(), last + 1)
@@ -235,12 +235,8 @@ def _write_log(
                 {"t": tk, "analytic": a, "mujoco": m, "difference": m - a},
                 t0 + round(float(tk) * 1e9),
             )
+        # the simulated motion: /joint_states (angle, velocity, applied torque) and /tf at 100 Hz
         stride = max(1, round(1.0 / (PLAYBACK_RATE_HZ * (sim.t[1] - sim.t[0]))))
-        for k in range(0, len(sim.t), stride):
-            ns = t0 + round(float(sim.t[k]) * 1e9)
-            log.write(
-                "/validation/simulated", "ikbench.SimulatedState", {"t": sim.t[k], "q": sim.q[k], "qd": sim.qd[k]}, ns
-            )
         applied = sim.feedforward + sim.feedback
         effort = np.vstack([applied, applied[-1:]])[::stride]
         log.playback(
