@@ -29,7 +29,7 @@ from ikbench.fitness import dense_torque_rms
 from ikbench.optimize import Optimum, Problem, optimize
 
 COMPARABLE_MM = 1.0  # a result farther than this from the target is not comparable to E*
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2  # 2: the search has a coarse phase
 
 
 def problem_of(cfg: RunConfig) -> Problem:

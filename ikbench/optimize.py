@@ -19,8 +19,9 @@ reported.
 The problem is multimodal. Starts: closed-form IK configurations spread over the
 redundancy, both elbows and both base branches, blended from q_0 (linear for
 ``free``, smoothstep for ``rest``), and as many again with random smooth detours on
-top. Each start is refined by SLSQP; the best feasible result is E*, and the number of
-distinct local optima among the starts is reported with it.
+top; before them, the best optima of the same search on a coarse problem (6 samples),
+re-sampled. Each start is refined by SLSQP; the best feasible result is E*, and the
+number of distinct local optima among the starts is reported with it.
 """
 
 from __future__ import annotations
@@ -387,6 +388,38 @@ def distinct(values: list[float], rtol: float = 1e-4) -> int:
     return len(out)
 
 
+COARSE_SAMPLES = 6  # the coarse search's samples: a tenth of the cost per start, its basins those of the full problem
+COARSE_TOP = 3  # distinct coarse optima refined on the full problem
+COARSE_ITERATIONS = 200
+
+
+def coarse_starts(arm: Arm, problem: Problem, count: int, rng: np.random.Generator) -> tuple[list[np.ndarray], int]:
+    """Starts for the full problem from a coarse search: the same problem on :data:`COARSE_SAMPLES`
+    samples, refined from ``count`` starts, its :data:`COARSE_TOP` best distinct optima re-sampled
+    (same spline) at the full sample times; and the trajectories the search evaluated.
+
+    Measured on the four rest targets of docs/solution-quality.md (4 nodes): its three starts
+    alone reach the 96-start optimum of each, in about 1.6 s; on the default rest problem at the
+    samples it finds a basin (37.87 N m) the full-resolution starts miss.
+    """
+    if problem.samples < COARSE_SAMPLES + 2:
+        return [], 0
+    coarse = Problem(**{**problem.__dict__, "samples": COARSE_SAMPLES})
+    tr = Transcription(arm, coarse)
+    ik = ik_set(arm, tr.target, tr.start[0])
+    results = [refine(tr, s0, max_iterations=COARSE_ITERATIONS) for s0 in start_set(tr, ik, count, rng)]
+    feasible = sorted((r for r in results if r.violation <= REACH_TOLERANCE_M), key=lambda r: r.energy)
+    chosen: list[LocalResult] = []
+    for r in feasible:
+        if all(abs(r.energy - c.energy) > 1e-4 * max(c.energy, 1e-12) for c in chosen):
+            chosen.append(r)
+        if len(chosen) == COARSE_TOP:
+            break
+    t = np.linspace(0.0, problem.duration, problem.samples)
+    fine = [SplineTrajectory(r.samples, problem.duration, problem.boundary).evaluate(t)[0] for r in chosen]
+    return fine, tr.evaluations
+
+
 def optimize(
     arm: Arm,
     problem: Problem,
@@ -395,10 +428,13 @@ def optimize(
     on_start: Callable[[int, LocalResult], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> Optimum:
-    """The reference optimum E* of ``problem``: the best of ``starts`` SLSQP refinements.
+    """The reference optimum E* of ``problem``: the best of its SLSQP refinements.
 
-    ``on_start(i, result)`` sees each refined start; ``should_stop`` is asked after each
-    and ends the search early (the best so far is returned, ``starts`` says how many ran).
+    The refinements start from the best optima of a coarse search (:func:`coarse_starts`, on
+    ``starts`` starts of its own) and from ``starts`` starts of the full problem
+    (:func:`start_set`). ``on_start(i, result)`` sees each refined start; ``should_stop`` is
+    asked after each and ends the search early (the best so far is returned, ``starts``
+    says how many ran).
     """
     t0 = time.perf_counter()
     tr = Transcription(arm, problem)
@@ -407,8 +443,9 @@ def optimize(
         raise ValueError(f"no configuration within the joint limits reaches the target {list(problem.target)}")
     rng = np.random.default_rng(seed)
     base = baseline(tr, ik)
+    coarse, coarse_evaluations = coarse_starts(arm, problem, starts, np.random.default_rng([seed, 1]))
     results: list[LocalResult] = []
-    for i, s0 in enumerate(start_set(tr, ik, starts, rng)):
+    for i, s0 in enumerate([*coarse, *start_set(tr, ik, starts, rng)]):
         results.append(refine(tr, s0))
         if on_start is not None:
             on_start(i, results[-1])
@@ -431,7 +468,7 @@ def optimize(
         starts=len(results),
         local_optima=distinct([r.energy for r in feasible]),
         iterations=sum(r.iterations for r in results),
-        evaluations=tr.evaluations,
+        evaluations=tr.evaluations + coarse_evaluations,
         elapsed_s=time.perf_counter() - t0,
         baseline=base,
         energies=sorted(r.energy for r in feasible),
