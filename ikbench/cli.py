@@ -192,7 +192,9 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     settings["algorithm"] = "optimize"
     arm = Arm.load()
     cfg = make_config(settings, arm)
-    bar = _Bar(cfg.starts, "start")
+    from ikbench.optimize import COARSE_TOP
+
+    bar = _Bar(cfg.starts + COARSE_TOP, "start")  # the full problem's starts and the coarse search's best
     with _Stop() as stop:
         try:
             summary = optimize_run(

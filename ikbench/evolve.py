@@ -21,7 +21,7 @@ from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
 from ikbench.fitness import Objective, dense_torque_rms
 from ikbench.grading import grade, optimum_record, problem_of, reference_optimum
-from ikbench.optimize import LocalResult, Transcription, optimize, reference_front, refine
+from ikbench.optimize import COARSE_TOP, LocalResult, Transcription, optimize, reference_front, refine
 from ikbench.runlog import (
     PLAYBACK_RATE_HZ,
     TOPIC_BEST,
@@ -312,7 +312,7 @@ def optimize_run(
                 record["best_energy"] = best_energy[0]
             log.write(TOPIC_START, "ikbench.OptimizeStart", record)
             if progress is not None:
-                progress(i + 1, cfg.starts)
+                progress(i + 1, cfg.starts + COARSE_TOP)
 
         opt = optimize(arm, problem, starts=cfg.starts, seed=cfg.seed, on_start=on_start, should_stop=should_stop)
         d1, d2 = spline_operators(cfg.samples, cfg.duration, cfg.boundary)
@@ -327,7 +327,7 @@ def optimize_run(
             simple_energy=opt.simple_energy,
             torque_rms=opt.torque_rms,
         )
-        status = "completed" if opt.starts == cfg.starts else "interrupted"
+        status = "interrupted" if opt.interrupted else "completed"
         summary = _summary(cfg, arm, best, status, log_path)
         summary["fitness"] = "energy"  # exact reach: the objective is the energy alone
         record = optimum_record(arm, opt)

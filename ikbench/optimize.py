@@ -373,6 +373,7 @@ class Optimum:
     elapsed_s: float
     baseline: Baseline
     energies: list[float] = field(default_factory=list)  # every start's result (feasible ones), sorted
+    interrupted: bool = False  # the search was stopped before its last start
 
     @property
     def trajectory(self) -> SplineTrajectory:
@@ -445,11 +446,13 @@ def optimize(
     base = baseline(tr, ik)
     coarse, coarse_evaluations = coarse_starts(arm, problem, starts, np.random.default_rng([seed, 1]))
     results: list[LocalResult] = []
+    interrupted = False
     for i, s0 in enumerate([*coarse, *start_set(tr, ik, starts, rng)]):
         results.append(refine(tr, s0))
         if on_start is not None:
             on_start(i, results[-1])
         if should_stop is not None and should_stop():
+            interrupted = True
             break
     feasible = [r for r in results if r.violation <= REACH_TOLERANCE_M]
     pool = feasible or results
@@ -472,4 +475,5 @@ def optimize(
         elapsed_s=time.perf_counter() - t0,
         baseline=base,
         energies=sorted(r.energy for r in feasible),
+        interrupted=interrupted,
     )

@@ -191,9 +191,10 @@ def test_optimize_run_logs_like_evolve_and_validates(arm, tmp_path, quadrature):
     summary = optimize_run(cfg, tmp_path / "opt", arm, figures=True)
     for key in ("starts", "iterations", "constraint_violation", "torque_rms_dense", "baseline", "local_optima"):
         assert key in summary
-    assert summary["algorithm"] == "optimize" and summary["starts"] == 2 and summary["error"] <= 1e-12
+    assert summary["algorithm"] == "optimize" and summary["error"] <= 1e-12
     run = read_run(summary["log"])
-    assert len(run.contents.messages["/ikbench/start"]) == 2
+    # 2 starts of the full problem and up to 3 from the coarse search, each logged
+    assert 2 <= summary["starts"] == len(run.contents.messages["/ikbench/start"]) <= 5
     assert run.result["torque_rms"] == summary["torque_rms"]
     checked = validate(summary["log"], tmp_path / "val", figures=False)
     assert checked["passed"] and checked["relative_difference"] <= 1e-9
