@@ -118,22 +118,6 @@ def ik_set(arm: Arm, target: np.ndarray, start_base: float, resolution: int = 72
     )
 
 
-def self_motion_tangent(arm: Arm, q: np.ndarray) -> np.ndarray:
-    """dq/dphi ``(..., 4)`` along the set of configurations at a fixed target (theta_1 fixed).
-
-    The null vector of the planar position Jacobian, scaled so that d(theta_2 + theta_3 +
-    theta_4) = d phi. Infinite where phi is stationary along the set (a straight elbow).
-    """
-    phis = np.cumsum(q[..., 1:], axis=-1)
-    lengths = arm.lengths[1:]
-    # d r / d theta_j = -sum_{a >= j} L_a sin phi_a ; d z / d theta_j = sum_{a >= j} L_a cos phi_a
-    jr = -np.cumsum((lengths * np.sin(phis))[..., ::-1], axis=-1)[..., ::-1]
-    jz = np.cumsum((lengths * np.cos(phis))[..., ::-1], axis=-1)[..., ::-1]
-    n = np.cross(jr, jz)
-    n = n / n.sum(axis=-1, keepdims=True)
-    return np.concatenate([np.zeros((*q.shape[:-1], 1)), n], axis=-1)
-
-
 class ReachMap:
     """One gene u in [0, 1] for a configuration at the target: the feasible arcs of the IK set end to end.
 
