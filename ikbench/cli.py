@@ -117,8 +117,10 @@ class _Bar:
 
             self._bar = tqdm(total=total, unit=unit, file=sys.stderr, dynamic_ncols=True, leave=False)
 
-    def update(self, done: int, note: str = "") -> None:
+    def update(self, done: int, note: str = "", total: int | None = None) -> None:
         if self._bar is not None:
+            if total is not None:
+                self._bar.total = total
             self._bar.n = done
             if note:
                 self._bar.set_postfix_str(note, refresh=False)
@@ -160,12 +162,18 @@ def _settings(args: argparse.Namespace, options: dict[str, tuple[str, dict]]) ->
     return settings
 
 
-def _validate_into(summary: dict, code: int) -> int:
-    """Validate the run of ``summary`` in MuJoCo (``--validate``); the exit code after it."""
-    from ikbench.validate import validate
+def _report_run(args: argparse.Namespace, summary: dict, stop: _Stop) -> int:
+    """After evolve or optimize: ``--validate`` in MuJoCo if asked, the summary printed; the exit code
+    (128 + the signal for an interrupted run, 1 for a failed validation)."""
+    code = stop.exit_code(summary["status"] == "interrupted")
+    if args.validate:
+        from ikbench.validate import validate
 
-    summary["validation"] = validate(summary["log"])
-    return 1 if not summary["validation"]["passed"] and code == 0 else code
+        summary["validation"] = validate(summary["log"])
+        if not summary["validation"]["passed"] and code == 0:
+            code = 1
+    _print_run(args, summary)
+    return code
 
 
 def _print_run(args: argparse.Namespace, summary: dict) -> None:
@@ -192,9 +200,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     settings["algorithm"] = "optimize"
     arm = Arm.load()
     cfg = make_config(settings, arm)
-    from ikbench.optimize import COARSE_TOP
-
-    bar = _Bar(cfg.starts + COARSE_TOP, "start")  # the full problem's starts and the coarse search's best
+    bar = _Bar(cfg.starts, "start")
     with _Stop() as stop:
         try:
             summary = optimize_run(
@@ -202,17 +208,13 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
                 args.out,
                 arm,
                 command_line=["ikbench", *sys.argv[1:]],
-                progress=lambda done, total: bar.update(done),
+                progress=lambda done, total: bar.update(done, total=total),
                 should_stop=lambda: stop.stop,
                 front=args.front,
             )
         finally:
             bar.close()
-    code = stop.exit_code(summary["status"] == "interrupted")
-    if args.validate:
-        code = _validate_into(summary, code)
-    _print_run(args, summary)
-    return code
+    return _report_run(args, summary, stop)
 
 
 def _cmd_evolve(args: argparse.Namespace) -> int:
@@ -241,11 +243,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
             )
         finally:
             bar.close()
-    code = stop.exit_code(summary["status"] == "interrupted")
-    if args.validate:
-        code = _validate_into(summary, code)
-    _print_run(args, summary)
-    return code
+    return _report_run(args, summary, stop)
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:

@@ -9,7 +9,8 @@ summary is graded against the reference optimum of its problem (:mod:`ikbench.gr
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -20,8 +21,16 @@ from ikbench.config import POLISH_ITERATIONS, RunConfig
 from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
 from ikbench.fitness import Objective, dense_torque_rms
-from ikbench.grading import grade, optimum_record, problem_of, reference_optimum
-from ikbench.optimize import COARSE_TOP, LocalResult, Transcription, optimize, reference_front, refine
+from ikbench.grading import grade, problem_of, reference_optimum
+from ikbench.optimize import (
+    COARSE_TOP,
+    REACH_TOLERANCE_M,
+    LocalResult,
+    Transcription,
+    optimize,
+    reference_front,
+    refine,
+)
 from ikbench.runlog import (
     PLAYBACK_RATE_HZ,
     TOPIC_BEST,
@@ -179,12 +188,20 @@ def _finish(log: McapLog, cfg: RunConfig, arm: Arm, best: Best, summary: dict, r
     return summary
 
 
-def _run_log(log_path: Path, arm: Arm, cfg: RunConfig, command_line: list[str] | None) -> McapLog:
-    """A new run log with its config and start event."""
+@contextmanager
+def _run_log(log_path: Path, arm: Arm, cfg: RunConfig, command_line: list[str] | None) -> Iterator[McapLog]:
+    """A new run log with its config and start event; an error is logged on ``/log``, and the log
+    is closed (complete) whatever happens."""
     log = McapLog(log_path, arm.xml, command_line)
-    log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict())
-    log.event("info", f"{cfg.algorithm} run started: target {list(cfg.target)} m, seed {cfg.seed}")
-    return log
+    try:
+        log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict())
+        log.event("info", f"{cfg.algorithm} run started: target {list(cfg.target)} m, seed {cfg.seed}")
+        yield log
+    except Exception as exc:
+        log.event("error", f"{type(exc).__name__}: {exc}")
+        raise
+    finally:
+        log.close()
 
 
 def evolve(
@@ -211,8 +228,7 @@ def evolve(
     log_path = _claim(cfg, out_dir)
     solver = make_solver(cfg, arm)
     objective = objective_of(cfg)
-    log = _run_log(log_path, arm, cfg, command_line)
-    try:
+    with _run_log(log_path, arm, cfg, command_line) as log:
 
         def on_generation(record: Generation, best: Best) -> None:
             log.write(TOPIC_GENERATION, "ikbench.Generation", record.to_dict())
@@ -261,11 +277,6 @@ def evolve(
             elapsed_s=outcome.elapsed_s,
         )
         _finish(log, cfg, arm, outcome.best, summary, reference)
-    except Exception as exc:
-        log.event("error", f"{type(exc).__name__}: {exc}")
-        raise
-    finally:
-        log.close()
     return _with_figures(summary, log_path, figures)
 
 
@@ -292,12 +303,11 @@ def optimize_run(
     arm = arm or Arm.load()
     log_path = _claim(cfg, out_dir)
     problem = problem_of(cfg)
-    log = _run_log(log_path, arm, cfg, command_line)
-    try:
+    with _run_log(log_path, arm, cfg, command_line) as log:
         best_energy = [np.inf]
 
         def on_start(i: int, result: LocalResult) -> None:
-            feasible = result.violation <= 1e-6
+            feasible = result.violation <= REACH_TOLERANCE_M
             if feasible:
                 best_energy[0] = min(best_energy[0], result.energy)
             record = {
@@ -330,7 +340,6 @@ def optimize_run(
         status = "interrupted" if opt.interrupted else "completed"
         summary = _summary(cfg, arm, best, status, log_path)
         summary["fitness"] = "energy"  # exact reach: the objective is the energy alone
-        record = optimum_record(arm, opt)
         summary.update(
             generations=0,
             evaluations=opt.evaluations,
@@ -340,14 +349,9 @@ def optimize_run(
             local_optima=opt.local_optima,
             iterations=opt.iterations,
             constraint_violation=opt.constraint_violation,
-            baseline=record["baseline"],
+            baseline=opt.baseline.to_dict(),
         )
         if front:
             summary["front"] = reference_front(arm, opt)
         _finish(log, cfg, arm, best, summary, reference=False)
-    except Exception as exc:
-        log.event("error", f"{type(exc).__name__}: {exc}")
-        raise
-    finally:
-        log.close()
     return _with_figures(summary, log_path, figures)

@@ -18,6 +18,7 @@ import numpy as np
 from ikbench.arm import Arm, integral_rms, torque_rms_of
 from ikbench.trajectory import Trajectory
 
+NEAR_TARGET_M = 1e-3  # a result this close to the target counts as reaching it (grading, NSGA-II's best)
 MAXIMISED = {"mse": False, "inverse": True, "correntropy": True}
 
 

@@ -25,10 +25,10 @@ import numpy as np
 from ikbench import __version__
 from ikbench.arm import Arm
 from ikbench.config import DEFAULT_STARTS, RunConfig
-from ikbench.fitness import dense_torque_rms
+from ikbench.fitness import NEAR_TARGET_M, dense_torque_rms
 from ikbench.optimize import Optimum, Problem, optimize
 
-COMPARABLE_MM = 1.0  # a result farther than this from the target is not comparable to E*
+COMPARABLE_MM = NEAR_TARGET_M * 1000.0  # a result farther than this from the target is not comparable to E*
 CACHE_FORMAT = 2  # 2: the search has a coarse phase
 
 

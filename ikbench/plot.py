@@ -19,6 +19,7 @@ import numpy as np
 from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
+from ikbench.fitness import NEAR_TARGET_M
 from ikbench.runlog import TOPIC_FRONT, TOPIC_START, RunLog, read_run, sampled
 from ikbench.trajectory import trajectory_from_dict
 
@@ -202,7 +203,7 @@ def plot_front(run: RunLog, path: Path) -> Path:
         ref = run.result.get("reference")
         if ref:
             ax.axvline(ref["energy"], color="k", ls="--", lw=1, label=f"E* = {ref['energy']:.4g} (exact reach)")
-    ax.axhline(1e-6, color="0.5", ls=":", lw=1, label="1 mm from the target")
+    ax.axhline(NEAR_TARGET_M**2, color="0.5", ls=":", lw=1, label=f"{NEAR_TARGET_M * 1000:g} mm from the target")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(f"energy ({run.config['energy']})")

@@ -19,11 +19,11 @@ import numpy as np
 from deap import base, creator, tools
 
 from ikbench.arm import Arm
-from ikbench.fitness import Objective
+from ikbench.fitness import NEAR_TARGET_M, Objective
 from ikbench.solvers.cga import CGA
 from ikbench.solvers.loop import Best, Generation, Outcome, _DeapRandom, best_of, generation_record, report
 
-NEAR_M2 = 1e-6  # (1 mm)^2: a front member this close to the target counts as reaching it
+NEAR_M2 = NEAR_TARGET_M**2  # m^2: a front member this close to the target counts as reaching it
 REFERENCE_MARGIN = 1.1  # the hypervolume's reference point: the initial population's worst, times this
 
 
