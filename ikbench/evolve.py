@@ -266,6 +266,7 @@ def evolve(
                 should_stop,
                 polish=polisher(cfg, arm, solver) if cfg.polish and isinstance(solver, CGA) else None,
                 polish_every=cfg.polish,
+                niches=solver.niches if cfg.polish and isinstance(solver, CGA) and cfg.reach == "exact" else None,
             )
         if outcome.status == "interrupted":
             log.event("warning", f"interrupted after generation {outcome.generations}")

@@ -139,7 +139,7 @@ class ReachMap:
     def final(self, u: np.ndarray) -> np.ndarray:
         """Configurations ``(P, 4)`` rad at the target for genes ``u`` ``(P,)`` (clipped to [0, 1])."""
         s = np.clip(np.asarray(u, dtype=float), 0.0, 1.0) * self.total
-        k = np.clip(np.searchsorted(self.offsets, s, side="right") - 1, 0, len(self.arcs) - 1)
+        k = self.arc_of(u)
         out = np.empty((len(s), 4))
         for i, (branch, elbow, lo, hi) in enumerate(self.arcs):
             mine = k == i
@@ -147,6 +147,18 @@ class ReachMap:
                 phi = np.clip(lo + (s[mine] - self.offsets[i]), lo, hi)
                 out[mine] = self.ik.final(branch, elbow, phi, self.arm)[0]
         return out
+
+    def arc_of(self, u: np.ndarray) -> np.ndarray:
+        """The index into :attr:`arcs` of the arc each gene of ``u`` ``(P,)`` lies on."""
+        s = np.clip(np.asarray(u, dtype=float), 0.0, 1.0) * self.total
+        return np.clip(np.searchsorted(self.offsets, s, side="right") - 1, 0, len(self.arcs) - 1)
+
+    def arc_points(self) -> np.ndarray:
+        """Genes ``(3 arcs,)`` of both ends and the middle of every arc (ends: joint limits or
+        singular reach, where optima often lie)."""
+        lo, hi = self.offsets[:-1] / self.total, self.offsets[1:] / self.total
+        inside = 1e-9 * (hi - lo)  # just within the arc, not on its neighbour's first point
+        return np.column_stack([lo + inside, 0.5 * (lo + hi), hi - inside]).ravel()
 
     def gene(self, q: np.ndarray) -> float:
         """The u of a configuration ``(4,)`` at the target (its arc by branch and elbow; phi clipped into it).

@@ -16,6 +16,7 @@ from ikbench.inverse import ReachMap
 from ikbench.runlog import read_run
 from ikbench.solvers import make_solver, run_ga
 from ikbench.solvers.nsga2 import hypervolume_2d
+from ikbench.trajectory import blend
 
 SMALL = {"population": 24, "generations": 6, "samples": 8}
 ARM = Arm.load()
@@ -81,6 +82,41 @@ def test_polish_never_makes_the_elite_worse_and_counts_its_evaluations():
     assert memetic.best.energy <= plain.best.energy + 1e-9  # here much lower: the polish converges the elite
     best = list(memetic.logbook.select("best"))
     assert all(b <= a + 1e-9 for a, b in itertools.pairwise(best))
+
+
+def test_memetic_variant_seeds_blends_to_every_arc_and_polishes_each_arc_at_generation_zero():
+    cfg = make_config({**SMALL, "reach": "exact", "boundary": "rest", "energy": "torque-rms", "polish": 3}, ARM)
+    solver = make_solver(cfg, ARM)
+    arcs = len(solver.reach_map.arcs)
+    genome = solver.initialize(np.random.default_rng(0))
+    seeds = genome[: 3 * arcs]
+    # the seeds end at both ends and the middle of each arc, at the target, at rest at both ends
+    assert list(solver.niches(genome)[: 3 * arcs]) == [i for i in range(arcs) for _ in range(3)]
+    assert np.linalg.norm(ARM.effector(solver.final(seeds)) - cfg.target, axis=1).max() <= 1e-9
+    _, qd, _ = solver.samples(seeds)
+    assert np.abs(qd[:, [0, -1]]).max() <= 1e-12
+    t = np.linspace(0.0, cfg.duration, cfg.samples)
+    assert np.allclose(seeds[:, : cfg.samples], blend(cfg.start_rad, solver.final(seeds), t, "rest"), atol=1e-12)
+    calls = []
+    polish = polisher(cfg, ARM, solver)
+
+    def counted(g):
+        calls.append(int(solver.niches(g[None])[0]))
+        return polish(g)
+
+    out = run_ga(
+        solver,
+        objective_of(cfg),
+        ARM,
+        cfg.n_generations,
+        cfg.seed,
+        polish=counted,
+        polish_every=3,
+        niches=solver.niches,
+    )
+    assert sorted(calls[:arcs]) == list(range(arcs))  # generation 0: the best of every arc
+    assert len(calls) == arcs + 2  # then generations 3 and 6 (the last), the elite only
+    assert out.best.energy <= min(float(objective_of(cfg).energy_of(ARM, *solver.trajectories(genome)).min()), np.inf)
 
 
 def test_nsga2_front_is_non_dominated_and_its_hypervolume_never_falls(tmp_path):

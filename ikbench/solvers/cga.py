@@ -5,6 +5,12 @@ places it on the target's inverse-kinematics set (:class:`~ikbench.inverse.Reach
 so every individual reaches the target to round-off. The genome then has one extra row,
 ``[u, 0, 0, 0]`` after the N samples; u is crossed (SBX, the same pairs) and mutated
 (Gaussian) with the rows, and the final sample is rebuilt from it after every operator.
+
+The memetic variant (exact reach with ``polish``) starts from the reference optimiser's
+kind of starts too: a few initial individuals are joint-space blends to both ends and the
+middle of each arc of the IK set (the rest are the report's random curves), and the arcs
+are the niches whose best the loop polishes at generation 0. Without these, the population
+can miss a whole branch of the IK set (measured: the back branch of the low target).
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from ikbench.arm import Arm
 from ikbench.config import RunConfig
 from ikbench.inverse import ReachMap, base_angles
 from ikbench.operators import cga_crossover, cga_initialize, cga_mutate, gaussian_mutation, repair, sbx_crossover
-from ikbench.trajectory import SplineTrajectory, evaluation_grid
+from ikbench.trajectory import SplineTrajectory, blend, evaluation_grid, time_grid
 
 REACH_GENE_SIGMA = 0.05  # Gaussian mutation of the exact-reach gene u (its range is [0, 1])
 
@@ -71,6 +77,8 @@ class CGA:
                 self.cfg.samples,
                 self.cfg.init,
             )
+            if self.cfg.polish:
+                self._seed_blends(samples, u)
             return self._reached(samples, u)
         free_final = np.array([False, True, True, True])
         genome = cga_initialize(
@@ -85,6 +93,15 @@ class CGA:
             self.cfg.init,
         )
         return self._repair(genome)
+
+    def _seed_blends(self, samples: np.ndarray, u: np.ndarray) -> None:
+        """The memetic variant's seeds, in place: the first individuals become joint-space blends
+        (the reference optimiser's starts) to both ends and the middle of every arc of the IK set."""
+        assert self.reach_map is not None
+        seeds = self.reach_map.arc_points()[: len(u)]
+        u[: len(seeds)] = seeds
+        t = time_grid(self.n, self.cfg.duration)
+        samples[: len(seeds)] = blend(self.start, self.reach_map.final(seeds), t, self.cfg.boundary)
 
     def vary(self, parents: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Crossover (8)-(10) then mutation (11)-(13), each followed by saturation (26)."""
@@ -120,6 +137,11 @@ class CGA:
         if self.reach_map is None:
             return self._repair(samples[None])[0]
         return self._reached(samples[None], np.array([self.reach_map.gene(samples[-1])]))[0]
+
+    def niches(self, genome: np.ndarray) -> np.ndarray:
+        """Exact reach: the arc of the IK set each individual ends on, labels ``(P,)``."""
+        assert self.reach_map is not None, "niches are the arcs of the exact-reach encoding"
+        return self.reach_map.arc_of(genome[:, self.n, 0])
 
     def representation(self, individual: np.ndarray) -> SplineTrajectory:
         """The trajectory of one genome ``(N, 4)`` (``(N + 1, 4)`` with exact reach)."""

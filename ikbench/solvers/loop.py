@@ -161,6 +161,7 @@ def run_ga(
     should_stop: Callable[[], bool] | None = None,
     polish: Callable[[np.ndarray], tuple[np.ndarray, int]] | None = None,
     polish_every: int = 0,
+    niches: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Outcome:
     """Evolve for ``generations`` generations after the initial population.
 
@@ -172,8 +173,10 @@ def run_ga(
     Memetic (Lamarckian) search: every ``polish_every`` generations and at the last,
     ``polish(genome)`` refines the generation's best and returns it with the trajectories
     it evaluated; the result replaces that individual if its fitness is better (so a
-    polish never makes the elite worse). Its evaluations count in ``evaluations`` and in
-    ``polish_evaluations``.
+    polish never makes the elite worse). With ``niches`` (labels ``(P,)`` of a genome's
+    individuals), the initial population's best of each niche is polished too, so that every
+    region the labels name is searched before selection narrows the population. Its
+    evaluations count in ``evaluations`` and in ``polish_evaluations``.
     """
     deap_random = _DeapRandom(seed)
     rng = np.random.default_rng(seed)
@@ -197,18 +200,21 @@ def run_ga(
             genome[0] = hall[0].genome
         scores = objective.evaluate(arm, solver.final(genome), *solver.trajectories(genome))
         evaluations += len(genome)
-        if polish is not None and polish_every > 0 and gen > 0 and (gen % polish_every == 0 or gen == generations):
-            k = objective.best_index(scores.fitness)
-            candidate, cost = polish(genome[k])
-            one = candidate[None]
-            error = objective.error_of(arm, solver.final(one))
-            energy = objective.energy_of(arm, *solver.trajectories(one))
-            fitness = objective.combine(error, energy, (scores.sigma_error, scores.sigma_energy))
-            polish_evaluations += cost + 1
-            evaluations += cost + 1
-            if (fitness[0] > scores.fitness[k]) if objective.maximise else (fitness[0] < scores.fitness[k]):
-                genome[k] = candidate
-                scores.fitness[k], scores.error[k], scores.energy[k] = fitness[0], error[0], energy[0]
+        if polish is not None and polish_every > 0:
+            if gen > 0 and (gen % polish_every == 0 or gen == generations):
+                chosen_for_polish = [objective.best_index(scores.fitness)]
+            elif gen == 0 and niches is not None:
+                labels = niches(genome)
+                chosen_for_polish = [
+                    int(members[objective.best_index(scores.fitness[members])])
+                    for members in (np.flatnonzero(labels == label) for label in np.unique(labels))
+                ]
+            else:
+                chosen_for_polish = []
+            for k in chosen_for_polish:
+                cost = _polish_into(genome, scores, k, polish, solver, objective, arm)
+                polish_evaluations += cost
+                evaluations += cost
         weighted = objective.weight * scores.fitness
         k = int(np.argmax(weighted))  # the first of the best, as DEAP's HallOfFame.update meets it
         elite = individual_type([k])
@@ -226,6 +232,28 @@ def run_ga(
             break
     assert best is not None
     return Outcome(status, best, done, evaluations, time.perf_counter() - t0, logbook, polish_evaluations)
+
+
+def _polish_into(
+    genome: np.ndarray,
+    scores: Scores,
+    k: int,
+    polish: Callable[[np.ndarray], tuple[np.ndarray, int]],
+    solver: Solver,
+    objective: Objective,
+    arm: Arm,
+) -> int:
+    """Polish individual ``k``; the result replaces it (genome and scores, in place) only if its
+    fitness is better. Returns the trajectories evaluated (the polish's and the re-scoring)."""
+    candidate, cost = polish(genome[k])
+    one = candidate[None]
+    error = objective.error_of(arm, solver.final(one))
+    energy = objective.energy_of(arm, *solver.trajectories(one))
+    fitness = objective.combine(error, energy, (scores.sigma_error, scores.sigma_energy))
+    if (fitness[0] > scores.fitness[k]) if objective.maximise else (fitness[0] < scores.fitness[k]):
+        genome[k] = candidate
+        scores.fitness[k], scores.error[k], scores.energy[k] = fitness[0], error[0], energy[0]
+    return cost + 1
 
 
 def generation_record(
