@@ -178,7 +178,18 @@ class ReachMap:
                 clipped = min(max(candidate, lo), hi)
                 gap = abs(clipped - candidate)
                 if best is None or gap < best[0]:
-                    best = (gap, (self.offsets[i] + clipped - lo) / self.total)
+                    best = (gap, self._on_arc((self.offsets[i] + clipped - lo) / self.total, i))
         if best is None:  # that branch/elbow has no arc: the nearest point of any arc
             return 0.5
-        return float(np.clip(best[1], 0.0, 1.0))
+        return best[1]
+
+    def _on_arc(self, u: float, i: int) -> float:
+        """``u`` moved by the fewest ulps needed to lie on arc ``i`` (an arc's last point is also the
+        next arc's first: the end of arc i must not map to the start of arc i + 1)."""
+        u = float(np.clip(u, 0.0, 1.0))
+        for _ in range(64):
+            k = int(self.arc_of(np.array([u]))[0])
+            if k == i:
+                break
+            u = float(np.nextafter(u, 0.0 if k > i else 1.0))
+        return u

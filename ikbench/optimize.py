@@ -136,34 +136,35 @@ class Transcription:
             total = total + g.b2.T @ gqdd
         return total[1:].ravel()
 
-    def torque_residuals(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """r = sqrt(w_k) tau_k stacked ``(4 M,)`` (so tau_RMS^2 = r . r) and d r / d samples ``(4 M, 4 N)``."""
-        self.evaluations += 1
-        q, qd, qdd = self.on_grid(samples)
-        arm, g = self.arm, self.grid
-        root_w = np.sqrt(g.weights)[:, None, None]
-        # tau is exact in the real part of the complex-step call; it is quadratic in qd, so the
-        # complex step is exact in qd too.
+    def _torque_jacobians(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """tau ``(M, 4)`` and d tau / d q, d tau / d qd, d tau / d qdd ``(M, 4 out, 4 in)`` at the grid points.
+
+        One batched complex-step call: tau is exact in its real part, and being quadratic in qd
+        the complex step is exact there too; d tau / d qdd is the mass matrix.
+        """
         h = _STEP * 1j * np.eye(4)
         qs = np.concatenate([q[None] + h[:, None, :], np.broadcast_to(q, (4, *q.shape))])
         qds = np.concatenate([np.broadcast_to(qd, (4, *qd.shape)), qd[None] + h[:, None, :]])
-        probe = arm._torques(qs, qds, np.broadcast_to(qdd, qs.shape))  # (8, M, 4)
-        tau = probe[0].real
-        jq = np.moveaxis(probe[:4].imag / _STEP, 0, -1) * root_w  # (M, 4 out, 4 in)
-        jqd = np.moveaxis(probe[4:].imag / _STEP, 0, -1) * root_w
-        jqdd = arm.mass_matrix(q) * root_w
-        jac = (
-            np.einsum("kij,kn->kinj", jq, g.b0)
-            + np.einsum("kij,kn->kinj", jqd, g.b1)
-            + np.einsum("kij,kn->kinj", jqdd, g.b2)
-        )
-        m, n = len(g.t), self.problem.samples
-        return (tau * root_w[..., 0]).ravel(), jac.reshape(4 * m, 4 * n)
+        probe = self.arm._torques(qs, qds, np.broadcast_to(qdd, qs.shape))  # (8, M, 4)
+        jq = np.moveaxis(probe[:4].imag / _STEP, 0, -1)
+        jqd = np.moveaxis(probe[4:].imag / _STEP, 0, -1)
+        return probe[0].real, jq, jqd, self.arm.mass_matrix(q)
 
     def torque_objective(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        """tau_RMS^2 (N^2 m^2) and its gradient in x."""
-        r, jac = self.torque_residuals(self.samples_of(x))
-        return float(r @ r), 2.0 * (r @ jac)[4:]
+        """tau_RMS^2 = sum_k w_k |tau_k|^2 (N^2 m^2) and its gradient in x."""
+        self.evaluations += 1
+        q, qd, qdd = self.on_grid(self.samples_of(x))
+        tau, jq, jqd, jqdd = self._torque_jacobians(q, qd, qdd)
+        w = self.grid.weights
+        slope = 2.0 * w[:, None] * tau  # d f / d tau_k
+        grad = self._chain(
+            np.einsum("kij,ki->kj", jq, slope),
+            np.einsum("kij,ki->kj", jqd, slope),
+            np.einsum("kij,ki->kj", jqdd, slope),
+        )
+        return float(w @ (tau * tau).sum(-1)), grad
 
     def simple_objective(self, x: np.ndarray, eps: float) -> tuple[float, np.ndarray]:
         """The simple energy with |d| smoothed to sqrt(d^2 + eps^2), and its gradient in x."""

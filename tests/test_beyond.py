@@ -45,6 +45,15 @@ def test_exact_reach_maps_every_gene_onto_the_target_within_the_limits(radius, a
     assert np.mean(np.abs(again - q[:40]).max(axis=1) <= 1e-9) >= 0.5
 
 
+def test_gene_of_an_arc_end_maps_back_to_that_end_not_to_the_next_arc():
+    reach = ReachMap(ARM, np.array([1.0, 1.0, 2.0]), np.pi / 2)
+    ends = reach.offsets[1:-1] / reach.total  # where one arc ends and the next begins
+    for i, u in enumerate(ends):
+        q = reach.ik.final(*reach.arcs[i][:2], np.array([reach.arcs[i][3]]), ARM)[0][0]  # arc i's last point
+        assert np.abs(reach.final(np.array([reach.gene(q)]))[0] - q).max() <= 1e-9, (i, u)
+    assert np.array_equal(reach.arc_of(reach.arc_points()), np.repeat(np.arange(len(reach.arcs)), 3))
+
+
 def test_every_individual_of_every_generation_reaches_with_exact_reach(tmp_path):
     cfg = make_config({**SMALL, "reach": "exact", "boundary": "rest"}, ARM)
     solver = make_solver(cfg, ARM)
