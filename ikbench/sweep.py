@@ -19,12 +19,10 @@ import itertools
 import json
 import os
 import shutil
-import signal
-import sys
 import time
 import tomllib
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from importlib import resources
@@ -42,6 +40,7 @@ from ikbench.grading import grade, problem_of, reference_optimum
 from ikbench.optimize import Problem
 from ikbench.report import report_tables
 from ikbench.runlog import read_run
+from ikbench.workers import process_pool
 
 ROW_FIELDS = (
     "error",
@@ -233,19 +232,6 @@ def run_one(settings: dict, out_dir: str, should_stop: Callable[[], bool] | None
     return _row(done, out / RUN_LOG_NAME, False)
 
 
-def _worker_init() -> None:
-    """A worker process: dies with the sweep's main process (Linux), leaves Ctrl-C and SIGTERM to it."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG: killed when the parent dies, even by kill -9
-        if os.getppid() == 1:  # the parent died before the call
-            os._exit(1)
-
-
 def _execute(
     tasks: list[tuple[int, dict, str]], workers: int, scheduler: str | None, should_stop: Callable[[], bool]
 ) -> Iterator[tuple[int, dict]]:
@@ -284,7 +270,7 @@ def _execute(
             if row["status"] == "completed":
                 yield i, row
         return
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
+    pool = process_pool(workers)
     try:
         pending = {pool.submit(run_one, s, d): i for i, s, d in tasks}
         stopping = False
