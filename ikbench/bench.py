@@ -16,6 +16,7 @@ from ikbench.model import inverse_dynamics
 from ikbench.optimize import optimize
 from ikbench.report import report_row
 from ikbench.solvers import Outcome, make_solver, run_ga
+from ikbench.workers import worker_count
 
 
 def _best_time(fn: Callable[[], object], repeats: int) -> float:
@@ -141,13 +142,16 @@ OPTIMIZE_CASES = {
 
 
 def bench_optimize(arm: Arm) -> dict:
-    """Solver time (s), E* (N m), reach and search figures of ``ikbench optimize`` on the default problems."""
+    """Solver time (s), E* (N m), reach and search figures of ``ikbench optimize`` on the default
+    problems, its refinements on as many processes as the machine has cores."""
     out = {}
+    workers = worker_count(None)
     for name, settings in OPTIMIZE_CASES.items():
         cfg = make_config({"algorithm": "optimize", "energy": "torque-rms", **settings}, arm)
-        opt = optimize(arm, problem_of(cfg), starts=cfg.starts)
+        opt = optimize(arm, problem_of(cfg), starts=cfg.starts, workers=workers)
         out[name] = {
             "solver_s": opt.elapsed_s,
+            "workers": workers,
             "energy": opt.energy,
             "error": opt.error,
             "status": opt.status,

@@ -72,7 +72,7 @@ OPTIMIZE_OPTIONS = {
     k: EVOLVE_OPTIONS[k]
     for k in ("--energy", "--boundary", "--target", "--start", "--samples", "--duration", "--quadrature", "--seed")
 }
-OPTIMIZE_OPTIONS["--starts"] = ("starts", {"type": int, "help": "local refinements from diverse starts"})
+OPTIMIZE_OPTIONS["--starts"] = ("starts", {"type": int, "help": "starts of the coarsest phase of the search"})
 
 
 class _Stop:
@@ -195,12 +195,14 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     from ikbench.arm import Arm
     from ikbench.config import make_config
     from ikbench.evolve import optimize_run
+    from ikbench.grading import problem_of
+    from ikbench.optimize import search_size
 
     settings = _settings(args, OPTIMIZE_OPTIONS)
     settings["algorithm"] = "optimize"
     arm = Arm.load()
     cfg = make_config(settings, arm)
-    bar = _Bar(cfg.starts, "start")
+    bar = _Bar(search_size(problem_of(cfg), cfg.starts), "start")
     with _Stop() as stop:
         try:
             summary = optimize_run(
@@ -211,6 +213,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
                 progress=lambda done, total: bar.update(done, total=total),
                 should_stop=lambda: stop.stop,
                 front=args.front,
+                workers=args.workers,
             )
         finally:
             bar.close()
@@ -353,6 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
     optimize.add_argument(
         "--front", action="store_true", help="also the reference error-energy front (epsilon-constraint)"
     )
+    optimize.add_argument("--workers", type=int, help="processes for the refinements (default: the machine's cores)")
     optimize.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     optimize.add_argument("--validate", action="store_true", help="validate the optimum in MuJoCo right after")
     optimize.set_defaults(func=_cmd_optimize)

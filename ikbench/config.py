@@ -25,7 +25,7 @@ from ikbench.schemas import Schema, integer, num, text, vector
 
 ALGORITHMS = ("cga", "poly", "nsga2", "cmaes", "optimize")  # "optimize": the reference optimiser
 GA_ALGORITHMS = ("cga", "poly", "nsga2", "cmaes")  # what ikbench evolve runs
-DEFAULT_STARTS = 24  # local refinements of the reference optimiser
+DEFAULT_STARTS = 48  # starts of the reference optimiser's first (coarsest) phase
 FITNESSES = ("mse", "inverse", "correntropy")
 ENERGIES = ("simple", "torque-rms")
 INITS = ("gauss", "tanh")

@@ -23,13 +23,13 @@ from ikbench.files import prepare_out_dir
 from ikbench.fitness import Objective, dense_torque_rms
 from ikbench.grading import grade, problem_of, reference_optimum
 from ikbench.optimize import (
-    COARSE_TOP,
     REACH_TOLERANCE_M,
     LocalResult,
     Transcription,
     optimize,
     reference_front,
     refine,
+    search_size,
 )
 from ikbench.runlog import (
     PLAYBACK_RATE_HZ,
@@ -48,6 +48,7 @@ from ikbench.solvers.cga import CGA
 from ikbench.solvers.cmaes import run_cmaes
 from ikbench.solvers.nsga2 import FrontRecord, run_nsga2
 from ikbench.trajectory import SplineTrajectory, Trajectory, grid_times, spline_operators, time_grid
+from ikbench.workers import worker_count
 
 RUN_LOG_NAME = "run.mcap"
 PROGRESS_EVERY = 10  # generations between /log progress events
@@ -290,10 +291,12 @@ def optimize_run(
     should_stop: Callable[[], bool] | None = None,
     figures: bool = True,
     front: bool = False,
+    workers: int | None = 1,
 ) -> dict:
     """The reference optimum of ``cfg``'s problem as a run: ``run.mcap`` like evolve's, figures, summary.
 
-    With ``front`` the summary also has ``front``: the reference error-energy front by the
+    ``workers`` processes run the refinements (None: the machine's cores). With ``front`` the
+    summary also has ``front``: the reference error-energy front by the
     epsilon-constraint method (:func:`ikbench.optimize.reference_front`), drawn in ``front.png``.
 
     Summary: evolve's keys (algorithm ``"optimize"``, fitness_value = E*, generations 0)
@@ -313,6 +316,7 @@ def optimize_run(
                 best_energy[0] = min(best_energy[0], result.energy)
             record = {
                 "index": i,
+                "samples": len(result.samples),
                 "energy": result.energy,
                 "constraint_violation": result.violation,
                 "feasible": feasible,
@@ -323,9 +327,17 @@ def optimize_run(
                 record["best_energy"] = best_energy[0]
             log.write(TOPIC_START, "ikbench.OptimizeStart", record)
             if progress is not None:
-                progress(i + 1, cfg.starts + COARSE_TOP)
+                progress(i + 1, search_size(problem, cfg.starts))
 
-        opt = optimize(arm, problem, starts=cfg.starts, seed=cfg.seed, on_start=on_start, should_stop=should_stop)
+        opt = optimize(
+            arm,
+            problem,
+            starts=cfg.starts,
+            seed=cfg.seed,
+            on_start=on_start,
+            should_stop=should_stop,
+            workers=worker_count(workers),
+        )
         d1, d2 = spline_operators(cfg.samples, cfg.duration, cfg.boundary)
         best = Best(
             trajectory=SplineTrajectory(opt.samples, cfg.duration, cfg.boundary),

@@ -28,16 +28,19 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field
 from functools import partial
 
 import numpy as np
 from scipy.optimize import NonlinearConstraint, minimize
+from threadpoolctl import threadpool_limits
 
 from ikbench.arm import Arm
 from ikbench.config import DEFAULT_STARTS
 from ikbench.inverse import IKSet, ik_set
 from ikbench.trajectory import EvaluationGrid, SplineTrajectory, blend, evaluation_grid
+from ikbench.workers import process_pool
 
 REACH_TOLERANCE_M = 1e-6  # a result counts as feasible within 1 micrometre (e <= 1e-12 m^2)
 _STEP = 1e-30  # complex step
@@ -142,7 +145,8 @@ class Transcription:
         """tau ``(M, 4)`` and d tau / d q, d tau / d qd, d tau / d qdd ``(M, 4 out, 4 in)`` at the grid points.
 
         One batched complex-step call: tau is exact in its real part, and being quadratic in qd
-        the complex step is exact there too; d tau / d qdd is the mass matrix.
+        the complex step is exact there too; d tau / d qdd is the mass matrix. (A complex step in
+        qdd as well costs more than the mass matrix at the full problem's size: measured.)
         """
         h = _STEP * 1j * np.eye(4)
         qs = np.concatenate([q[None] + h[:, None, :], np.broadcast_to(q, (4, *q.shape))])
@@ -390,36 +394,118 @@ def distinct(values: list[float], rtol: float = 1e-4) -> int:
     return len(out)
 
 
-COARSE_SAMPLES = 6  # the coarse search's samples: a tenth of the cost per start, its basins those of the full problem
-COARSE_TOP = 3  # distinct coarse optima refined on the full problem
+# The search: at each coarse resolution (samples), ``fraction`` x ``starts`` starts refined and the
+# ``top`` best distinct optima re-sampled (same spline) as starts of the full problem. Measured on the
+# ten torque-RMS problems of docs/solution-quality.md: every one of them reaches the best value
+# known (from 96 full-resolution starts, or better), where one resolution alone misses some
+# (6 samples: the default free problem at the samples; 8: the default rest problem at the samples).
+SEARCH_PLAN: tuple[tuple[int, float, int], ...] = ((6, 1.0, 4), (8, 1.0 / 3.0, 2))
 COARSE_ITERATIONS = 200
 
 
-def coarse_starts(arm: Arm, problem: Problem, count: int, rng: np.random.Generator) -> tuple[list[np.ndarray], int]:
-    """Starts for the full problem from a coarse search: the same problem on :data:`COARSE_SAMPLES`
-    samples, refined from ``count`` starts, its :data:`COARSE_TOP` best distinct optima re-sampled
-    (same spline) at the full sample times; and the trajectories the search evaluated.
+@dataclass(frozen=True)
+class Phase:
+    """One coarse resolution of the search: ``count`` starts on ``samples`` samples, ``top`` kept."""
 
-    Measured on the four rest targets of docs/solution-quality.md (4 nodes): its three starts
-    alone reach the 96-start optimum of each, in about 1.6 s; on the default rest problem at the
-    samples it finds a basin (37.87 N m) the full-resolution starts miss.
-    """
-    if problem.samples < COARSE_SAMPLES + 2:
-        return [], 0
-    coarse = Problem(**{**problem.__dict__, "samples": COARSE_SAMPLES})
-    tr = Transcription(arm, coarse)
-    ik = ik_set(arm, tr.target, tr.start[0])
-    results = [refine(tr, s0, max_iterations=COARSE_ITERATIONS) for s0 in start_set(tr, ik, count, rng)]
-    feasible = sorted((r for r in results if r.violation <= REACH_TOLERANCE_M), key=lambda r: r.energy)
+    samples: int
+    count: int
+    top: int
+
+
+def search_plan(problem: Problem, starts: int) -> list[Phase]:
+    """The coarse phases for ``starts`` (a resolution not coarser than the problem is the problem's own)."""
+    return [Phase(min(n, problem.samples), max(1, round(fraction * starts)), top) for n, fraction, top in SEARCH_PLAN]
+
+
+def search_size(problem: Problem, starts: int) -> int:
+    """The most refinements :func:`optimize` runs (coarse starts and full-resolution refinements)."""
+    return sum(p.count + p.top for p in search_plan(problem, starts))
+
+
+_WORKER_TRANSCRIPTIONS: dict[Problem, Transcription] = {}
+_WORKER_ARM: list[Arm] = []
+
+
+def _worker_setup(xml: str) -> None:
+    _WORKER_ARM[:] = [Arm.from_xml(xml)]
+
+
+def _refine_task(problem: Problem, samples0: np.ndarray, max_iterations: int) -> tuple[LocalResult, int]:
+    """One refinement in a worker process: the result and the trajectories it evaluated."""
+    tr = _WORKER_TRANSCRIPTIONS.get(problem)
+    if tr is None:
+        tr = _WORKER_TRANSCRIPTIONS[problem] = Transcription(_WORKER_ARM[0], problem)
+    before = tr.evaluations
+    result = refine(tr, samples0, max_iterations=max_iterations)
+    return result, tr.evaluations - before
+
+
+class _Refiner:
+    """Runs refinements in this process (``workers`` 1) or on a pool of worker processes, in order."""
+
+    def __init__(self, arm: Arm, workers: int) -> None:
+        self.arm, self.workers = arm, workers
+        self.pool = process_pool(workers, _worker_setup, arm.xml) if workers > 1 else None
+        self.local: dict[Problem, Transcription] = {}
+        self.evaluations = 0
+        self.interrupted = False
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def run(
+        self,
+        jobs: list[tuple[Problem, np.ndarray, int]],
+        on_result: Callable[[int, LocalResult], None],
+        should_stop: Callable[[], bool] | None,
+    ) -> list[LocalResult | None]:
+        """Refine every job (problem, start samples, iterations); ``on_result(j, result)`` as each ends.
+
+        Once ``should_stop()`` is true no job starts any more (those not run are None).
+        """
+        out: list[LocalResult | None] = [None] * len(jobs)
+        if self.interrupted:
+            return out
+        if self.pool is None:
+            for j, (problem, s0, iterations) in enumerate(jobs):
+                tr = self.local.get(problem) or self.local.setdefault(problem, Transcription(self.arm, problem))
+                before = tr.evaluations
+                out[j] = refine(tr, s0, max_iterations=iterations)
+                self.evaluations += tr.evaluations - before
+                on_result(j, out[j])  # type: ignore[arg-type]
+                if should_stop is not None and should_stop():
+                    self.interrupted = True
+                    break
+            return out
+        pending = {self.pool.submit(_refine_task, *job): j for j, job in enumerate(jobs)}
+        while pending:
+            finished, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+            for future in finished:
+                j = pending.pop(future)
+                if future.cancelled():
+                    continue
+                result, cost = future.result()
+                out[j] = result
+                self.evaluations += cost
+                on_result(j, result)
+            if should_stop is not None and should_stop() and not self.interrupted:
+                self.interrupted = True
+                for future in list(pending):
+                    if future.cancel():
+                        pending.pop(future)
+        return out
+
+
+def _distinct_best(results: list[LocalResult], top: int) -> list[LocalResult]:
+    """The ``top`` best feasible results of distinct energy (relative 1e-4)."""
     chosen: list[LocalResult] = []
-    for r in feasible:
+    for r in sorted((r for r in results if r.violation <= REACH_TOLERANCE_M), key=lambda r: r.energy):
         if all(abs(r.energy - c.energy) > 1e-4 * max(c.energy, 1e-12) for c in chosen):
             chosen.append(r)
-        if len(chosen) == COARSE_TOP:
+        if len(chosen) == top:
             break
-    t = np.linspace(0.0, problem.duration, problem.samples)
-    fine = [SplineTrajectory(r.samples, problem.duration, problem.boundary).evaluate(t)[0] for r in chosen]
-    return fine, tr.evaluations
+    return chosen
 
 
 def optimize(
@@ -429,32 +515,59 @@ def optimize(
     seed: int = 0,
     on_start: Callable[[int, LocalResult], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    workers: int = 1,
 ) -> Optimum:
     """The reference optimum E* of ``problem``: the best of its SLSQP refinements.
 
-    The refinements start from the best optima of a coarse search (:func:`coarse_starts`, on
-    ``starts`` starts of its own) and from ``starts`` starts of the full problem
-    (:func:`start_set`). ``on_start(i, result)`` sees each refined start; ``should_stop`` is
-    asked after each and ends the search early (the best so far is returned, ``starts``
-    says how many ran).
+    A coarse-to-fine search (:data:`SEARCH_PLAN`): at each coarse resolution, starts from
+    :func:`start_set` (``starts`` of them at the first) are refined on the coarse problem, and
+    the best distinct coarse optima, re-sampled, are refined on the full problem. The coarse
+    problems are a tenth of the cost per start and keep the full problem's basins, so many
+    more starts fit. ``workers`` > 1 runs the refinements on that many processes.
+    ``on_start(i, result)`` sees each refinement (coarse ones too; ``result.samples`` tells
+    the resolution); ``should_stop`` is asked after each and ends the search early (the best
+    so far is returned).
     """
     t0 = time.perf_counter()
     tr = Transcription(arm, problem)
     ik = ik_set(arm, tr.target, tr.start[0])
     if len(ik.q) == 0:
         raise ValueError(f"no configuration within the joint limits reaches the target {list(problem.target)}")
-    rng = np.random.default_rng(seed)
     base = baseline(tr, ik)
-    coarse, coarse_evaluations = coarse_starts(arm, problem, starts, np.random.default_rng([seed, 1]))
-    results: list[LocalResult] = []
-    interrupted = False
-    for i, s0 in enumerate([*coarse, *start_set(tr, ik, starts, rng)]):
-        results.append(refine(tr, s0))
+    plan = search_plan(problem, starts)
+    jobs: list[tuple[Problem, np.ndarray, int]] = []
+    phase_of: list[int] = []
+    for i, phase in enumerate(plan):
+        coarse = Problem(**{**problem.__dict__, "samples": phase.samples})
+        for s0 in start_set(Transcription(arm, coarse), ik, phase.count, np.random.default_rng([seed, 1, i])):
+            jobs.append((coarse, s0, COARSE_ITERATIONS))
+            phase_of.append(i)
+    counter = [0]
+
+    def seen(_: int, result: LocalResult) -> None:
         if on_start is not None:
-            on_start(i, results[-1])
-        if should_stop is not None and should_stop():
-            interrupted = True
-            break
+            on_start(counter[0], result)
+        counter[0] += 1
+
+    refiner = _Refiner(arm, workers)
+    blas = threadpool_limits(1) if workers > 1 else None  # the workers have the cores
+    try:
+        coarse_results = refiner.run(jobs, seen, should_stop)
+        t = np.linspace(0.0, problem.duration, problem.samples)
+        fine_starts: list[np.ndarray] = []
+        coarse_optima = 0
+        for i, phase in enumerate(plan):
+            mine = [r for r, k in zip(coarse_results, phase_of, strict=True) if k == i and r is not None]
+            coarse_optima += distinct([r.energy for r in mine if r.violation <= REACH_TOLERANCE_M])
+            for r in _distinct_best(mine, phase.top):
+                fine_starts.append(SplineTrajectory(r.samples, problem.duration, problem.boundary).evaluate(t)[0])
+        results = [r for r in refiner.run([(problem, s, 500) for s in fine_starts], seen, should_stop) if r]
+    finally:
+        refiner.close()
+        if blas is not None:
+            blas.restore_original_limits()
+    if not results:  # stopped before any full-resolution refinement: the baseline, unrefined
+        results = [LocalResult(base.samples, base.energy, float(np.sqrt(base.error)), False, 0, "search stopped early")]
     feasible = [r for r in results if r.violation <= REACH_TOLERANCE_M]
     pool = feasible or results
     best = min(pool, key=lambda r: r.energy if feasible else r.violation)
@@ -469,12 +582,12 @@ def optimize(
         error=float(tr.error(best.samples)),
         status=status,
         constraint_violation=best.violation,
-        starts=len(results),
-        local_optima=distinct([r.energy for r in feasible]),
-        iterations=sum(r.iterations for r in results),
-        evaluations=tr.evaluations + coarse_evaluations,
+        starts=counter[0],
+        local_optima=coarse_optima + distinct([r.energy for r in feasible]),
+        iterations=sum(r.iterations for r in [*results, *(r for r in coarse_results if r is not None)]),
+        evaluations=refiner.evaluations + tr.evaluations,
         elapsed_s=time.perf_counter() - t0,
         baseline=base,
         energies=sorted(r.energy for r in feasible),
-        interrupted=interrupted,
+        interrupted=refiner.interrupted,
     )

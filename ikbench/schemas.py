@@ -228,9 +228,10 @@ SCHEMAS: dict[str, Schema] = {
         title="ikbench.Front",
     ),
     "ikbench.OptimizeStart": obj(
-        "One start of the reference optimiser, refined by SLSQP",
+        "One refinement of the reference optimiser (SLSQP), of a coarse phase or of the full problem",
         {
-            "index": integer("start number, from 0"),
+            "index": integer("refinement number, from 0"),
+            "samples": integer("samples of the problem refined: fewer than the run's in a coarse phase"),
             "energy": num("energy of its local optimum"),
             "constraint_violation": num("|effector - target| of it, m"),
             "feasible": flag("reaches the target within 1 micrometre"),

@@ -17,7 +17,6 @@ from __future__ import annotations
 import csv
 import itertools
 import json
-import os
 import shutil
 import time
 import tomllib
@@ -40,7 +39,7 @@ from ikbench.grading import grade, problem_of, reference_optimum
 from ikbench.optimize import Problem
 from ikbench.report import report_tables
 from ikbench.runlog import read_run
-from ikbench.workers import process_pool
+from ikbench.workers import process_pool, worker_count
 
 ROW_FIELDS = (
     "error",
@@ -310,9 +309,7 @@ def sweep(
     tables cover what completed (``status`` "interrupted"). Returns the paths written,
     the per-cell means and the sweep's wall time.
     """
-    workers = workers if workers is not None else (os.cpu_count() or 1)
-    if workers < 1:
-        raise InputError(f"--workers must be >= 1, got {workers}")
+    workers = worker_count(workers)
     out = prepare_out_dir(out_dir if out_dir is not None else default_sweep_dir(grid))
     arm = Arm.load()
     runs = grid.runs

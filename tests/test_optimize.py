@@ -11,9 +11,9 @@ import pytest
 from ikbench import Arm
 from ikbench.config import make_config
 from ikbench.evolve import evolve, optimize_run
-from ikbench.grading import cache_key, grade, reference_optimum
+from ikbench.grading import cache_key, grade, problem_of, reference_optimum
 from ikbench.inverse import ik_set
-from ikbench.optimize import Problem, Transcription, baseline, optimize
+from ikbench.optimize import Problem, Transcription, baseline, optimize, search_size
 from ikbench.runlog import read_run
 from ikbench.validate import validate
 
@@ -102,6 +102,17 @@ def test_two_start_sets_agree_on_the_optimum(arm, rest_optimum):
     other = optimize(arm, rest_optimum.problem, starts=10, seed=7)
     assert other.energy == pytest.approx(rest_optimum.energy, rel=1e-4)
     assert rest_optimum.local_optima >= 2  # the problem is multimodal: the search saw other basins
+
+
+def test_worker_processes_give_the_same_optimum_and_log_every_refinement(arm):
+    problem = _problem(quadrature=4)
+    seen: list[tuple[int, float]] = []
+    one = optimize(arm, problem, starts=4, seed=3)
+    two = optimize(arm, problem, starts=4, seed=3, workers=2, on_start=lambda i, r: seen.append((i, r.energy)))
+    # the same refinements (BLAS threads differ between the processes: equal to round-off)
+    assert two.energy == pytest.approx(one.energy, rel=1e-9) and np.allclose(two.samples, one.samples, atol=1e-6)
+    assert (two.starts, two.local_optima) == (one.starts, one.local_optima)
+    assert sorted(i for i, _ in seen) == list(range(two.starts))
 
 
 def test_free_optimum_is_far_below_rest(arm, rest_optimum):
@@ -193,8 +204,12 @@ def test_optimize_run_logs_like_evolve_and_validates(arm, tmp_path, quadrature):
         assert key in summary
     assert summary["algorithm"] == "optimize" and summary["error"] <= 1e-12
     run = read_run(summary["log"])
-    # 2 starts of the full problem and up to 3 from the coarse search, each logged
-    assert 2 <= summary["starts"] == len(run.contents.messages["/ikbench/start"]) <= 5
+    # every refinement is logged: the coarse phases' starts (2 on 6 samples, 1 on 8 = this problem's
+    # own resolution), then the full problem's, from the best distinct coarse optima
+    logged = run.contents.messages["/ikbench/start"]
+    assert summary["starts"] == len(logged) <= search_size(problem_of(cfg), 2)
+    assert [m["samples"] for m in logged[:3]] == [6, 6, 8]
+    assert len(logged) > 3 and all(m["samples"] == cfg.samples for m in logged[3:])
     assert run.result["torque_rms"] == summary["torque_rms"]
     checked = validate(summary["log"], tmp_path / "val", figures=False)
     assert checked["passed"] and checked["relative_difference"] <= 1e-9
@@ -229,6 +244,10 @@ def test_optimize_cli_prints_one_json_summary(tmp_path):
         [sys.executable, "-m", "ikbench.cli", "optimize", "--starts", "0"], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "starts must be >= 1" in bad.stderr and "Traceback" not in bad.stderr
+    bad = subprocess.run(
+        [sys.executable, "-m", "ikbench.cli", "optimize", "--workers", "0"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "--workers must be >= 1, got 0" in bad.stderr and "Traceback" not in bad.stderr
 
 
 def test_reference_front_by_epsilon_constraint(arm, rest_optimum, tmp_path):
