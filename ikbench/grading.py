@@ -29,7 +29,7 @@ from ikbench.fitness import NEAR_TARGET_M, dense_torque_rms
 from ikbench.optimize import Optimum, Problem, optimize
 
 COMPARABLE_MM = NEAR_TARGET_M * 1000.0  # a result farther than this from the target is not comparable to E*
-CACHE_FORMAT = 2  # 2: the search has a coarse phase
+CACHE_FORMAT = 3  # 2: the search has a coarse phase; 3: coarse-to-fine at two resolutions
 
 
 def problem_of(cfg: RunConfig) -> Problem:

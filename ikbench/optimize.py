@@ -401,6 +401,7 @@ def distinct(values: list[float], rtol: float = 1e-4) -> int:
 # (6 samples: the default free problem at the samples; 8: the default rest problem at the samples).
 SEARCH_PLAN: tuple[tuple[int, float, int], ...] = ((6, 1.0, 4), (8, 1.0 / 3.0, 2))
 COARSE_ITERATIONS = 200
+COARSE_TOLERANCE = 1e-12  # SLSQP's ftol in the coarse phases
 
 
 @dataclass(frozen=True)
@@ -430,13 +431,15 @@ def _worker_setup(xml: str) -> None:
     _WORKER_ARM[:] = [Arm.from_xml(xml)]
 
 
-def _refine_task(problem: Problem, samples0: np.ndarray, max_iterations: int) -> tuple[LocalResult, int]:
+def _refine_task(
+    problem: Problem, samples0: np.ndarray, max_iterations: int, tolerance: float
+) -> tuple[LocalResult, int]:
     """One refinement in a worker process: the result and the trajectories it evaluated."""
     tr = _WORKER_TRANSCRIPTIONS.get(problem)
     if tr is None:
         tr = _WORKER_TRANSCRIPTIONS[problem] = Transcription(_WORKER_ARM[0], problem)
     before = tr.evaluations
-    result = refine(tr, samples0, max_iterations=max_iterations)
+    result = refine(tr, samples0, max_iterations=max_iterations, tolerance=tolerance)
     return result, tr.evaluations - before
 
 
@@ -456,11 +459,11 @@ class _Refiner:
 
     def run(
         self,
-        jobs: list[tuple[Problem, np.ndarray, int]],
+        jobs: list[tuple[Problem, np.ndarray, int, float]],
         on_result: Callable[[int, LocalResult], None],
         should_stop: Callable[[], bool] | None,
     ) -> list[LocalResult | None]:
-        """Refine every job (problem, start samples, iterations); ``on_result(j, result)`` as each ends.
+        """Refine every job (problem, start samples, iterations, ftol); ``on_result(j, result)`` as each ends.
 
         Once ``should_stop()`` is true no job starts any more (those not run are None).
         """
@@ -468,10 +471,10 @@ class _Refiner:
         if self.interrupted:
             return out
         if self.pool is None:
-            for j, (problem, s0, iterations) in enumerate(jobs):
+            for j, (problem, s0, iterations, tolerance) in enumerate(jobs):
                 tr = self.local.get(problem) or self.local.setdefault(problem, Transcription(self.arm, problem))
                 before = tr.evaluations
-                out[j] = refine(tr, s0, max_iterations=iterations)
+                out[j] = refine(tr, s0, max_iterations=iterations, tolerance=tolerance)
                 self.evaluations += tr.evaluations - before
                 on_result(j, out[j])  # type: ignore[arg-type]
                 if should_stop is not None and should_stop():
@@ -535,12 +538,12 @@ def optimize(
         raise ValueError(f"no configuration within the joint limits reaches the target {list(problem.target)}")
     base = baseline(tr, ik)
     plan = search_plan(problem, starts)
-    jobs: list[tuple[Problem, np.ndarray, int]] = []
+    jobs: list[tuple[Problem, np.ndarray, int, float]] = []
     phase_of: list[int] = []
     for i, phase in enumerate(plan):
         coarse = Problem(**{**problem.__dict__, "samples": phase.samples})
         for s0 in start_set(Transcription(arm, coarse), ik, phase.count, np.random.default_rng([seed, 1, i])):
-            jobs.append((coarse, s0, COARSE_ITERATIONS))
+            jobs.append((coarse, s0, COARSE_ITERATIONS, COARSE_TOLERANCE))
             phase_of.append(i)
     counter = [0]
 
@@ -561,7 +564,7 @@ def optimize(
             coarse_optima += distinct([r.energy for r in mine if r.violation <= REACH_TOLERANCE_M])
             for r in _distinct_best(mine, phase.top):
                 fine_starts.append(SplineTrajectory(r.samples, problem.duration, problem.boundary).evaluate(t)[0])
-        results = [r for r in refiner.run([(problem, s, 500) for s in fine_starts], seen, should_stop) if r]
+        results = [r for r in refiner.run([(problem, s, 500, 1e-12) for s in fine_starts], seen, should_stop) if r]
     finally:
         refiner.close()
         if blas is not None:
