@@ -394,6 +394,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupted_import(exc: BaseException) -> bool:
+    """Whether an ImportError is a Ctrl-C during an extension module's initialisation (pybind11
+    modules such as mujoco's re-raise it as "initialization failed")."""
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, KeyboardInterrupt):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -405,6 +416,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"ikbench {args.command}: error: {exc}", file=sys.stderr)
             return 2
     except KeyboardInterrupt:  # Ctrl-C before the work's own handler is in place (imports, checks)
+        print("\nikbench: interrupted", file=sys.stderr)
+        return 130
+    except ImportError as exc:
+        if not _interrupted_import(exc):
+            raise
         print("\nikbench: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # stdout closed early (| head): nothing more to say

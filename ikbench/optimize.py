@@ -16,12 +16,14 @@ smooth (its square is minimised); the simple energy's |x| is smoothed as
 sqrt(x^2 + eps^2) and eps tightened in steps (continuation); the true value is
 reported.
 
-The problem is multimodal. Starts: closed-form IK configurations spread over the
-redundancy, both elbows and both base branches, blended from q_0 (linear for
-``free``, smoothstep for ``rest``), and as many again with random smooth detours on
-top; before them, the best optima of the same search on a coarse problem (6 samples),
-re-sampled. Each start is refined by SLSQP; the best feasible result is E*, and the
-number of distinct local optima among the starts is reported with it.
+The problem is multimodal, so the search is global and coarse-to-fine (:data:`SEARCH_PLAN`).
+Starts: closed-form IK configurations spread over the redundancy, both elbows and both base
+branches, blended from q_0 (linear for ``free``, smoothstep for ``rest``), and as many again
+with random smooth detours on top. They are refined on the same problem with fewer samples (6,
+and 8: a tenth of the cost per start, basins like the full problem's), and the best distinct
+coarse optima, re-sampled, are refined on the full problem; the best feasible result is E*,
+and the number of distinct local optima the search met is reported with it. The refinements
+can run on worker processes (``workers``), each one a core.
 """
 
 from __future__ import annotations
@@ -553,7 +555,9 @@ def optimize(
         counter[0] += 1
 
     refiner = _Refiner(arm, workers)
-    blas = threadpool_limits(1) if workers > 1 else None  # the workers have the cores
+    # One BLAS thread: the matrices are small (measured: no gain from more), and idle BLAS threads
+    # spin on the cores that worker processes, or other runs, need.
+    blas = threadpool_limits(1)
     try:
         coarse_results = refiner.run(jobs, seen, should_stop)
         t = np.linspace(0.0, problem.duration, problem.samples)
@@ -567,8 +571,7 @@ def optimize(
         results = [r for r in refiner.run([(problem, s, 500, 1e-12) for s in fine_starts], seen, should_stop) if r]
     finally:
         refiner.close()
-        if blas is not None:
-            blas.restore_original_limits()
+        blas.restore_original_limits()
     if not results:  # stopped before any full-resolution refinement: the baseline, unrefined
         results = [LocalResult(base.samples, base.energy, float(np.sqrt(base.error)), False, 0, "search stopped early")]
     feasible = [r for r in results if r.violation <= REACH_TOLERANCE_M]
