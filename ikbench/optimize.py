@@ -33,9 +33,11 @@ from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field
 from functools import partial
+from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import NonlinearConstraint, minimize
+from scipy.linalg import solve_triangular
+from scipy.optimize import LinearConstraint, NonlinearConstraint, minimize
 from threadpoolctl import threadpool_limits
 
 from ikbench.arm import Arm
@@ -158,6 +160,19 @@ class Transcription:
         jqd = np.moveaxis(probe[4:].imag / _STEP, 0, -1)
         return probe[0].real, jq, jqd, self.arm.mass_matrix(q)
 
+    def torque_jacobian(self, samples: np.ndarray) -> np.ndarray:
+        """d r / d samples ``(4 M, 4 N)`` of the residuals r = sqrt(w_k) tau_k (tau_RMS^2 = r . r)."""
+        g = self.grid
+        q, qd, qdd = self.on_grid(samples)
+        _, jq, jqd, jqdd = self._torque_jacobians(q, qd, qdd)
+        root_w = np.sqrt(g.weights)[:, None, None, None]
+        jac = root_w * (
+            np.einsum("kij,kn->kinj", jq, g.b0)
+            + np.einsum("kij,kn->kinj", jqd, g.b1)
+            + np.einsum("kij,kn->kinj", jqdd, g.b2)
+        )
+        return jac.reshape(4 * len(g.t), 4 * self.problem.samples)
+
     def torque_objective(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         """tau_RMS^2 = sum_k w_k |tau_k|^2 (N^2 m^2) and its gradient in x."""
         self.evaluations += 1
@@ -215,53 +230,85 @@ class LocalResult:
     message: str
 
 
+def _preconditioner(tr: Transcription, x0: np.ndarray, scale: float) -> np.ndarray:
+    """P ``(n, n)`` such that in y, x = x0 + P y, the Gauss-Newton Hessian of tau_RMS^2 / ``scale``
+    at x0 is the identity (up to a relative 1e-6 floor for directions of no curvature).
+
+    SLSQP's quasi-Newton model starts from the identity; the samples' Hessian is dominated by
+    the accelerations (the spline's second derivative, ~1 / h^2), so in x it needs ~2x more
+    iterations to learn the curvature (measured: 200 -> 90 on the default problem).
+    """
+    jac = tr.torque_jacobian(tr.samples_of(x0))[:, 4:]
+    h = 2.0 * (jac.T @ jac) / scale
+    h += 1e-6 * float(np.trace(h)) / len(h) * np.eye(len(h))
+    upper = np.linalg.cholesky(h).T  # h = upper^T upper
+    return solve_triangular(upper, np.eye(len(h)))
+
+
 def refine(
     tr: Transcription,
     samples0: np.ndarray,
     max_iterations: int = 500,
     tolerance: float = 1e-12,
     epsilon: float | None = None,
+    precondition: bool = True,
 ) -> LocalResult:
     """SLSQP from samples ``(N, 4)``: least energy subject to exact reach (or to e <= ``epsilon`` m^2,
-    the epsilon-constraint of a front), within the limits."""
+    the epsilon-constraint of a front), within the limits.
+
+    The torque RMS is solved in preconditioned variables unless ``precondition`` is false
+    (:func:`_preconditioner`; the joint limits then are linear inequalities); the simple energy
+    in the samples themselves, once per smoothing width eps of its |x| (continuation), each
+    stage from the previous result.
+    """
     x0 = np.clip(tr.x_of(samples0), tr.lower, tr.upper)
-    bounds = list(zip(tr.lower, tr.upper, strict=True))
-    if epsilon is None:
-        constraint = NonlinearConstraint(tr.reach, 0.0, 0.0, jac=tr.reach_jacobian)
-    else:
-        constraint = NonlinearConstraint(
-            lambda x: np.array([float(tr.reach(x) @ tr.reach(x))]),
-            -np.inf,
-            epsilon,
-            jac=lambda x: (2.0 * tr.reach(x) @ tr.reach_jacobian(x))[None, :],
-        )
     iterations, success, message = 0, True, ""
-    # The objective is scaled to ~1 at the start; the simple energy is solved once per
-    # smoothing width eps (continuation), each stage from the previous one's result.
+    # The objective is scaled to ~1 at the start.
     if tr.problem.energy == "torque-rms":
         scale = max(tr.torque_objective(x0)[0], 1e-12)
         widths: tuple[float | None, ...] = (None,)
+        p = _preconditioner(tr, x0, scale) if precondition else np.eye(len(x0))
     else:
         scale = max(float(tr.energy(tr.samples_of(x0))), 1e-9)
         m_total = float(tr.arm.masses[1:].sum())
         widths = tuple(e * scale / m_total for e in _EPS_SCHEDULE)
-
-    def scaled(x: np.ndarray, eps: float | None) -> tuple[float, np.ndarray]:
-        value, grad = tr.torque_objective(x) if eps is None else tr.simple_objective(x, eps)
-        return value / scale, grad / scale
-
+        p = np.eye(len(x0))
     x = x0
+
+    def of(y: np.ndarray) -> np.ndarray:
+        return x + p @ y
+
+    if epsilon is None:
+        constraint = NonlinearConstraint(
+            lambda y: tr.reach(of(y)), 0.0, 0.0, jac=lambda y: tr.reach_jacobian(of(y)) @ p
+        )
+    else:
+        constraint = NonlinearConstraint(
+            lambda y: np.array([float(tr.reach(of(y)) @ tr.reach(of(y)))]),
+            -np.inf,
+            epsilon,
+            jac=lambda y: (2.0 * tr.reach(of(y)) @ tr.reach_jacobian(of(y)) @ p)[None, :],
+        )
+
+    def scaled(y: np.ndarray, eps: float | None) -> tuple[float, np.ndarray]:
+        z = of(y)
+        value, grad = tr.torque_objective(z) if eps is None else tr.simple_objective(z, eps)
+        return value / scale, (grad @ p) / scale
+
     for eps in widths:
+        # the limits: bounds in the samples; linear inequalities in preconditioned variables
+        preconditioned = eps is None and precondition
+        limits = LinearConstraint(p, tr.lower - x, tr.upper - x)
         res = minimize(
             partial(scaled, eps=eps),
-            x,
+            np.zeros_like(x),
             jac=True,
             method="SLSQP",
-            bounds=bounds,
-            constraints=[constraint],
+            bounds=None if preconditioned else list(zip(tr.lower - x, tr.upper - x, strict=True)),
+            constraints=[constraint, limits] if preconditioned else [constraint],
             options={"maxiter": max_iterations, "ftol": tolerance},
         )
-        x = np.clip(res.x, tr.lower, tr.upper)
+        x = np.clip(of(res.x), tr.lower, tr.upper)
         iterations += int(res.nit)
         success, message = bool(res.success), str(res.message)
     samples = tr.samples_of(x)
@@ -404,6 +451,12 @@ def distinct(values: list[float], rtol: float = 1e-4) -> int:
 SEARCH_PLAN: tuple[tuple[int, float, int], ...] = ((6, 1.0, 4), (8, 1.0 / 3.0, 2))
 COARSE_ITERATIONS = 200
 COARSE_TOLERANCE = 1e-12  # SLSQP's ftol in the coarse phases
+# The coarse phases run unpreconditioned: their basins are the ones measured above (preconditioned,
+# SLSQP takes other paths and two of the ten problems end in worse basins).
+COARSE_PRECONDITION = False
+# The full problem runs preconditioned on a quadrature grid (half the iterations) but not at the
+# samples: there the aliased optima's basins are narrow, and the preconditioned path from the
+# coarse optimum that leads to 36.40 on the default rest problem ends at 36.62 instead.
 
 
 @dataclass(frozen=True)
@@ -433,16 +486,30 @@ def _worker_setup(xml: str) -> None:
     _WORKER_ARM[:] = [Arm.from_xml(xml)]
 
 
-def _refine_task(
-    problem: Problem, samples0: np.ndarray, max_iterations: int, tolerance: float
-) -> tuple[LocalResult, int]:
-    """One refinement in a worker process: the result and the trajectories it evaluated."""
-    tr = _WORKER_TRANSCRIPTIONS.get(problem)
+class Job(NamedTuple):
+    """One refinement: SLSQP on ``problem`` from ``samples`` (see :func:`refine`)."""
+
+    problem: Problem
+    samples: np.ndarray
+    iterations: int
+    tolerance: float
+    precondition: bool
+
+    def run(self, tr: Transcription) -> tuple[LocalResult, int]:
+        """The result and the trajectories it evaluated."""
+        before = tr.evaluations
+        result = refine(
+            tr, self.samples, max_iterations=self.iterations, tolerance=self.tolerance, precondition=self.precondition
+        )
+        return result, tr.evaluations - before
+
+
+def _refine_task(job: Job) -> tuple[LocalResult, int]:
+    """One refinement in a worker process."""
+    tr = _WORKER_TRANSCRIPTIONS.get(job.problem)
     if tr is None:
-        tr = _WORKER_TRANSCRIPTIONS[problem] = Transcription(_WORKER_ARM[0], problem)
-    before = tr.evaluations
-    result = refine(tr, samples0, max_iterations=max_iterations, tolerance=tolerance)
-    return result, tr.evaluations - before
+        tr = _WORKER_TRANSCRIPTIONS[job.problem] = Transcription(_WORKER_ARM[0], job.problem)
+    return job.run(tr)
 
 
 class _Refiner:
@@ -461,11 +528,11 @@ class _Refiner:
 
     def run(
         self,
-        jobs: list[tuple[Problem, np.ndarray, int, float]],
+        jobs: list[Job],
         on_result: Callable[[int, LocalResult], None],
         should_stop: Callable[[], bool] | None,
     ) -> list[LocalResult | None]:
-        """Refine every job (problem, start samples, iterations, ftol); ``on_result(j, result)`` as each ends.
+        """Refine every job; ``on_result(j, result)`` as each ends.
 
         Once ``should_stop()`` is true no job starts any more (those not run are None).
         """
@@ -473,17 +540,19 @@ class _Refiner:
         if self.interrupted:
             return out
         if self.pool is None:
-            for j, (problem, s0, iterations, tolerance) in enumerate(jobs):
-                tr = self.local.get(problem) or self.local.setdefault(problem, Transcription(self.arm, problem))
-                before = tr.evaluations
-                out[j] = refine(tr, s0, max_iterations=iterations, tolerance=tolerance)
-                self.evaluations += tr.evaluations - before
-                on_result(j, out[j])  # type: ignore[arg-type]
+            for j, job in enumerate(jobs):
+                tr = self.local.get(job.problem)
+                if tr is None:
+                    tr = self.local[job.problem] = Transcription(self.arm, job.problem)
+                result, cost = job.run(tr)
+                out[j] = result
+                self.evaluations += cost
+                on_result(j, result)
                 if should_stop is not None and should_stop():
                     self.interrupted = True
                     break
             return out
-        pending = {self.pool.submit(_refine_task, *job): j for j, job in enumerate(jobs)}
+        pending = {self.pool.submit(_refine_task, job): j for j, job in enumerate(jobs)}
         while pending:
             finished, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
             for future in finished:
@@ -540,12 +609,12 @@ def optimize(
         raise ValueError(f"no configuration within the joint limits reaches the target {list(problem.target)}")
     base = baseline(tr, ik)
     plan = search_plan(problem, starts)
-    jobs: list[tuple[Problem, np.ndarray, int, float]] = []
+    jobs: list[Job] = []
     phase_of: list[int] = []
     for i, phase in enumerate(plan):
         coarse = Problem(**{**problem.__dict__, "samples": phase.samples})
         for s0 in start_set(Transcription(arm, coarse), ik, phase.count, np.random.default_rng([seed, 1, i])):
-            jobs.append((coarse, s0, COARSE_ITERATIONS, COARSE_TOLERANCE))
+            jobs.append(Job(coarse, s0, COARSE_ITERATIONS, COARSE_TOLERANCE, COARSE_PRECONDITION))
             phase_of.append(i)
     counter = [0]
 
@@ -568,7 +637,8 @@ def optimize(
             coarse_optima += distinct([r.energy for r in mine if r.violation <= REACH_TOLERANCE_M])
             for r in _distinct_best(mine, phase.top):
                 fine_starts.append(SplineTrajectory(r.samples, problem.duration, problem.boundary).evaluate(t)[0])
-        results = [r for r in refiner.run([(problem, s, 500, 1e-12) for s in fine_starts], seen, should_stop) if r]
+        fine_jobs = [Job(problem, s, 500, 1e-12, problem.quadrature > 0) for s in fine_starts]
+        results = [r for r in refiner.run(fine_jobs, seen, should_stop) if r]
     finally:
         refiner.close()
         blas.restore_original_limits()

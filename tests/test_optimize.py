@@ -97,6 +97,26 @@ def test_optimum_reaches_the_target_and_is_a_constrained_minimum(arm, rest_optim
         assert tr.energy(tr.samples_of(y)) >= opt.energy * (1 - 1e-9)
 
 
+def test_preconditioning_whitens_the_curvature_and_both_variables_find_the_same_optimum(arm, rest_optimum):
+    from ikbench.optimize import _preconditioner, refine
+
+    tr = Transcription(arm, rest_optimum.problem)
+    x = tr.x_of(rest_optimum.samples)
+    scale = tr.torque_objective(x)[0]
+    p = _preconditioner(tr, x, scale)
+    jac = tr.torque_jacobian(rest_optimum.samples)[:, 4:]
+    h = 2.0 * jac.T @ jac / scale
+    h += 1e-6 * np.trace(h) / len(h) * np.eye(len(h))  # the floor for directions of no curvature
+    assert np.abs(p.T @ h @ p - np.eye(len(x))).max() <= 1e-8
+    # from a start near the optimum, SLSQP in preconditioned and in plain variables agree
+    start = rest_optimum.samples + np.random.default_rng(1).normal(0.0, 1e-2, rest_optimum.samples.shape)
+    start[0] = rest_optimum.samples[0]
+    plain, whitened_run = refine(tr, start, precondition=False), refine(tr, start)
+    assert plain.energy == pytest.approx(rest_optimum.energy, rel=1e-7)
+    assert whitened_run.energy == pytest.approx(rest_optimum.energy, rel=1e-7)
+    assert whitened_run.violation <= 1e-9 and whitened_run.iterations < plain.iterations
+
+
 def test_two_start_sets_agree_on_the_optimum(arm, rest_optimum):
     """Another seed draws other random detours: the same best optimum (the physical, quadrature problem)."""
     other = optimize(arm, rest_optimum.problem, starts=10, seed=7)
