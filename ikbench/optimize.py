@@ -529,28 +529,30 @@ class _Refiner:
     def run(
         self,
         jobs: list[Job],
-        on_result: Callable[[int, LocalResult], None],
+        on_result: Callable[[int, LocalResult], list[Job]],
         should_stop: Callable[[], bool] | None,
     ) -> list[LocalResult | None]:
-        """Refine every job; ``on_result(j, result)`` as each ends.
+        """Refine every job; ``on_result(j, result)`` sees each as it ends and returns jobs to
+        add (numbered on from the last). Returns the results by job number.
 
         Once ``should_stop()`` is true no job starts any more (those not run are None).
         """
         out: list[LocalResult | None] = [None] * len(jobs)
-        if self.interrupted:
-            return out
         if self.pool is None:
-            for j, job in enumerate(jobs):
+            queue = list(enumerate(jobs))
+            while queue and not self.interrupted:
+                j, job = queue.pop(0)
                 tr = self.local.get(job.problem)
                 if tr is None:
                     tr = self.local[job.problem] = Transcription(self.arm, job.problem)
                 result, cost = job.run(tr)
                 out[j] = result
                 self.evaluations += cost
-                on_result(j, result)
+                for extra in on_result(j, result):
+                    queue.append((len(out), extra))
+                    out.append(None)
                 if should_stop is not None and should_stop():
                     self.interrupted = True
-                    break
             return out
         pending = {self.pool.submit(_refine_task, job): j for j, job in enumerate(jobs)}
         while pending:
@@ -562,7 +564,10 @@ class _Refiner:
                 result, cost = future.result()
                 out[j] = result
                 self.evaluations += cost
-                on_result(j, result)
+                for extra in on_result(j, result):
+                    if not self.interrupted:
+                        pending[self.pool.submit(_refine_task, extra)] = len(out)
+                        out.append(None)
             if should_stop is not None and should_stop() and not self.interrupted:
                 self.interrupted = True
                 for future in list(pending):
@@ -611,37 +616,50 @@ def optimize(
     plan = search_plan(problem, starts)
     jobs: list[Job] = []
     phase_of: list[int] = []
-    for i, phase in enumerate(plan):
-        coarse = Problem(**{**problem.__dict__, "samples": phase.samples})
-        for s0 in start_set(Transcription(arm, coarse), ik, phase.count, np.random.default_rng([seed, 1, i])):
+    # The finer coarse phase first: its optima go on to the full problem while the other runs.
+    for i in reversed(range(len(plan))):
+        coarse = Problem(**{**problem.__dict__, "samples": plan[i].samples})
+        for s0 in start_set(Transcription(arm, coarse), ik, plan[i].count, np.random.default_rng([seed, 1, i])):
             jobs.append(Job(coarse, s0, COARSE_ITERATIONS, COARSE_TOLERANCE, COARSE_PRECONDITION))
             phase_of.append(i)
+    by_phase: list[list[LocalResult]] = [[] for _ in plan]
+    t = np.linspace(0.0, problem.duration, problem.samples)
     counter = [0]
 
-    def seen(_: int, result: LocalResult) -> None:
+    def seen(j: int, result: LocalResult) -> list[Job]:
+        """Log a result; when a coarse phase is complete, its best distinct optima as full-problem jobs."""
         if on_start is not None:
             on_start(counter[0], result)
         counter[0] += 1
+        if j >= len(phase_of):
+            return []
+        i = phase_of[j]
+        by_phase[i].append(result)
+        if len(by_phase[i]) < plan[i].count:
+            return []
+        return [
+            Job(
+                problem,
+                SplineTrajectory(r.samples, problem.duration, problem.boundary).evaluate(t)[0],
+                500,
+                1e-12,
+                problem.quadrature > 0,
+            )
+            for r in _distinct_best(by_phase[i], plan[i].top)
+        ]
 
     refiner = _Refiner(arm, workers)
     # One BLAS thread: the matrices are small (measured: no gain from more), and idle BLAS threads
     # spin on the cores that worker processes, or other runs, need.
     blas = threadpool_limits(1)
     try:
-        coarse_results = refiner.run(jobs, seen, should_stop)
-        t = np.linspace(0.0, problem.duration, problem.samples)
-        fine_starts: list[np.ndarray] = []
-        coarse_optima = 0
-        for i, phase in enumerate(plan):
-            mine = [r for r, k in zip(coarse_results, phase_of, strict=True) if k == i and r is not None]
-            coarse_optima += distinct([r.energy for r in mine if r.violation <= REACH_TOLERANCE_M])
-            for r in _distinct_best(mine, phase.top):
-                fine_starts.append(SplineTrajectory(r.samples, problem.duration, problem.boundary).evaluate(t)[0])
-        fine_jobs = [Job(problem, s, 500, 1e-12, problem.quadrature > 0) for s in fine_starts]
-        results = [r for r in refiner.run(fine_jobs, seen, should_stop) if r]
+        every = refiner.run(jobs, seen, should_stop)
     finally:
         refiner.close()
         blas.restore_original_limits()
+    coarse_optima = sum(distinct([r.energy for r in mine if r.violation <= REACH_TOLERANCE_M]) for mine in by_phase)
+    results = [r for r in every[len(jobs) :] if r is not None]
+    coarse_results = [r for r in every[: len(jobs)] if r is not None]
     if not results:  # stopped before any full-resolution refinement: the baseline, unrefined
         results = [LocalResult(base.samples, base.energy, float(np.sqrt(base.error)), False, 0, "search stopped early")]
     feasible = [r for r in results if r.violation <= REACH_TOLERANCE_M]
@@ -660,7 +678,7 @@ def optimize(
         constraint_violation=best.violation,
         starts=counter[0],
         local_optima=coarse_optima + distinct([r.energy for r in feasible]),
-        iterations=sum(r.iterations for r in [*results, *(r for r in coarse_results if r is not None)]),
+        iterations=sum(r.iterations for r in [*results, *coarse_results]),
         evaluations=refiner.evaluations + tr.evaluations,
         elapsed_s=time.perf_counter() - t0,
         baseline=base,

@@ -225,11 +225,12 @@ def test_optimize_run_logs_like_evolve_and_validates(arm, tmp_path, quadrature):
     assert summary["algorithm"] == "optimize" and summary["error"] <= 1e-12
     run = read_run(summary["log"])
     # every refinement is logged: the coarse phases' starts (2 on 6 samples, 1 on 8 = this problem's
-    # own resolution), then the full problem's, from the best distinct coarse optima
+    # own resolution) and the full problem's, from the best distinct coarse optima
     logged = run.contents.messages["/ikbench/start"]
     assert summary["starts"] == len(logged) <= search_size(problem_of(cfg), 2)
-    assert [m["samples"] for m in logged[:3]] == [6, 6, 8]
-    assert len(logged) > 3 and all(m["samples"] == cfg.samples for m in logged[3:])
+    assert [m["samples"] for m in logged].count(6) == 2
+    assert len(logged) > 3 and all(m["samples"] in (6, cfg.samples) for m in logged)
+    assert [m["index"] for m in logged] == list(range(len(logged)))
     assert run.result["torque_rms"] == summary["torque_rms"]
     checked = validate(summary["log"], tmp_path / "val", figures=False)
     assert checked["passed"] and checked["relative_difference"] <= 1e-9
