@@ -554,25 +554,28 @@ class _Refiner:
                 if should_stop is not None and should_stop():
                     self.interrupted = True
             return out
-        pending = {self.pool.submit(_refine_task, job): j for j, job in enumerate(jobs)}
-        while pending:
+        # Jobs are handed out as workers free up (a few queued ahead), and added jobs go first:
+        # a phase's full-problem refinements start as soon as it ends, not after every queued job.
+        waiting = list(enumerate(jobs))
+        pending: dict = {}
+        while waiting or pending:
+            while waiting and len(pending) < 2 * self.workers and not self.interrupted:
+                j, job = waiting.pop(0)
+                pending[self.pool.submit(_refine_task, job)] = j
+            if not pending:
+                break
             finished, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
             for future in finished:
                 j = pending.pop(future)
-                if future.cancelled():
-                    continue
                 result, cost = future.result()
                 out[j] = result
                 self.evaluations += cost
-                for extra in on_result(j, result):
-                    if not self.interrupted:
-                        pending[self.pool.submit(_refine_task, extra)] = len(out)
-                        out.append(None)
-            if should_stop is not None and should_stop() and not self.interrupted:
+                extras = on_result(j, result)
+                waiting[:0] = [(len(out) + k, extra) for k, extra in enumerate(extras)]
+                out.extend([None] * len(extras))
+            if should_stop is not None and should_stop():
                 self.interrupted = True
-                for future in list(pending):
-                    if future.cancel():
-                        pending.pop(future)
+                waiting.clear()
         return out
 
 
