@@ -261,3 +261,35 @@ def test_a_sweep_stopped_at_a_random_moment_resumes_to_the_clean_numbers(clean_s
     again = cli("sweep", str(grid), "--workers", "2", "--out", str(out), "--json")
     assert again.returncode == 0, again.stderr
     assert _rows(out / "summary.csv") == clean  # same numbers, no duplicate or stale rows
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_optimize_on_worker_processes_stops_cleanly(tmp_path, sig):
+    """A signal while the reference optimiser's workers refine: an interrupted but valid run
+    (or, killed, no worker left behind)."""
+    out = tmp_path / "opt"
+    proc = start(
+        "optimize", "--boundary", "rest", "--energy", "torque-rms", "--workers", "2", "--out", str(out), "--json"
+    )
+    workers: set[int] = set()
+    deadline = time.monotonic() + 60
+    while len(workers) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        workers |= _children(proc.pid)
+        time.sleep(0.02)
+    time.sleep(0.3)
+    proc.send_signal(sig)
+    code = proc.wait(timeout=120)
+    assert len(workers) >= 2, "the optimiser had no worker processes"
+    if sig == signal.SIGINT:
+        assert code == 130, (code, proc.stderr.read()[-2000:])
+        assert "Traceback" not in proc.stderr.read()
+        summary = json.loads(proc.stdout.read())
+        assert summary["status"] == "interrupted" and summary["error"] <= 1e-12  # the best so far reaches
+        assert read_run(out / "run.mcap").status == "interrupted"
+    else:
+        assert code == -signal.SIGKILL
+    deadline = time.monotonic() + 15
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers), "worker processes outlived the optimiser"
