@@ -48,6 +48,19 @@ from ikbench.workers import process_pool
 
 REACH_TOLERANCE_M = 1e-6  # a result counts as feasible within 1 micrometre (e <= 1e-12 m^2)
 _STEP = 1e-30  # complex step
+_QDD_STEP_POINTS = 32  # grids up to this many points take d tau / d qdd by complex steps too
+
+
+def _complex_steps(count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steps ``(count, 1, 4)`` in q, qd (and qdd if ``count`` is 12): one unit direction each."""
+    steps = np.zeros((3, count, 1, 4), dtype=complex)
+    for k in range(count):
+        steps[k // 4, k, 0, k % 4] = _STEP * 1j
+    steps.setflags(write=False)
+    return steps[0], steps[1], steps[2]
+
+
+_STEPS_8, _STEPS_12 = _complex_steps(8), _complex_steps(12)
 DETOUR_HARMONICS = 6
 _EPS_SCHEDULE = (1e-1, 1e-2, 1e-3, 1e-4, 1e-6)  # simple energy: smoothing of |x|, relative to the scale
 
@@ -149,16 +162,16 @@ class Transcription:
         """tau ``(M, 4)`` and d tau / d q, d tau / d qd, d tau / d qdd ``(M, 4 out, 4 in)`` at the grid points.
 
         One batched complex-step call: tau is exact in its real part, and being quadratic in qd
-        the complex step is exact there too; d tau / d qdd is the mass matrix. (A complex step in
-        qdd as well costs more than the mass matrix at the full problem's size: measured.)
+        (linear in qdd) the complex step is exact there too. d tau / d qdd is the mass matrix,
+        or, on small grids, four more complex steps in the same call: cheaper there, dearer on
+        large ones (measured: 110 vs 149 us at 6 points, 646 vs 536 us at 76).
         """
-        h = _STEP * 1j * np.eye(4)
-        qs = np.concatenate([q[None] + h[:, None, :], np.broadcast_to(q, (4, *q.shape))])
-        qds = np.concatenate([np.broadcast_to(qd, (4, *qd.shape)), qd[None] + h[:, None, :]])
-        probe = self.arm._torques(qs, qds, np.broadcast_to(qdd, qs.shape))  # (8, M, 4)
-        jq = np.moveaxis(probe[:4].imag / _STEP, 0, -1)
-        jqd = np.moveaxis(probe[4:].imag / _STEP, 0, -1)
-        return probe[0].real, jq, jqd, self.arm.mass_matrix(q)
+        small = len(q) <= _QDD_STEP_POINTS
+        dq, dqd, dqdd = _STEPS_12 if small else _STEPS_8
+        probe = self.arm._torques(q + dq, qd + dqd, qdd + dqdd)  # (steps, M, 4)
+        jac = np.moveaxis(probe.imag / _STEP, 0, -1)  # (M, 4 out, steps in)
+        jqdd = jac[..., 8:] if small else self.arm.mass_matrix(q)
+        return probe[0].real, jac[..., :4], jac[..., 4:8], jqdd
 
     def torque_jacobian(self, samples: np.ndarray) -> np.ndarray:
         """d r / d samples ``(4 M, 4 N)`` of the residuals r = sqrt(w_k) tau_k (tau_RMS^2 = r . r)."""
@@ -205,13 +218,12 @@ class Transcription:
         return float((m * root).sum()), self._chain(gq, gqd, None)
 
     def reach(self, x: np.ndarray) -> np.ndarray:
-        """Effector minus target (m) at the last sample, ``(3,)``."""
-        return self.arm.effector(self.samples_of(x)[-1]) - self.target
+        """Effector minus target (m) at the last sample (the last four entries of x), ``(3,)``."""
+        return self.arm._effector(np.asarray(x, dtype=float)[-4:]) - self.target
 
     def reach_jacobian(self, x: np.ndarray) -> np.ndarray:
         """d reach / d x ``(3, 4 (N - 1))``: only the last sample's four angles enter."""
-        last = self.samples_of(x)[-1]
-        probe = last + _STEP * 1j * np.eye(4)
+        probe = np.asarray(x, dtype=float)[-4:] + _STEP * 1j * np.eye(4)
         local = (self.arm._effector(probe).imag / _STEP).T  # (3, 4)
         jac = np.zeros((3, len(self.lower)))
         jac[:, -4:] = local
