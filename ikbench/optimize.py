@@ -461,7 +461,7 @@ def distinct(values: list[float], rtol: float = 1e-4) -> int:
 # known (from 96 full-resolution starts, or better), where one resolution alone misses some
 # (6 samples: the default free problem at the samples; 8: the default rest problem at the samples).
 SEARCH_PLAN: tuple[tuple[int, float, int], ...] = ((6, 1.0, 4), (8, 1.0 / 3.0, 2))
-COARSE_ITERATIONS = 200
+COARSE_ITERATIONS = 150  # SLSQP iterations of a coarse refinement (measured: 100 loses a basin, 150 does not)
 COARSE_TOLERANCE = 1e-12  # SLSQP's ftol in the coarse phases
 # The coarse phases run unpreconditioned: their basins are the ones measured above (preconditioned,
 # SLSQP takes other paths and two of the ten problems end in worse basins).
