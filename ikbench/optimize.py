@@ -525,7 +525,8 @@ def _refine_task(job: Job) -> tuple[LocalResult, int]:
 
 
 class _Refiner:
-    """Runs refinements in this process (``workers`` 1) or on a pool of worker processes, in order."""
+    """Runs refinements in this process (``workers`` 1) or on a pool of worker processes; jobs added
+    by a result run before those still waiting (a phase's full-problem refinements as soon as it ends)."""
 
     def __init__(self, arm: Arm, workers: int) -> None:
         self.arm, self.workers = arm, workers
@@ -560,14 +561,13 @@ class _Refiner:
                 result, cost = job.run(tr)
                 out[j] = result
                 self.evaluations += cost
-                for extra in on_result(j, result):
-                    queue.append((len(out), extra))
-                    out.append(None)
+                extras = on_result(j, result)
+                queue[:0] = [(len(out) + k, extra) for k, extra in enumerate(extras)]
+                out.extend([None] * len(extras))
                 if should_stop is not None and should_stop():
                     self.interrupted = True
             return out
-        # Jobs are handed out as workers free up (a few queued ahead), and added jobs go first:
-        # a phase's full-problem refinements start as soon as it ends, not after every queued job.
+        # Jobs are handed out as workers free up (a few queued ahead), so that added jobs can go first.
         waiting = list(enumerate(jobs))
         pending: dict = {}
         while waiting or pending:
