@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass, field
 from functools import partial
 from typing import NamedTuple
@@ -539,6 +539,22 @@ class _Refiner:
         if self.pool is not None:
             self.pool.shutdown(wait=True, cancel_futures=True)
 
+    def _finished(
+        self,
+        j: int,
+        result: LocalResult,
+        cost: int,
+        out: list[LocalResult | None],
+        queue: list[tuple[int, Job]],
+        on_result: Callable[[int, LocalResult], list[Job]],
+    ) -> None:
+        """Job ``j`` is done: keep its result, count its evaluations, queue the jobs it adds first."""
+        out[j] = result
+        self.evaluations += cost
+        extras = on_result(j, result)
+        queue[:0] = [(len(out) + k, extra) for k, extra in enumerate(extras)]
+        out.extend([None] * len(extras))
+
     def run(
         self,
         jobs: list[Job],
@@ -559,17 +575,13 @@ class _Refiner:
                 if tr is None:
                     tr = self.local[job.problem] = Transcription(self.arm, job.problem)
                 result, cost = job.run(tr)
-                out[j] = result
-                self.evaluations += cost
-                extras = on_result(j, result)
-                queue[:0] = [(len(out) + k, extra) for k, extra in enumerate(extras)]
-                out.extend([None] * len(extras))
+                self._finished(j, result, cost, out, queue, on_result)
                 if should_stop is not None and should_stop():
                     self.interrupted = True
             return out
         # Jobs are handed out as workers free up (a few queued ahead), so that added jobs can go first.
         waiting = list(enumerate(jobs))
-        pending: dict = {}
+        pending: dict[Future, int] = {}
         while waiting or pending:
             while waiting and len(pending) < 2 * self.workers and not self.interrupted:
                 j, job = waiting.pop(0)
@@ -578,13 +590,8 @@ class _Refiner:
                 break
             finished, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
             for future in finished:
-                j = pending.pop(future)
                 result, cost = future.result()
-                out[j] = result
-                self.evaluations += cost
-                extras = on_result(j, result)
-                waiting[:0] = [(len(out) + k, extra) for k, extra in enumerate(extras)]
-                out.extend([None] * len(extras))
+                self._finished(pending.pop(future), result, cost, out, waiting, on_result)
             if should_stop is not None and should_stop():
                 self.interrupted = True
                 waiting.clear()
