@@ -64,7 +64,7 @@ class RunConfig:
     seed: int = 0
     boundary: str = "free"  # end conditions of q(t): "free" (the report's) or "rest" (qd(0) = qd(T) = 0)
     quadrature: int = 0  # energies at the samples (0) or at K Gauss-Legendre nodes per segment
-    starts: int = DEFAULT_STARTS  # the reference optimiser's local refinements (optimize, --reference)
+    starts: int = DEFAULT_STARTS  # the reference optimiser's starts (its first phase; optimize, --reference)
     sigma_error_rule: str = "fixed"  # "silverman": sigma_1 from the population's errors each generation
     sigma_energy_rule: str = "fixed"  # "silverman": sigma_2 from the population's energies each generation
     reach: str = "penalty"  # "penalty" (the report's (21)) or "exact" (the final sample on the target's IK set)
@@ -114,7 +114,7 @@ SETTING_SCHEMAS: dict[str, Schema] = {
     "seed": integer("random seed"),
     "boundary": text("end conditions: free (the report's) or rest (qd(0) = qd(T) = 0)", BOUNDARIES),
     "quadrature": integer("Gauss-Legendre nodes per segment of the evaluation grid (0: the samples)"),
-    "starts": integer("local refinements of the reference optimiser"),
+    "starts": integer("starts of the reference optimiser's coarsest phase (a third as many on the next)"),
     "sigma_error_rule": text("sigma_1 of (24): fixed, or Silverman's rule on each generation's errors", SIGMA_RULES),
     "sigma_energy_rule": text("sigma_2 of (24): fixed, or Silverman's rule on each generation's energies", SIGMA_RULES),
     "reach": text("penalty: the report's (21); exact: the final sample on the target's IK set", REACHES),

@@ -432,8 +432,8 @@ class Optimum:
     error: float  # m^2
     status: str  # "converged" | "not converged" | "infeasible"
     constraint_violation: float  # m
-    starts: int
-    local_optima: int  # distinct local optima among the feasible results
+    starts: int  # refinements run: the coarse phases' and the full problem's
+    local_optima: int  # distinct feasible local optima, summed over the resolutions
     iterations: int
     evaluations: int
     elapsed_s: float
