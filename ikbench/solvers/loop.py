@@ -201,17 +201,7 @@ def run_ga(
         scores = objective.evaluate(arm, solver.final(genome), *solver.trajectories(genome))
         evaluations += len(genome)
         if polish is not None and polish_every > 0:
-            if gen > 0 and (gen % polish_every == 0 or gen == generations):
-                chosen_for_polish = [objective.best_index(scores.fitness)]
-            elif gen == 0 and niches is not None:
-                labels = niches(genome)
-                chosen_for_polish = [
-                    int(members[objective.best_index(scores.fitness[members])])
-                    for members in (np.flatnonzero(labels == label) for label in np.unique(labels))
-                ]
-            else:
-                chosen_for_polish = []
-            for k in chosen_for_polish:
+            for k in _to_polish(gen, generations, polish_every, genome, scores, objective, niches):
                 cost = _polish_into(genome, scores, k, polish, solver, objective, arm)
                 polish_evaluations += cost
                 evaluations += cost
@@ -232,6 +222,26 @@ def run_ga(
             break
     assert best is not None
     return Outcome(status, best, done, evaluations, time.perf_counter() - t0, logbook, polish_evaluations)
+
+
+def _to_polish(
+    gen: int,
+    generations: int,
+    every: int,
+    genome: np.ndarray,
+    scores: Scores,
+    objective: Objective,
+    niches: Callable[[np.ndarray], np.ndarray] | None,
+) -> list[int]:
+    """The individuals a generation polishes: the best every ``every`` generations and at the
+    last; at generation 0 the best of each niche (if ``niches`` labels them); else none."""
+    if gen > 0 and (gen % every == 0 or gen == generations):
+        return [objective.best_index(scores.fitness)]
+    if gen == 0 and niches is not None:
+        labels = niches(genome)
+        groups = (np.flatnonzero(labels == label) for label in np.unique(labels))
+        return [int(members[objective.best_index(scores.fitness[members])]) for members in groups]
+    return []
 
 
 def _polish_into(
