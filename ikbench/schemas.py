@@ -36,16 +36,18 @@ def vector(n: int, description: str) -> Schema:
     return {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n, "description": description}
 
 
-def obj(description: str, properties: dict[str, Schema], optional: tuple[str, ...] = (), title: str = "") -> Schema:
-    out: Schema = {
+def obj(description: str, properties: dict[str, Schema], optional: tuple[str, ...] = ()) -> Schema:
+    return {
         "type": "object",
         "description": description,
         "properties": properties,
         "required": [k for k in properties if k not in optional],
     }
-    if title:
-        out = {"title": title, "$schema": "https://json-schema.org/draft/2020-12/schema", **out}
-    return out
+
+
+def document(title: str, schema: Schema) -> Schema:
+    """A channel's top-level schema: ``schema`` named ``title``, with its JSON Schema dialect."""
+    return {"title": title, "$schema": "https://json-schema.org/draft/2020-12/schema", **schema}
 
 
 def array_of(items: Schema, description: str) -> Schema:
@@ -177,10 +179,10 @@ OPTIMIZE_ONLY = (
 
 def run_config_schema(settings: dict[str, Schema]) -> Schema:
     """``ikbench.RunConfig`` from the settings' own descriptions (:data:`ikbench.config.SETTING_SCHEMAS`)."""
-    return obj("Every setting of the run (angles in degrees)", settings, title="ikbench.RunConfig")
+    return document("ikbench.RunConfig", obj("Every setting of the run (angles in degrees)", settings))
 
 
-SCHEMAS: dict[str, Schema] = {
+_CHANNELS: dict[str, Schema] = {
     "ikbench.Generation": obj(
         "Figures of one generation (0: the initial population)",
         {
@@ -197,19 +199,16 @@ SCHEMAS: dict[str, Schema] = {
             "sigma_error": num("sigma_1 of (24) used this generation (Silverman's rule or the fixed value), m^2"),
             "sigma_energy": num("sigma_2 of (24) used this generation, energy units"),
         },
-        title="ikbench.Generation",
     ),
     "ikbench.Trajectory": obj(
         "The best trajectory of a generation",
         {**TRAJECTORY_FIELDS, "generation": integer("the generation it is the best of")},
         optional=("samples",),
-        title="ikbench.Trajectory",
     ),
     "ikbench.Result": obj(
         "The run's outcome and its best trajectory",
         {**SUMMARY_FIELDS, **TRAJECTORY_FIELDS},
         optional=("reference", *OPTIMIZE_ONLY),
-        title="ikbench.Result",
     ),
     "ikbench.Front": obj(
         "NSGA-II's first front of one generation",
@@ -225,7 +224,6 @@ SCHEMAS: dict[str, Schema] = {
                 "the front, by increasing error",
             ),
         },
-        title="ikbench.Front",
     ),
     "ikbench.OptimizeStart": obj(
         "One refinement of the reference optimiser (SLSQP), of a coarse phase or of the full problem",
@@ -240,7 +238,6 @@ SCHEMAS: dict[str, Schema] = {
             "best_energy": num("best feasible energy so far (absent until one is feasible)"),
         },
         optional=("best_energy",),
-        title="ikbench.OptimizeStart",
     ),
     "ikbench.ValidationSummary": obj(
         "MuJoCo's check of a run's trajectory",
@@ -275,7 +272,6 @@ SCHEMAS: dict[str, Schema] = {
             "recovered": text("for a truncated run log: what was recovered"),
         },
         optional=("recovered",),
-        title="ikbench.ValidationSummary",
     ),
     "ikbench.TorqueSample": obj(
         "Analytic and MuJoCo torques at one sample",
@@ -285,6 +281,6 @@ SCHEMAS: dict[str, Schema] = {
             "mujoco": vector(4, f"mj_inverse, N m, {JOINTS4}"),
             "difference": vector(4, f"mujoco - analytic, N m, {JOINTS4}"),
         },
-        title="ikbench.TorqueSample",
     ),
 }
+SCHEMAS: dict[str, Schema] = {name: document(name, schema) for name, schema in _CHANNELS.items()}
