@@ -110,7 +110,7 @@ class _Stop:
 class _Bar:
     """A tqdm progress bar on stderr when stderr is a terminal; silent otherwise (never on stdout)."""
 
-    def __init__(self, total: int, unit: str) -> None:
+    def __init__(self, total: int | None, unit: str) -> None:
         self._bar = None
         if sys.stderr.isatty():
             from tqdm import tqdm
@@ -195,14 +195,12 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     from ikbench.arm import Arm
     from ikbench.config import make_config
     from ikbench.evolve import optimize_run
-    from ikbench.grading import problem_of
-    from ikbench.optimize import search_size
 
     settings = _settings(args, OPTIMIZE_OPTIONS)
     settings["algorithm"] = "optimize"
     arm = Arm.load()
     cfg = make_config(settings, arm)
-    bar = _Bar(search_size(problem_of(cfg), cfg.starts), "start")
+    bar = _Bar(None, "start")  # the total comes with the first refinement
     with _Stop() as stop:
         try:
             summary = optimize_run(

@@ -309,6 +309,7 @@ def optimize_run(
     problem = problem_of(cfg)
     with _run_log(log_path, arm, cfg, command_line) as log:
         best_energy = [np.inf]
+        total = search_size(problem, cfg.starts)
 
         def on_start(i: int, result: LocalResult) -> None:
             feasible = result.violation <= REACH_TOLERANCE_M
@@ -327,7 +328,7 @@ def optimize_run(
                 record["best_energy"] = best_energy[0]
             log.write(TOPIC_START, "ikbench.OptimizeStart", record)
             if progress is not None:
-                progress(i + 1, search_size(problem, cfg.starts))
+                progress(i + 1, total)
 
         opt = optimize(
             arm,
