@@ -359,11 +359,7 @@ def optimize_run(
             evaluations=opt.evaluations,
             elapsed_s=opt.elapsed_s,
             solver_status=opt.status,
-            starts=opt.starts,
-            local_optima=opt.local_optima,
-            iterations=opt.iterations,
-            constraint_violation=opt.constraint_violation,
-            baseline=opt.baseline.to_dict(),
+            **opt.search(),
         )
         if front:
             summary["front"] = reference_front(arm, opt)

@@ -77,12 +77,8 @@ def optimum_record(arm: Arm, opt: Optimum) -> dict:
         "error": opt.error,
         "distance_mm": float(np.sqrt(opt.error) * 1000.0),
         "status": opt.status,
-        "constraint_violation": opt.constraint_violation,
-        "starts": opt.starts,
-        "local_optima": opt.local_optima,
-        "iterations": opt.iterations,
+        **opt.search(),
         "elapsed_s": opt.elapsed_s,
-        "baseline": opt.baseline.to_dict(),
         "samples": opt.samples.tolist(),
     }
 

@@ -445,6 +445,16 @@ class Optimum:
     def trajectory(self) -> SplineTrajectory:
         return SplineTrajectory(self.samples, self.problem.duration, self.problem.boundary)
 
+    def search(self) -> dict:
+        """How it was searched and how closely it meets the reach constraint (JSON-ready)."""
+        return {
+            "constraint_violation": self.constraint_violation,
+            "starts": self.starts,
+            "local_optima": self.local_optima,
+            "iterations": self.iterations,
+            "baseline": self.baseline.to_dict(),
+        }
+
 
 def distinct(values: list[float], rtol: float = 1e-4) -> int:
     """The number of distinct values (within ``rtol``) in ``values``."""
