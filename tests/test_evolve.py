@@ -6,12 +6,12 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from commands import cli, start
 
 from ikbench.config import make_config
 from ikbench.evolve import evolve
@@ -46,12 +46,6 @@ SUMMARY_KEYS = (
     "evaluations",
 )
 JS_CHECK = Path(__file__).parent / "js" / "check_mcap.mjs"
-
-
-def cli(*args: str, cwd: Path | None = None, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "ikbench.cli", *args], capture_output=True, text=True, cwd=cwd, **kwargs
-    )
 
 
 @pytest.mark.parametrize("algorithm", ["cga", "poly"])
@@ -196,23 +190,15 @@ def test_an_existing_run_is_not_overwritten(arm, tmp_path):
 
 def test_sigint_leaves_a_readable_interrupted_log(tmp_path):
     log = tmp_path / "r" / "run.mcap"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "ikbench.cli",
-            "evolve",
-            "--population",
-            "50",
-            "--generations",
-            "100000",
-            "--out",
-            str(tmp_path / "r"),
-            "--json",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    proc = start(
+        "evolve",
+        "--population",
+        "50",
+        "--generations",
+        "100000",
+        "--out",
+        str(tmp_path / "r"),
+        "--json",
     )
     deadline = time.time() + 60
     while time.time() < deadline and (not log.exists() or log.stat().st_size < 100_000):

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from commands import cli, start
 
 from ikbench.runlog import McapLog, read_run
 
@@ -32,20 +33,6 @@ pmc = [0.2, 0.1]
 [run]
 seeds = [1, 2]
 """
-
-
-def cli(*args: str, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "ikbench.cli", *args], capture_output=True, text=True, **kwargs)
-
-
-def start(*args: str, cwd: Path | None = None) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "ikbench.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=cwd,
-    )
 
 
 def refused(out: subprocess.CompletedProcess, *words: str) -> None:

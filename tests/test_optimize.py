@@ -2,11 +2,10 @@
 
 import itertools
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from commands import cli
 
 from ikbench import Arm
 from ikbench.config import make_config
@@ -237,37 +236,26 @@ def test_optimize_run_logs_like_evolve_and_validates(arm, tmp_path, quadrature):
 
 
 def test_optimize_cli_prints_one_json_summary(tmp_path):
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "ikbench.cli",
-            "optimize",
-            "--samples",
-            "8",
-            "--starts",
-            "2",
-            "--boundary",
-            "rest",
-            "--energy",
-            "torque-rms",
-            "--out",
-            str(tmp_path / "o"),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
+    out = cli(
+        "optimize",
+        "--samples",
+        "8",
+        "--starts",
+        "2",
+        "--boundary",
+        "rest",
+        "--energy",
+        "torque-rms",
+        "--out",
+        str(tmp_path / "o"),
+        "--json",
     )
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
     assert summary["algorithm"] == "optimize" and summary["boundary"] == "rest"
-    bad = subprocess.run(
-        [sys.executable, "-m", "ikbench.cli", "optimize", "--starts", "0"], capture_output=True, text=True
-    )
+    bad = cli("optimize", "--starts", "0")
     assert bad.returncode == 2 and "starts must be >= 1" in bad.stderr and "Traceback" not in bad.stderr
-    bad = subprocess.run(
-        [sys.executable, "-m", "ikbench.cli", "optimize", "--workers", "0"], capture_output=True, text=True
-    )
+    bad = cli("optimize", "--workers", "0")
     assert bad.returncode == 2 and "--workers must be >= 1, got 0" in bad.stderr and "Traceback" not in bad.stderr
 
 
@@ -280,24 +268,7 @@ def test_reference_front_by_epsilon_constraint(arm, rest_optimum, tmp_path):
     energies = [p["energy"] for p in front]
     assert energies[0] <= rest_optimum.energy + 1e-9  # looser reach, no more energy
     assert all(b <= a + 1e-9 for a, b in itertools.pairwise(energies))
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "ikbench.cli",
-            "optimize",
-            "--samples",
-            "8",
-            "--starts",
-            "1",
-            "--front",
-            "--out",
-            str(tmp_path / "f"),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-    )
+    out = cli("optimize", "--samples", "8", "--starts", "1", "--front", "--out", str(tmp_path / "f"), "--json")
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
     assert len(summary["front"]) >= 5 and any(p.endswith("front.png") for p in summary["figures"])

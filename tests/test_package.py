@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from commands import cli
+
 
 def test_model_is_found_from_another_folder(tmp_path):
     out = subprocess.run(
@@ -19,13 +21,7 @@ def test_model_is_found_from_another_folder(tmp_path):
 
 
 def test_bench_prints_one_json_object(tmp_path):
-    out = subprocess.run(
-        [sys.executable, "-m", "ikbench.cli", "bench", "--json", "--quick"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        check=True,
-    )
+    out = cli("bench", "--json", "--quick", cwd=tmp_path, check=True)
     figures = json.loads(out.stdout)
     dyn = figures["dynamics"]
     assert dyn["torques_max_relative_difference_vs_mujoco"] < 1e-9

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import jsonschema
 import pytest
+from commands import cli
 from mcap.reader import make_reader
 
 from ikbench.config import SETTING_NAMES, SETTING_SCHEMAS, make_config
@@ -188,27 +189,7 @@ def test_the_shipped_foxglove_layout_refers_to_channels_and_fields_a_run_has(log
 
 
 def test_evolve_prints_the_layout_path(tmp_path):
-    import subprocess
-    import sys
-
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "ikbench.cli",
-            "evolve",
-            "--population",
-            "10",
-            "--generations",
-            "1",
-            "--samples",
-            "6",
-            "--out",
-            str(tmp_path / "r"),
-        ],
-        capture_output=True,
-        text=True,
-    )
+    out = cli("evolve", "--population", "10", "--generations", "1", "--samples", "6", "--out", str(tmp_path / "r"))
     assert out.returncode == 0, out.stderr
     line = next(x for x in out.stdout.splitlines() if x.startswith("foxglove_layout"))
     assert Path(line.split()[-1]).is_file()

@@ -2,11 +2,10 @@
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from commands import cli
 
 from ikbench.sweep import builtin_grids, load_grid, run_dir, sweep
 
@@ -24,10 +23,6 @@ pmc = [0.2, 0.1]
 [run]
 seeds = [1, 2]
 """
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "ikbench.cli", *args], capture_output=True, text=True)
 
 
 @pytest.fixture

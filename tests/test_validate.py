@@ -1,13 +1,12 @@
 """ikbench validate: MuJoCo replays the winner; the check passes on real runs and fails on doctored ones."""
 
 import json
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from commands import cli
 
 from ikbench.config import make_config
 from ikbench.evolve import evolve
@@ -15,10 +14,6 @@ from ikbench.runlog import MODEL_ATTACHMENT, McapLog, read_log, read_run
 from ikbench.validate import validate
 
 SMALL = {"population": 30, "generations": 5, "samples": 10}
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "ikbench.cli", *args], capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
