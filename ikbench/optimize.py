@@ -140,13 +140,13 @@ class Transcription:
     # -- objective and constraint with exact gradients ------------------------------
     def _pointwise_jacobians(
         self, f: Callable[[np.ndarray, np.ndarray], np.ndarray], q: np.ndarray, qd: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """d f / d q and d f / d qd ``(M, m, 4)`` at each grid point, one batched complex-step call."""
-        h = _STEP * 1j * np.eye(4)
-        qs = np.concatenate([q[None] + h[:, None, :], np.broadcast_to(q, (4, *q.shape))]).astype(complex)
-        qds = np.concatenate([np.broadcast_to(qd, (4, *qd.shape)), qd[None] + h[:, None, :]]).astype(complex)
-        jac = f(qs, qds).imag / _STEP  # (8, M, m)
-        return np.moveaxis(jac[:4], 0, -1), np.moveaxis(jac[4:], 0, -1)
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """f ``(M, m)`` and d f / d q, d f / d qd ``(M, m, 4)`` at each grid point, one batched
+        complex-step call (f is exact in its real part)."""
+        dq, dqd, _ = _STEPS_8
+        probe = f(q + dq, qd + dqd)  # (8, M, m)
+        jac = np.moveaxis(probe.imag / _STEP, 0, -1)
+        return probe[0].real, jac[..., :4], jac[..., 4:]
 
     def _chain(self, gq: np.ndarray, gqd: np.ndarray, gqdd: np.ndarray | None) -> np.ndarray:
         """Gradient in x from gradients in q, qd, qdd at the grid points ``(M, 4)``."""
@@ -205,14 +205,13 @@ class Transcription:
         self.evaluations += 1
         q, qd, _ = self.on_grid(self.samples_of(x))
         arm, m = self.arm, self.arm.masses[1:]
-        v2 = arm.speeds_squared(q, qd)  # (M, 3)
+        v2, jq, jqd = self._pointwise_jacobians(arm.speeds_squared, q, qd)  # v2 (M, 3)
         d = np.diff(v2, axis=0)
         root = np.sqrt(d * d + eps * eps)
         slope = m * d / root  # d E / d d, (M-1, 3)
         gv = np.zeros_like(v2)
         gv[:-1] -= slope
         gv[1:] += slope
-        jq, jqd = self._pointwise_jacobians(arm.speeds_squared, q, qd)
         gq = np.einsum("kmj,km->kj", jq, gv)
         gqd = np.einsum("kmj,km->kj", jqd, gv)
         return float((m * root).sum()), self._chain(gq, gqd, None)
