@@ -139,7 +139,7 @@ class ReachMap:
     def final(self, u: np.ndarray) -> np.ndarray:
         """Configurations ``(P, 4)`` rad at the target for genes ``u`` ``(P,)`` (clipped to [0, 1])."""
         s = np.clip(np.asarray(u, dtype=float), 0.0, 1.0) * self.total
-        k = self.arc_of(u)
+        k = self._arc_at(s)
         out = np.empty((len(s), 4))
         for i, (branch, elbow, lo, hi) in enumerate(self.arcs):
             mine = k == i
@@ -150,7 +150,10 @@ class ReachMap:
 
     def arc_of(self, u: np.ndarray) -> np.ndarray:
         """The index into :attr:`arcs` of the arc each gene of ``u`` ``(P,)`` lies on."""
-        s = np.clip(np.asarray(u, dtype=float), 0.0, 1.0) * self.total
+        return self._arc_at(np.clip(np.asarray(u, dtype=float), 0.0, 1.0) * self.total)
+
+    def _arc_at(self, s: np.ndarray) -> np.ndarray:
+        """The arc of each position ``s`` along the arcs laid end to end (rad)."""
         return np.clip(np.searchsorted(self.offsets, s, side="right") - 1, 0, len(self.arcs) - 1)
 
     def arc_points(self) -> np.ndarray:
@@ -163,8 +166,8 @@ class ReachMap:
     def gene(self, q: np.ndarray) -> float:
         """The u of a configuration ``(4,)`` at the target (its arc by branch and elbow; phi clipped into it).
 
-        Where arcs meet (joint-limit corners), ``final(gene(q))`` may be another configuration of
-        the set: equally at the target, not necessarily ``q``.
+        For a configuration off every arc of its branch and elbow (phi clipped into the nearest),
+        ``final(gene(q))`` is another configuration of the set: equally at the target, not ``q``.
         """
         base = np.asarray(self.ik.base)
         branch = int(np.argmin(np.abs(_wrap(q[0] - base))))
