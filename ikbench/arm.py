@@ -20,6 +20,7 @@ and inertias. This is the same model as the report's (33)-(42), evaluated withou
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -314,6 +315,67 @@ class Arm:
         tau[..., 0] = self._m11(c, s) * a1 + w1 * (dM11 * w).sum(-1)
         tau[..., 1:] = Q @ _CUMULATE.T  # tau_a = sum of Q_b for b >= a
         return tau
+
+    def torques_vjp(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
+    ) -> tuple[np.ndarray, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+        """Torques (N m) ``(..., 4)`` and their pullback: ``pull(g)`` gives the gradients in q, qd, qdd
+        of sum(g * tau), each ``(..., 4)`` (reverse mode, by hand, through :meth:`torques`).
+
+        What an objective of the torques needs for its gradient, at about twice the cost of the
+        torques themselves (complex steps through :meth:`torques` cost 8-12 of them). Real
+        arrays only; no input checks.
+        """
+        c, s = self._planar(q)
+        w = qd @ _PLANAR
+        a = qdd @ _PLANAR
+        w1, a1 = qd[..., :1], qdd[..., :1]
+        w2 = w * w
+        V = np.stack([c * a, s * a, c * w2, s * w2], axis=-2)
+        X = V @ self._D
+        Ec = c @ self._E
+        dM11 = 2.0 * s * (self._K * c - Ec)
+        gravity = self.params.gravity * self._G
+        Q = c * (X[..., 0, :] - X[..., 3, :] + gravity) + s * (X[..., 1, :] + X[..., 2, :]) - 0.5 * w1 * w1 * dM11
+        m11 = (c * Ec).sum(-1, keepdims=True) + (self._K * s * s).sum(-1, keepdims=True) + self._M11_const
+        dm_w = (dM11 * w).sum(-1, keepdims=True)
+        tau = np.concatenate([m11 * a1 + w1 * dm_w, Q @ _CUMULATE.T], axis=-1)
+
+        def pull(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            g0, gQ = g[..., :1], g[..., 1:] @ _CUMULATE
+            # tau_0 = m11 a1 + w1 (dM11 . w) and Q, into dM11, w1 and w
+            g_dM11 = g0 * w1 * w - 0.5 * w1 * w1 * gQ
+            g_w1 = g0 * dm_w - w1 * (gQ * dM11).sum(-1, keepdims=True)
+            # X_k = V_k D (D symmetric)
+            gV = np.stack([gQ * c, gQ * s, gQ * s, -gQ * c], axis=-2) @ self._D
+            g_a = gV[..., 0, :] * c + gV[..., 1, :] * s
+            g_w = g0 * w1 * dM11 + 2.0 * w * (gV[..., 2, :] * c + gV[..., 3, :] * s)
+            # c and s: through Q, V, dM11 = 2 s (K c - E c) and m11 = c E c + K s^2
+            sg = s * g_dM11
+            gc = (
+                gQ * (X[..., 0, :] - X[..., 3, :] + gravity)
+                + gV[..., 0, :] * a
+                + gV[..., 2, :] * w2
+                + 2.0 * self._K * sg
+                - 2.0 * sg @ self._E
+                + 2.0 * g0 * a1 * Ec
+            )
+            gs = (
+                gQ * (X[..., 1, :] + X[..., 2, :])
+                + gV[..., 1, :] * a
+                + gV[..., 3, :] * w2
+                + 2.0 * g_dM11 * (self._K * c - Ec)
+                + 2.0 * g0 * a1 * self._K * s
+            )
+            g_phi = c * gs - s * gc
+            gq = g_phi @ _PLANAR.T
+            gqd = g_w @ _PLANAR.T
+            gqd[..., :1] += g_w1
+            gqdd = g_a @ _PLANAR.T
+            gqdd[..., :1] += g0 * m11
+            return gq, gqd, gqdd
+
+        return tau, pull
 
     # -- energies -----------------------------------------------------------------------
     def simple_energy(self, q: object, qd: object) -> np.ndarray:

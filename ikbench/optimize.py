@@ -190,14 +190,9 @@ class Transcription:
         """tau_RMS^2 = sum_k w_k |tau_k|^2 (N^2 m^2) and its gradient in x."""
         self.evaluations += 1
         q, qd, qdd = self.on_grid(self.samples_of(x))
-        tau, jq, jqd, jqdd = self._torque_jacobians(q, qd, qdd)
+        tau, pull = self.arm.torques_vjp(q, qd, qdd)
         w = self.grid.weights
-        slope = 2.0 * w[:, None] * tau  # d f / d tau_k
-        grad = self._chain(
-            np.einsum("kij,ki->kj", jq, slope),
-            np.einsum("kij,ki->kj", jqd, slope),
-            np.einsum("kij,ki->kj", jqdd, slope),
-        )
+        grad = self._chain(*pull(2.0 * w[:, None] * tau))  # d f / d tau_k = 2 w_k tau_k
         return float(w @ (tau * tau).sum(-1)), grad
 
     def simple_objective(self, x: np.ndarray, eps: float) -> tuple[float, np.ndarray]:

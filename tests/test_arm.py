@@ -210,3 +210,27 @@ def test_visual_capsules_change_no_torque(arm):
         inverse_dynamics(arm.model, q, qd, qdd), inverse_dynamics(bare, q, qd, qdd), rtol=0, atol=1e-12
     )
     np.testing.assert_array_equal(arm.model.body_mass, bare.body_mass)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    arrays(float, (3, 4), elements=finite),
+    arrays(float, (3, 4), elements=st.floats(-20, 20)),
+    arrays(float, (3, 4), elements=st.floats(-200, 200)),
+    arrays(float, (3, 4), elements=st.floats(-10, 10)),
+)
+def test_torque_pullback_is_the_gradient_of_g_dot_tau(u, qd, qdd, g):
+    """torques_vjp's pullback against complex steps through torques (exact to round-off), batched."""
+    arm = _ARM
+    q = in_limits(arm, u)
+    tau, pull = arm.torques_vjp(q, qd, qdd)
+    np.testing.assert_allclose(tau, arm.torques(q, qd, qdd), rtol=0, atol=1e-12 * max(1.0, np.abs(tau).max()))
+    step = 1e-30
+    for got, which in zip(pull(g), range(3), strict=True):
+        expected = np.empty((3, 4))
+        for j in range(4):
+            args = [q.astype(complex), qd.astype(complex), qdd.astype(complex)]
+            args[which][:, j] += step * 1j
+            expected[:, j] = (arm._torques(*args).imag / step * g).sum(-1)
+        scale = max(np.abs(expected).max(), 1.0)
+        assert np.abs(got - expected).max() <= 1e-11 * scale, ("q", "qd", "qdd")[which]
