@@ -9,12 +9,11 @@ evaluation grid is the objective.
 Gradients are exact. Every energy is a sum over grid points of a pointwise function of
 (q, qd, qdd), and q, qd, qdd on the grid are linear in the samples (the matrices of
 :class:`~ikbench.trajectory.EvaluationGrid`). So the gradient is the chain rule through
-those matrices of the pointwise Jacobians, and these come from one batched
-complex-step call of the arm (exact to round-off, no step-size error): d tau / d qdd is
-the mass matrix, d tau / d q and d tau / d qd the complex step. The torque RMS is
-smooth (its square is minimised); the simple energy's |x| is smoothed as
-sqrt(x^2 + eps^2) and eps tightened in steps (continuation); the true value is
-reported.
+those matrices of pointwise gradients: for the torques, their pullback written by hand
+(:meth:`~ikbench.arm.Arm.torques_vjp`, one batched reverse pass); for the simple energy's
+speeds, one batched complex-step call of the arm (exact to round-off, no step-size error).
+The torque RMS is smooth (its square is minimised); the simple energy's |x| is smoothed as
+sqrt(x^2 + eps^2) and eps tightened in steps (continuation); the true value is reported.
 
 The problem is multimodal, so the search is global and coarse-to-fine (:data:`SEARCH_PLAN`).
 Starts: closed-form IK configurations spread over the redundancy, both elbows and both base
@@ -48,19 +47,18 @@ from ikbench.workers import process_pool
 
 REACH_TOLERANCE_M = 1e-6  # a result counts as feasible within 1 micrometre (e <= 1e-12 m^2)
 _STEP = 1e-30  # complex step
-_QDD_STEP_POINTS = 32  # grids up to this many points take d tau / d qdd by complex steps too
 
 
-def _complex_steps(count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Steps ``(count, 1, 4)`` in q, qd (and qdd if ``count`` is 12): one unit direction each."""
-    steps = np.zeros((3, count, 1, 4), dtype=complex)
-    for k in range(count):
+def _complex_steps() -> tuple[np.ndarray, np.ndarray]:
+    """Steps ``(8, 1, 4)`` in q and in qd: one unit direction each (the first four in q)."""
+    steps = np.zeros((2, 8, 1, 4), dtype=complex)
+    for k in range(8):
         steps[k // 4, k, 0, k % 4] = _STEP * 1j
     steps.setflags(write=False)
-    return steps[0], steps[1], steps[2]
+    return steps[0], steps[1]
 
 
-_STEPS_8, _STEPS_12 = _complex_steps(8), _complex_steps(12)
+_STEPS_Q, _STEPS_QD = _complex_steps()
 DETOUR_HARMONICS = 6
 _EPS_SCHEDULE = (1e-1, 1e-2, 1e-3, 1e-4, 1e-6)  # simple energy: smoothing of |x|, relative to the scale
 
@@ -143,7 +141,7 @@ class Transcription:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """f ``(M, m)`` and d f / d q, d f / d qd ``(M, m, 4)`` at each grid point, one batched
         complex-step call (f is exact in its real part)."""
-        dq, dqd, _ = _STEPS_8
+        dq, dqd = _STEPS_Q, _STEPS_QD
         probe = f(q + dq, qd + dqd)  # (8, M, m)
         jac = np.moveaxis(probe.imag / _STEP, 0, -1)
         return probe[0].real, jac[..., :4], jac[..., 4:]
@@ -156,28 +154,13 @@ class Transcription:
             total = total + g.b2.T @ gqdd
         return total[1:].ravel()
 
-    def _torque_jacobians(
-        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """tau ``(M, 4)`` and d tau / d q, d tau / d qd, d tau / d qdd ``(M, 4 out, 4 in)`` at the grid points.
-
-        One batched complex-step call: tau is exact in its real part, and being quadratic in qd
-        (linear in qdd) the complex step is exact there too. d tau / d qdd is the mass matrix,
-        or, on small grids, four more complex steps in the same call: cheaper there, dearer on
-        large ones (measured: 110 vs 149 us at 6 points, 646 vs 536 us at 76).
-        """
-        small = len(q) <= _QDD_STEP_POINTS
-        dq, dqd, dqdd = _STEPS_12 if small else _STEPS_8
-        probe = self.arm._torques(q + dq, qd + dqd, qdd + dqdd)  # (steps, M, 4)
-        jac = np.moveaxis(probe.imag / _STEP, 0, -1)  # (M, 4 out, steps in)
-        jqdd = jac[..., 8:] if small else self.arm.mass_matrix(q)
-        return probe[0].real, jac[..., :4], jac[..., 4:8], jqdd
-
     def torque_jacobian(self, samples: np.ndarray) -> np.ndarray:
         """d r / d samples ``(4 M, 4 N)`` of the residuals r = sqrt(w_k) tau_k (tau_RMS^2 = r . r)."""
         g = self.grid
-        q, qd, qdd = self.on_grid(samples)
-        _, jq, jqd, jqdd = self._torque_jacobians(q, qd, qdd)
+        _, pull = self.arm.torques_vjp(*self.on_grid(samples))
+        # the pullbacks of each output's unit vector, the four in one broadcast call: (M, 4 out, 4 in)
+        units = np.broadcast_to(np.eye(4)[:, None, :], (4, len(g.t), 4))
+        jq, jqd, jqdd = (np.moveaxis(j, 0, -2) for j in pull(units))
         root_w = np.sqrt(g.weights)[:, None, None, None]
         jac = root_w * (
             np.einsum("kij,kn->kinj", jq, g.b0)

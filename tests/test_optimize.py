@@ -59,6 +59,10 @@ def test_gradients_are_exact(arm, energy, quadrature):
     samples = tr.samples_of(x)
     if energy == "torque-rms":
         assert value == pytest.approx(float(tr.energy(samples)) ** 2, rel=1e-12)
+        # the residual Jacobian (the preconditioner's) against that gradient: d (r . r) / d x = 2 J^T r
+        q, qd, qdd = tr.on_grid(samples)
+        r = (np.sqrt(tr.grid.weights)[:, None] * arm.torques(q, qd, qdd)).ravel()
+        np.testing.assert_allclose(2.0 * tr.torque_jacobian(samples)[:, 4:].T @ r, grad, rtol=1e-10, atol=1e-10)
     else:
         assert tr.simple_objective(x, 1e-9)[0] == pytest.approx(float(tr.energy(samples)), rel=1e-6)
 
