@@ -269,6 +269,18 @@ class Arm:
         r = c @ self._L
         return np.stack([np.cos(q[..., 0]) * r, np.sin(q[..., 0]) * r, s @ self._L], axis=-1)
 
+    def effector_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """d effector / d q (m/rad), ``(..., 4)`` -> ``(..., 3, 4)``. No input checks."""
+        c, s = self._planar(q)
+        c1, s1 = np.cos(q[..., :1]), np.sin(q[..., :1])
+        r = c @ self._L
+        dr = -(s * self._L) @ _CUMULATE.T  # d r / d q_2..q_4: r = sum_a L_a cos(phi_a)
+        jac = np.empty((*q.shape[:-1], 3, 4))
+        jac[..., 0, 0], jac[..., 1, 0], jac[..., 2, 0] = -s1[..., 0] * r, c1[..., 0] * r, 0.0
+        jac[..., 0, 1:], jac[..., 1, 1:] = c1 * dr, s1 * dr
+        jac[..., 2, 1:] = (c * self._L) @ _CUMULATE.T
+        return jac
+
     # -- dynamics -------------------------------------------------------------------
     def mass_matrix(self, q: object) -> np.ndarray:
         """Joint-space inertia matrix M(q) (kg m^2), ``(..., 4)`` -> ``(..., 4, 4)``."""
@@ -294,43 +306,26 @@ class Arm:
         return self._torques(q, qd, qdd)
 
     def _torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        c, s = self._planar(q)
-        w = qd @ _PLANAR  # absolute planar rates
-        a = qdd @ _PLANAR
-        w1, a1 = qd[..., 0], qdd[..., 0]
-        w2 = w * w
-        # One product with D for the four vectors of the planar equations.
-        X = np.stack([c * a, s * a, c * w2, s * w2], axis=-2) @ self._D
-        Ec = c @ self._E
-        dM11 = 2.0 * s * (self._K * c - Ec)  # dM11/dphi_a
-        Q = (
-            c * X[..., 0, :]
-            + s * X[..., 1, :]
-            + s * X[..., 2, :]
-            - c * X[..., 3, :]
-            - 0.5 * (w1 * w1)[..., None] * dM11
-            + self.params.gravity * self._G * c
-        )
-        tau = np.empty(q.shape, dtype=np.result_type(q, qd, qdd))  # complex-safe (complex-step derivatives)
-        tau[..., 0] = self._m11(c, s) * a1 + w1 * (dM11 * w).sum(-1)
-        tau[..., 1:] = Q @ _CUMULATE.T  # tau_a = sum of Q_b for b >= a
-        return tau
+        return self.torques_vjp(q, qd, qdd)[0]  # complex-safe, for complex-step checks
 
     def torques_vjp(
         self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
     ) -> tuple[np.ndarray, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]]:
         """Torques (N m) ``(..., 4)`` and their pullback: ``pull(g)`` gives the gradients in q, qd, qdd
-        of sum(g * tau), each ``(..., 4)`` (reverse mode, by hand, through :meth:`torques`).
+        of sum(g * tau), each ``(..., 4)`` (reverse mode, written by hand). No input checks.
 
-        What an objective of the torques needs for its gradient, at about twice the cost of the
-        torques themselves (complex steps through :meth:`torques` cost 8-12 of them). Real
-        arrays only; no input checks.
+        The one implementation of the equations of motion (:meth:`torques` is its value). The
+        pullback is what an objective of the torques needs for its gradient, at about the cost
+        of the torques once more (complex steps cost 8-12 times as much).
         """
         c, s = self._planar(q)
         w = qd @ _PLANAR
         a = qdd @ _PLANAR
         w1, a1 = qd[..., :1], qdd[..., :1]
         w2 = w * w
+        # The planar joints: one product with D for the four vectors of their equations, Q_b the
+        # generalised force of absolute angle b (tau_a = sum of Q_b for b >= a). The base: M11(phi)
+        # a1 plus the Coriolis terms through dM11 / dphi.
         V = np.stack([c * a, s * a, c * w2, s * w2], axis=-2)
         X = V @ self._D
         Ec = c @ self._E
@@ -397,16 +392,34 @@ class Arm:
     def speeds_squared(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """v_i^2 (m^2/s^2) of the elbow, wrist and effector (ends of links 2-4): ``(..., 4)`` -> ``(..., 3)``.
 
-        No input checks (an inner function of the energies); complex-safe.
+        No input checks (an inner function of the energies).
         """
+        return self.speeds_squared_vjp(q, qd)[0]
+
+    def speeds_squared_vjp(
+        self, q: np.ndarray, qd: np.ndarray
+    ) -> tuple[np.ndarray, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]]:
+        """:meth:`speeds_squared` ``(..., 3)`` and its pullback: ``pull(g)`` gives the gradients in q and
+        qd of sum(g * v^2), each ``(..., 4)`` (reverse mode, by hand). Real arrays only."""
         c, s = self._planar(q)
         w = qd @ _PLANAR
-        cL = c * self._L
+        cL, sL = c * self._L, s * self._L
         rho = cL @ _CUMULATE
-        rho_dot = (s * self._L * w) @ _CUMULATE  # sign dropped: only its square is used
+        rho_dot = (sL * w) @ _CUMULATE
         z_dot = (cL * w) @ _CUMULATE
         w1 = qd[..., 0:1]
-        return rho_dot * rho_dot + z_dot * z_dot + rho * rho * (w1 * w1)
+        v2 = rho_dot * rho_dot + z_dot * z_dot + rho * rho * (w1 * w1)
+
+        def pull(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            g_sLw = (2.0 * rho_dot * g) @ _CUMULATE.T  # into sL * w
+            g_cLw = (2.0 * z_dot * g) @ _CUMULATE.T  # into cL * w
+            g_cL = (2.0 * rho * w1 * w1 * g) @ _CUMULATE.T + g_cLw * w
+            g_phi = (c * g_sLw * w - s * g_cL) * self._L
+            gqd = (g_sLw * sL + g_cLw * cL) @ _PLANAR.T
+            gqd[..., :1] += 2.0 * w1 * (rho * rho * g).sum(-1, keepdims=True)
+            return g_phi @ _PLANAR.T, gqd
+
+        return v2, pull
 
     def torque_rms(self, q: object, qd: object, qdd: object, weights: np.ndarray | None = None) -> np.ndarray:
         """Torque RMS (18) (N m): sqrt(sum_i mean_k tau_i(t_k)^2), ``(..., N, 4)`` -> ``(...)``.

@@ -10,8 +10,8 @@ Gradients are exact. Every energy is a sum over grid points of a pointwise funct
 (q, qd, qdd), and q, qd, qdd on the grid are linear in the samples (the matrices of
 :class:`~ikbench.trajectory.EvaluationGrid`). So the gradient is the chain rule through
 those matrices of pointwise gradients: for the torques, their pullback written by hand
-(:meth:`~ikbench.arm.Arm.torques_vjp`, one batched reverse pass); for the simple energy's
-speeds, one batched complex-step call of the arm (exact to round-off, no step-size error).
+(:meth:`~ikbench.arm.Arm.torques_vjp`), and for the simple energy, of the links' speeds
+(:meth:`~ikbench.arm.Arm.speeds_squared_vjp`): one batched reverse pass each, exact to round-off.
 The torque RMS is smooth (its square is minimised); the simple energy's |x| is smoothed as
 sqrt(x^2 + eps^2) and eps tightened in steps (continuation); the true value is reported.
 
@@ -46,19 +46,6 @@ from ikbench.trajectory import EvaluationGrid, SplineTrajectory, blend, evaluati
 from ikbench.workers import process_pool
 
 REACH_TOLERANCE_M = 1e-6  # a result counts as feasible within 1 micrometre (e <= 1e-12 m^2)
-_STEP = 1e-30  # complex step
-
-
-def _complex_steps() -> tuple[np.ndarray, np.ndarray]:
-    """Steps ``(8, 1, 4)`` in q and in qd: one unit direction each (the first four in q)."""
-    steps = np.zeros((2, 8, 1, 4), dtype=complex)
-    for k in range(8):
-        steps[k // 4, k, 0, k % 4] = _STEP * 1j
-    steps.setflags(write=False)
-    return steps[0], steps[1]
-
-
-_STEPS_Q, _STEPS_QD = _complex_steps()
 DETOUR_HARMONICS = 6
 _EPS_SCHEDULE = (1e-1, 1e-2, 1e-3, 1e-4, 1e-6)  # simple energy: smoothing of |x|, relative to the scale
 
@@ -136,16 +123,6 @@ class Transcription:
         return (d * d).sum(-1)
 
     # -- objective and constraint with exact gradients ------------------------------
-    def _pointwise_jacobians(
-        self, f: Callable[[np.ndarray, np.ndarray], np.ndarray], q: np.ndarray, qd: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """f ``(M, m)`` and d f / d q, d f / d qd ``(M, m, 4)`` at each grid point, one batched
-        complex-step call (f is exact in its real part)."""
-        dq, dqd = _STEPS_Q, _STEPS_QD
-        probe = f(q + dq, qd + dqd)  # (8, M, m)
-        jac = np.moveaxis(probe.imag / _STEP, 0, -1)
-        return probe[0].real, jac[..., :4], jac[..., 4:]
-
     def _chain(self, gq: np.ndarray, gqd: np.ndarray, gqdd: np.ndarray | None) -> np.ndarray:
         """Gradient in x from gradients in q, qd, qdd at the grid points ``(M, 4)``."""
         g = self.grid
@@ -183,16 +160,14 @@ class Transcription:
         self.evaluations += 1
         q, qd, _ = self.on_grid(self.samples_of(x))
         arm, m = self.arm, self.arm.masses[1:]
-        v2, jq, jqd = self._pointwise_jacobians(arm.speeds_squared, q, qd)  # v2 (M, 3)
+        v2, pull = arm.speeds_squared_vjp(q, qd)  # v2 (M, 3)
         d = np.diff(v2, axis=0)
         root = np.sqrt(d * d + eps * eps)
         slope = m * d / root  # d E / d d, (M-1, 3)
         gv = np.zeros_like(v2)
         gv[:-1] -= slope
         gv[1:] += slope
-        gq = np.einsum("kmj,km->kj", jq, gv)
-        gqd = np.einsum("kmj,km->kj", jqd, gv)
-        return float((m * root).sum()), self._chain(gq, gqd, None)
+        return float((m * root).sum()), self._chain(*pull(gv), None)
 
     def reach(self, x: np.ndarray) -> np.ndarray:
         """Effector minus target (m) at the last sample (the last four entries of x), ``(3,)``."""
@@ -200,10 +175,8 @@ class Transcription:
 
     def reach_jacobian(self, x: np.ndarray) -> np.ndarray:
         """d reach / d x ``(3, 4 (N - 1))``: only the last sample's four angles enter."""
-        probe = np.asarray(x, dtype=float)[-4:] + _STEP * 1j * np.eye(4)
-        local = (self.arm._effector(probe).imag / _STEP).T  # (3, 4)
         jac = np.zeros((3, len(self.lower)))
-        jac[:, -4:] = local
+        jac[:, -4:] = self.arm.effector_jacobian(np.asarray(x, dtype=float)[-4:])
         return jac
 
 

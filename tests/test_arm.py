@@ -234,3 +234,25 @@ def test_torque_pullback_is_the_gradient_of_g_dot_tau(u, qd, qdd, g):
             expected[:, j] = (arm._torques(*args).imag / step * g).sum(-1)
         scale = max(np.abs(expected).max(), 1.0)
         assert np.abs(got - expected).max() <= 1e-11 * scale, ("q", "qd", "qdd")[which]
+
+
+@settings(max_examples=100, deadline=None)
+@given(arrays(float, (3, 4), elements=finite), arrays(float, (3, 4), elements=st.floats(-20, 20)))
+def test_speed_pullback_and_effector_jacobian_against_complex_steps(u, qd):
+    """speeds_squared_vjp's pullback and effector_jacobian against complex steps through the values."""
+    arm = _ARM
+    q = in_limits(arm, u)
+    g = np.linspace(-1.0, 2.0, 9).reshape(3, 3)
+    _, pull = arm.speeds_squared_vjp(q, qd)
+    step = 1e-30
+    for got, which in zip(pull(g), range(2), strict=True):
+        expected = np.empty((3, 4))
+        for j in range(4):
+            args = [q.astype(complex), qd.astype(complex)]
+            args[which][:, j] += step * 1j
+            expected[:, j] = (arm.speeds_squared(*args).imag / step * g).sum(-1)
+        assert np.abs(got - expected).max() <= 1e-11 * max(np.abs(expected).max(), 1.0), ("q", "qd")[which]
+    jac = arm.effector_jacobian(q)
+    for j in range(4):
+        probe = q + step * 1j * np.eye(4)[j]
+        np.testing.assert_allclose(jac[..., j], arm._effector(probe).imag / step, rtol=0, atol=1e-13)
