@@ -29,7 +29,9 @@ from ikbench.fitness import NEAR_TARGET_M, dense_torque_rms
 from ikbench.optimize import Optimum, Problem, optimize
 
 COMPARABLE_MM = NEAR_TARGET_M * 1000.0  # a result farther than this from the target is not comparable to E*
-CACHE_FORMAT = 4  # 2: a coarse phase; 3, 4: coarse-to-fine at two resolutions (4: preconditioned, capped)
+# 2: a coarse phase; 3, 4: coarse-to-fine at two resolutions (4: preconditioned, capped);
+# 5: gradients by reverse passes (other round-off, so other SLSQP paths)
+CACHE_FORMAT = 5
 
 
 def problem_of(cfg: RunConfig) -> Problem:
