@@ -213,16 +213,21 @@ def refine(
     max_iterations: int = 500,
     tolerance: float = 1e-12,
     epsilon: float | None = None,
-    precondition: bool = True,
+    precondition: bool | None = None,
 ) -> LocalResult:
     """SLSQP from samples ``(N, 4)``: least energy subject to exact reach (or to e <= ``epsilon`` m^2,
     the epsilon-constraint of a front), within the limits.
 
-    The torque RMS is solved in preconditioned variables unless ``precondition`` is false
-    (:func:`_preconditioner`; the joint limits then are linear inequalities); the simple energy
-    in the samples themselves, once per smoothing width eps of its |x| (continuation), each
-    stage from the previous result.
+    The torque RMS is solved in preconditioned variables if ``precondition`` (default: on a
+    quadrature grid; :func:`_preconditioner`, the joint limits then are linear inequalities); the
+    simple energy in the samples themselves, once per smoothing width eps of its |x|
+    (continuation), each stage from the previous result.
     """
+    if precondition is None:
+        # Measured: half the iterations on a quadrature grid; at the samples the aliased optima's
+        # basins are narrow, and the preconditioned path from the coarse optimum that leads to
+        # 36.40 on the default rest problem ends at 36.62 instead.
+        precondition = tr.problem.quadrature > 0
     x0 = np.clip(tr.x_of(samples0), tr.lower, tr.upper)
     iterations, success, message = 0, True, ""
     # The objective is scaled to ~1 at the start.
@@ -426,9 +431,6 @@ COARSE_TOLERANCE = 1e-12  # SLSQP's ftol in the coarse phases
 # The coarse phases run unpreconditioned: their basins are the ones measured above (preconditioned,
 # SLSQP takes other paths and two of the ten problems end in worse basins).
 COARSE_PRECONDITION = False
-# The full problem runs preconditioned on a quadrature grid (half the iterations) but not at the
-# samples: there the aliased optima's basins are narrow, and the preconditioned path from the
-# coarse optimum that leads to 36.40 on the default rest problem ends at 36.62 instead.
 
 
 @dataclass(frozen=True)
@@ -465,7 +467,7 @@ class Job(NamedTuple):
     samples: np.ndarray
     iterations: int
     tolerance: float
-    precondition: bool
+    precondition: bool | None  # None: refine's default (on a quadrature grid)
 
     def run(self, tr: Transcription) -> tuple[LocalResult, int]:
         """The result and the trajectories it evaluated."""
@@ -625,7 +627,7 @@ def optimize(
                 SplineTrajectory(r.samples, problem.duration, problem.boundary).evaluate(t)[0],
                 500,
                 1e-12,
-                problem.quadrature > 0,
+                None,
             )
             for r in _distinct_best(by_phase[i], plan[i].top)
         ]
