@@ -257,6 +257,7 @@ def evolve(
                 solver, objective, arm, cfg.n_generations, cfg.seed, on_generation, should_stop, on_front
             )
         else:
+            memetic = solver if cfg.polish and isinstance(solver, CGA) else None  # config allows polish on the CGA only
             outcome = run_ga(
                 solver,
                 objective,
@@ -265,9 +266,9 @@ def evolve(
                 cfg.seed,
                 on_generation,
                 should_stop,
-                polish=polisher(cfg, arm, solver) if cfg.polish and isinstance(solver, CGA) else None,
+                polish=polisher(cfg, arm, memetic) if memetic is not None else None,
                 polish_every=cfg.polish,
-                niches=solver.niches if cfg.polish and isinstance(solver, CGA) and cfg.reach == "exact" else None,
+                niches=memetic.niches if memetic is not None and cfg.reach == "exact" else None,
             )
         if outcome.status == "interrupted":
             log.event("warning", f"interrupted after generation {outcome.generations}")
