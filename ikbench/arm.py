@@ -312,7 +312,8 @@ class Arm:
         self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
     ) -> tuple[np.ndarray, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]]:
         """Torques (N m) ``(..., 4)`` and their pullback: ``pull(g)`` gives the gradients in q, qd, qdd
-        of sum(g * tau), each ``(..., 4)`` (reverse mode, written by hand). No input checks.
+        of sum(g * tau), each ``(..., 4)`` (reverse mode, written by hand). No input checks; the
+        value is complex-safe.
 
         The one implementation of the equations of motion (:meth:`torques` is its value). The
         pullback is what an objective of the torques needs for its gradient, at about the cost
@@ -400,12 +401,13 @@ class Arm:
         self, q: np.ndarray, qd: np.ndarray
     ) -> tuple[np.ndarray, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]]:
         """:meth:`speeds_squared` ``(..., 3)`` and its pullback: ``pull(g)`` gives the gradients in q and
-        qd of sum(g * v^2), each ``(..., 4)`` (reverse mode, by hand). Real arrays only."""
+        qd of sum(g * v^2), each ``(..., 4)`` (reverse mode, by hand). No input checks; the value is
+        complex-safe."""
         c, s = self._planar(q)
         w = qd @ _PLANAR
         cL, sL = c * self._L, s * self._L
         rho = cL @ _CUMULATE
-        rho_dot = (sL * w) @ _CUMULATE
+        rho_dot = (sL * w) @ _CUMULATE  # sign dropped: only its square is used
         z_dot = (cL * w) @ _CUMULATE
         w1 = qd[..., 0:1]
         v2 = rho_dot * rho_dot + z_dot * z_dot + rho * rho * (w1 * w1)

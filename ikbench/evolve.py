@@ -110,7 +110,7 @@ def trajectory_message(best: Best, cfg: RunConfig, arm: Arm, generation: int | N
 def polisher(cfg: RunConfig, arm: Arm, solver: CGA) -> Callable[[np.ndarray], tuple[np.ndarray, int]]:
     """The memetic polish of a CGA run: a few SLSQP iterations of the reference optimiser (least
     energy at exact reach) from an individual; returns its genome and the trajectories evaluated
-    (each exact gradient, by complex steps through the batched model, counts as one)."""
+    (each exact gradient, a reverse pass through the batched model, counts as one)."""
     transcription = Transcription(arm, problem_of(cfg))
 
     def polish(genome: np.ndarray) -> tuple[np.ndarray, int]:

@@ -87,7 +87,7 @@ class Transcription:
         )
         self.lower = np.tile(arm.lower, problem.samples - 1)
         self.upper = np.tile(arm.upper, problem.samples - 1)
-        self.evaluations = 0  # trajectories scored (a gradient with its complex steps counts as one)
+        self.evaluations = 0  # trajectories scored (a value with its gradient counts as one)
 
     # -- layout -------------------------------------------------------------------
     def samples_of(self, x: np.ndarray) -> np.ndarray:
