@@ -42,11 +42,14 @@ def bench_dynamics(arm: Arm, population: int = 300, samples: int = 20, repeats: 
 
     Returns microseconds per sample for ``arm.torques`` and for a Python loop of
     ``mujoco.mj_inverse`` over the same samples, their ratio, and microseconds per
-    individual for ``arm.simple_energy`` and ``arm.torque_rms``.
+    individual for ``arm.simple_energy`` and ``arm.torque_rms``; and per sample for the torques
+    with the gradient of a function of them (``arm.torques_vjp`` and its pullback, what the
+    optimiser's objective costs).
     """
     q, qd, qdd = random_states(arm, (population, samples))
     n = population * samples
     t_torques = _best_time(lambda: arm.torques(q, qd, qdd), repeats)
+    t_gradient = _best_time(lambda: arm.torques_vjp(q, qd, qdd)[1](qd), repeats)
     t_energy = _best_time(lambda: arm.simple_energy(q, qd), repeats)
     t_rms = _best_time(lambda: arm.torque_rms(q, qd, qdd), repeats)
 
@@ -60,6 +63,7 @@ def bench_dynamics(arm: Arm, population: int = 300, samples: int = 20, repeats: 
         "mj_inverse_loop_us_per_sample": t_mujoco / n * 1e6,
         "torques_speedup_vs_mj_inverse": t_mujoco / t_torques,
         "torques_max_relative_difference_vs_mujoco": agreement,
+        "torques_with_gradient_us_per_sample": t_gradient / n * 1e6,
         "simple_energy_us_per_individual": t_energy / population * 1e6,
         "torque_rms_us_per_individual": t_rms / population * 1e6,
     }

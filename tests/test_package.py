@@ -26,6 +26,7 @@ def test_bench_prints_one_json_object(tmp_path):
     dyn = figures["dynamics"]
     assert dyn["torques_max_relative_difference_vs_mujoco"] < 1e-9
     assert dyn["torques_us_per_sample"] > 0 and dyn["mj_inverse_loop_us_per_sample"] > 0
+    assert dyn["torques_with_gradient_us_per_sample"] > 0
 
 
 def test_version_has_one_source():
