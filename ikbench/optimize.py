@@ -42,7 +42,7 @@ from threadpoolctl import threadpool_limits
 from ikbench.arm import Arm
 from ikbench.config import DEFAULT_STARTS
 from ikbench.inverse import IKSet, ik_set
-from ikbench.trajectory import EvaluationGrid, SplineTrajectory, blend, evaluation_grid
+from ikbench.trajectory import EvaluationGrid, SplineTrajectory, blend, evaluation_grid, time_grid
 from ikbench.workers import process_pool
 
 REACH_TOLERANCE_M = 1e-6  # a result counts as feasible within 1 micrometre (e <= 1e-12 m^2)
@@ -326,7 +326,7 @@ def spread(ik: IKSet, count: int) -> np.ndarray:
 
 def start_set(tr: Transcription, ik: IKSet, count: int, rng: np.random.Generator) -> np.ndarray:
     """Initial samples ``(K, N, 4)``: IK blends spread over the redundancy, then blends with random detours."""
-    t = tr.grid.t if tr.grid.quadrature == 0 else np.linspace(0.0, tr.problem.duration, tr.problem.samples)
+    t = time_grid(tr.problem.samples, tr.problem.duration)
     n_blend = max(1, count // 2)
     blends = blend(tr.start, ik.q[spread(ik, n_blend)], t, tr.problem.boundary)
     extra = count - len(blends)
@@ -367,7 +367,7 @@ class Baseline:
 
 def baseline(tr: Transcription, ik: IKSet) -> Baseline:
     """Every IK configuration blended from the start (one batched call); the least energy wins."""
-    t = np.linspace(0.0, tr.problem.duration, tr.problem.samples)
+    t = time_grid(tr.problem.samples, tr.problem.duration)
     candidates = blend(tr.start, ik.q, t, tr.problem.boundary)
     simple, rms = tr.energies(candidates)
     energy = simple if tr.problem.energy == "simple" else rms
@@ -607,7 +607,7 @@ def optimize(
             jobs.append(Job(coarse, s0, COARSE_ITERATIONS, COARSE_TOLERANCE, COARSE_PRECONDITION))
             phase_of.append(i)
     by_phase: list[list[LocalResult]] = [[] for _ in plan]
-    t = np.linspace(0.0, problem.duration, problem.samples)
+    t = time_grid(problem.samples, problem.duration)
     counter = [0]
 
     def seen(j: int, result: LocalResult) -> list[Job]:

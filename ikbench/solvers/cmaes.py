@@ -21,7 +21,7 @@ from ikbench.arm import Arm
 from ikbench.fitness import Objective
 from ikbench.solvers.cga import CGA
 from ikbench.solvers.loop import Best, Generation, Outcome, best_of, generation_record, report
-from ikbench.trajectory import blend
+from ikbench.trajectory import blend, time_grid
 
 SIGMA0 = 0.01  # initial step (rad; u shares it). Measured: 0.3 and 0.05 spend the budget shrinking the noise
 
@@ -55,7 +55,7 @@ class CMAESMap:
     def start(self) -> np.ndarray:
         """The initial mean: the interpolated motion to the middle of the IK set (exact) or of the limits."""
         s, n = self.solver, self.solver.n
-        t = np.linspace(0.0, s.cfg.duration, n)
+        t = time_grid(n, s.cfg.duration)
         if self.exact:
             assert s.reach_map is not None
             final = s.reach_map.final(np.array([0.5]))
