@@ -173,7 +173,7 @@ class ReachMap:
         branch = int(np.argmin(np.abs(_wrap(q[0] - base))))
         elbow = 1.0 if q[2] >= 0 else -1.0
         phi = float(_wrap(np.array(q[1] + q[2] + q[3])))
-        best: tuple[float, float] | None = None
+        best: tuple[float, float, int] | None = None  # (gap in phi, u, arc)
         for i, (b, e, lo, hi) in enumerate(self.arcs):
             if b != branch or e != elbow:
                 continue
@@ -181,10 +181,10 @@ class ReachMap:
                 clipped = min(max(candidate, lo), hi)
                 gap = abs(clipped - candidate)
                 if best is None or gap < best[0]:
-                    best = (gap, self._on_arc((self.offsets[i] + clipped - lo) / self.total, i))
+                    best = (gap, (self.offsets[i] + clipped - lo) / self.total, i)
         if best is None:  # that branch/elbow has no arc: the nearest point of any arc
             return 0.5
-        return best[1]
+        return self._on_arc(best[1], best[2])
 
     def _on_arc(self, u: float, i: int) -> float:
         """``u`` moved by the fewest ulps needed to lie on arc ``i`` (an arc's last point is also the
