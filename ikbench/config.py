@@ -226,7 +226,7 @@ def _check_ranges(cfg: RunConfig, arm: Arm) -> None:
             "reach exact is for the CGA (and cmaes): the polynomial GA's regularisation (31)-(32) scales the "
             "coefficients, which moves the final configuration off the target"
         )
-    if cfg.polish and cfg.algorithm not in ("cga",):
+    if cfg.polish and cfg.algorithm != "cga":
         raise InputError(f"polish refines the CGA's spline samples; algorithm {cfg.algorithm!r} has none to refine")
     if cfg.algorithm in GA_ALGORITHMS and cfg.n_generations < 1:
         raise InputError(f"generations must be >= 1, got {cfg.n_generations}")
