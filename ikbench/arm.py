@@ -287,14 +287,15 @@ class Arm:
         q = as_array(q, "q", (4,))
         c, s = self._planar(q)
         M = np.zeros((*q.shape[:-1], 4, 4))
-        M[..., 0, 0] = self._m11(c, s)
+        M[..., 0, 0] = self._m11(c, s, c @ self._E)
         cos_ab = c[..., :, None] * c[..., None, :] + s[..., :, None] * s[..., None, :]
         S = np.tril(np.ones((3, 3)))
         M[..., 1:, 1:] = S.T @ (self._D * cos_ab) @ S
         return M
 
-    def _m11(self, c: np.ndarray, s: np.ndarray) -> np.ndarray:
-        return np.einsum("...a,ab,...b->...", c, self._E, c) + (self._K * s * s).sum(-1) + self._M11_const
+    def _m11(self, c: np.ndarray, s: np.ndarray, Ec: np.ndarray) -> np.ndarray:
+        """M11 (kg m^2), the base's inertia: c E c + K s^2 + const, from ``Ec`` = c @ E."""
+        return (c * Ec).sum(-1) + (self._K * s * s).sum(-1) + self._M11_const
 
     def torques(self, q: object, qd: object, qdd: object) -> np.ndarray:
         """Joint torques (N m), tau = M(q) qdd + h(q, qd) + g(q): each ``(..., 4)`` -> ``(..., 4)``."""
@@ -333,7 +334,7 @@ class Arm:
         dM11 = 2.0 * s * (self._K * c - Ec)
         gravity = self.params.gravity * self._G
         Q = c * (X[..., 0, :] - X[..., 3, :] + gravity) + s * (X[..., 1, :] + X[..., 2, :]) - 0.5 * w1 * w1 * dM11
-        m11 = (c * Ec).sum(-1, keepdims=True) + (self._K * s * s).sum(-1, keepdims=True) + self._M11_const
+        m11 = self._m11(c, s, Ec)[..., None]
         dm_w = (dM11 * w).sum(-1, keepdims=True)
         tau = np.concatenate([m11 * a1 + w1 * dm_w, Q @ _CUMULATE.T], axis=-1)
 
