@@ -331,9 +331,11 @@ class Arm:
         V = np.stack([c * a, s * a, c * w2, s * w2], axis=-2)
         X = V @ self._D
         Ec = c @ self._E
-        dM11 = 2.0 * s * (self._K * c - Ec)
-        gravity = self.params.gravity * self._G
-        Q = c * (X[..., 0, :] - X[..., 3, :] + gravity) + s * (X[..., 1, :] + X[..., 2, :]) - 0.5 * w1 * w1 * dM11
+        half_dM11 = self._K * c - Ec
+        dM11 = 2.0 * s * half_dM11
+        along_c = X[..., 0, :] - X[..., 3, :] + self.params.gravity * self._G  # Q's factors of c and of s
+        along_s = X[..., 1, :] + X[..., 2, :]
+        Q = c * along_c + s * along_s - 0.5 * w1 * w1 * dM11
         m11 = self._m11(c, s, Ec)[..., None]
         dm_w = (dM11 * w).sum(-1, keepdims=True)
         tau = np.concatenate([m11 * a1 + w1 * dm_w, Q @ _CUMULATE.T], axis=-1)
@@ -350,7 +352,7 @@ class Arm:
             # c and s: through Q, V, dM11 = 2 s (K c - E c) and m11 = c E c + K s^2
             sg = s * g_dM11
             gc = (
-                gQ * (X[..., 0, :] - X[..., 3, :] + gravity)
+                gQ * along_c
                 + gV[..., 0, :] * a
                 + gV[..., 2, :] * w2
                 + 2.0 * self._K * sg
@@ -358,10 +360,10 @@ class Arm:
                 + 2.0 * g0 * a1 * Ec
             )
             gs = (
-                gQ * (X[..., 1, :] + X[..., 2, :])
+                gQ * along_s
                 + gV[..., 1, :] * a
                 + gV[..., 3, :] * w2
-                + 2.0 * g_dM11 * (self._K * c - Ec)
+                + 2.0 * g_dM11 * half_dM11
                 + 2.0 * g0 * a1 * self._K * s
             )
             g_phi = c * gs - s * gc
