@@ -9,13 +9,14 @@ from typing import Any
 import numpy as np
 
 from ikbench.arm import Arm
-from ikbench.config import make_config
-from ikbench.evolve import objective_of
-from ikbench.grading import grade, problem_of, reference_optimum
+from ikbench.config import OPTIMIZE, make_config
+from ikbench.grading import grade, reference_optimum
 from ikbench.model import inverse_dynamics
 from ikbench.optimize import optimize
+from ikbench.problem import distance_mm
 from ikbench.report import report_row
-from ikbench.solvers import Outcome, make_solver, run_ga
+from ikbench.run import search
+from ikbench.solvers.driver import Outcome
 from ikbench.workers import worker_count
 
 
@@ -70,15 +71,14 @@ def bench_dynamics(arm: Arm, population: int = 300, samples: int = 20, repeats: 
 
 
 def _run(arm: Arm, settings: dict) -> Outcome:
-    cfg = make_config(settings, arm)
-    return run_ga(make_solver(cfg, arm), objective_of(cfg), arm, cfg.n_generations, cfg.seed)
+    return search(make_config(settings, arm), arm)
 
 
 def _variant_loop_s(arm: Arm, settings: dict) -> float:
     """Solver wall time (s) of one run of any variant (NSGA-II, CMA-ES, polish), logging aside."""
     import tempfile
 
-    from ikbench.evolve import evolve
+    from ikbench.run import evolve
 
     with tempfile.TemporaryDirectory() as tmp:
         return float(evolve(make_config(settings, arm), tmp, arm, figures=False)["elapsed_s"])
@@ -151,15 +151,15 @@ def bench_optimize(arm: Arm) -> dict:
     out = {}
     workers = worker_count(None)
     for name, settings in OPTIMIZE_CASES.items():
-        cfg = make_config({"algorithm": "optimize", "energy": "torque-rms", **settings}, arm)
-        opt = optimize(arm, problem_of(cfg), starts=cfg.starts, workers=workers)
+        cfg = make_config({"algorithm": OPTIMIZE, "energy": "torque-rms", **settings}, arm)
+        opt = optimize(arm, cfg.problem, starts=cfg.starts, workers=workers)
         out[name] = {
             "solver_s": opt.elapsed_s,
             "workers": workers,
             "energy": opt.energy,
             "error": opt.error,
             "status": opt.status,
-            "starts": opt.starts,
+            "starts": opt.refinements,
             "local_optima": opt.local_optima,
             "baseline": opt.baseline.energy,
         }
@@ -172,14 +172,14 @@ def bench_graded(arm: Arm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
     for algorithm in ("cga", "poly"):
         base = {"algorithm": algorithm, "boundary": "rest", "energy": "torque-rms", "quadrature": 4}
         cfg = make_config(base, arm)
-        ref = reference_optimum(arm, problem_of(cfg), starts=cfg.starts)
+        ref = reference_optimum(arm, cfg.problem, starts=cfg.starts)
         outcomes = [_run(arm, {**base, "seed": s}) for s in seeds]
-        blocks = [grade(o.best.energy, float(np.sqrt(o.best.error) * 1000), ref) for o in outcomes]
+        blocks = [grade(o.best.energy, distance_mm(o.best.error), ref) for o in outcomes]
         out[algorithm] = {
             "seeds": list(seeds),
             "reference_energy": ref["energy"],
             "optimality_ratio_mean": float(np.mean([b["optimality_ratio"] for b in blocks])),
-            "distance_mm_mean": float(np.mean([np.sqrt(o.best.error) * 1000 for o in outcomes])),
+            "distance_mm_mean": float(np.mean([distance_mm(o.best.error) for o in outcomes])),
             "comparable_runs": sum(b["comparable"] for b in blocks),
         }
     return out

@@ -12,9 +12,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ikbench.errors import InputError
+from ikbench.solvers import NAMES as ALGORITHMS
 
 if TYPE_CHECKING:
-    from ikbench.solvers import Generation
+    from ikbench.solvers.driver import Generation
 
 
 def _interrupted_while_starting(signum: int, frame: object) -> None:
@@ -38,7 +39,7 @@ def _number_or_silverman(text: str) -> float | str:
 
 # evolve option -> (setting name, argparse keyword arguments)
 EVOLVE_OPTIONS: dict[str, tuple[str, dict]] = {
-    "--algorithm": ("algorithm", {"choices": ["cga", "poly", "nsga2", "cmaes"]}),
+    "--algorithm": ("algorithm", {"choices": list(ALGORITHMS)}),
     "--fitness": ("fitness", {"choices": ["mse", "inverse", "correntropy"]}),
     "--energy": ("energy", {"choices": ["simple", "torque-rms"]}),
     "--boundary": ("boundary", {"choices": ["free", "rest"], "help": "free (the report's) or rest: qd(0) = qd(T) = 0"}),
@@ -193,11 +194,11 @@ def _print_run(args: argparse.Namespace, summary: dict) -> None:
 
 def _cmd_optimize(args: argparse.Namespace) -> int:
     from ikbench.arm import Arm
-    from ikbench.config import make_config
-    from ikbench.evolve import optimize_run
+    from ikbench.config import OPTIMIZE, make_config
+    from ikbench.run import optimize_run
 
     settings = _settings(args, OPTIMIZE_OPTIONS)
-    settings["algorithm"] = "optimize"
+    settings["algorithm"] = OPTIMIZE
     arm = Arm.load()
     cfg = make_config(settings, arm)
     bar = _Bar(None, "start")  # the total comes with the first refinement
@@ -221,12 +222,12 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
 def _cmd_evolve(args: argparse.Namespace) -> int:
     from ikbench.arm import Arm
     from ikbench.config import make_config
-    from ikbench.evolve import evolve
+    from ikbench.run import evolve
 
     settings = _settings(args, EVOLVE_OPTIONS)
     arm = Arm.load()
     cfg = make_config(settings, arm)
-    bar = _Bar(cfg.n_generations + 1, "gen")
+    bar = _Bar(cfg.generations + 1, "gen")
 
     def progress(record: Generation) -> None:
         bar.update(record.index + 1, f"best {record.best_fitness:.5g}, e {record.best_error:.2e} m^2")

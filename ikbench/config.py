@@ -1,9 +1,12 @@
-"""Run settings: the defaults of the report's experiments, checking, TOML files.
+"""Run settings: the problem, the fitness, the algorithm's name and its parameters; checks; TOML files.
 
-Angles in settings people read and write (``start``) are degrees; everything else is
-SI. :class:`RunConfig` is immutable; :func:`make_config` builds one from a mapping of
-setting names (the long option names with ``_`` for ``-``) and checks every value
-before any work starts, raising :class:`~ikbench.errors.InputError`.
+Settings are flat names (the long option names with ``_`` for ``-``), as people write them in a
+TOML file or a sweep grid. :func:`make_config` builds a checked, immutable :class:`RunConfig`
+from them before any work starts, raising :class:`~ikbench.errors.InputError` naming the bad
+key or value and what is allowed. Which parameters an algorithm takes, their defaults and their
+checks are the algorithm's own (:func:`ikbench.solvers.registry`); the problem's are here.
+
+Angles in settings (``start``) are degrees; everything else is SI.
 """
 
 from __future__ import annotations
@@ -15,115 +18,150 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, get_type_hints
 
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.errors import InputError
-from ikbench.schemas import Schema, integer, num, text, vector
+from ikbench.fitness import FITNESSES, Objective
+from ikbench.optimize import DEFAULT_STARTS
+from ikbench.problem import ENERGIES, Problem, check_problem
+from ikbench.schemas import Schema, integer, num, run_config_schema, text, vector
+from ikbench.solvers import DEFAULT_ALGORITHM, NAMES, registry
+from ikbench.solvers.base import Params
+from ikbench.trajectory import BOUNDARIES, evaluation_nodes
 
-ALGORITHMS = ("cga", "poly", "nsga2", "cmaes", "optimize")  # "optimize": the reference optimiser
-GA_ALGORITHMS = ("cga", "poly", "nsga2", "cmaes")  # what ikbench evolve runs
-DEFAULT_STARTS = 48  # starts of the reference optimiser's first (coarsest) phase
-FITNESSES = ("mse", "inverse", "correntropy")
-ENERGIES = ("simple", "torque-rms")
-INITS = ("gauss", "tanh")
-BOUNDARIES = ("free", "rest")
+if TYPE_CHECKING:
+    from ikbench.arm import Arm
+
+OPTIMIZE = "optimize"  # the reference optimiser's runs (ikbench optimize)
+ALGORITHMS = (*NAMES, OPTIMIZE)
 SIGMA_RULES = ("fixed", "silverman")
-REACHES = ("penalty", "exact")
-POLISH_ITERATIONS = 100  # SLSQP iterations of one polish of the elite
 MAX_QUADRATURE = 16  # Gauss-Legendre nodes per segment; more adds cost, not accuracy, for cubics
-DEFAULT_GENERATIONS = {"cga": 50, "poly": 70, "nsga2": 50, "cmaes": 50, "optimize": 0}
+MAX_SEED = 2**64 - 1
+MAX_SIGMA = 1e100
+
+
+@dataclass(frozen=True)
+class FitnessSettings:
+    """The fitness (21)-(24) of a run: its form, lambda and the kernel widths of (24)."""
+
+    form: str = "mse"
+    lambda_: float = 0.001  # weight of the energy term, (21)
+    sigma_error: float = 5.0  # sigma_1 of (24)
+    sigma_energy: float = 100.0  # sigma_2 of (24)
+    sigma_error_rule: str = "fixed"  # "silverman": sigma_1 from the population's errors each generation
+    sigma_energy_rule: str = "fixed"  # "silverman": sigma_2 from the population's energies each generation
 
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Every setting of one evolve run (report defaults)."""
+    """One run: what is solved, how it is scored, which algorithm with which parameters, the seed."""
 
-    algorithm: str = "cga"
-    fitness: str = "mse"
-    energy: str = "simple"
-    target: tuple[float, float, float] = (1.0, 1.0, 2.0)  # m, world frame (origin at the shoulder)
-    start: tuple[float, float, float, float] = (90.0, -30.0, 30.0, -20.0)  # degrees
-    lambda_: float = 0.001  # weight of the energy term, (21)
-    population: int = 300
-    generations: int | None = None  # None: 50 for the CGA, 70 for the polynomial GA
-    samples: int = 20
-    duration: float = 1.0  # s
-    pci: float = 0.9  # probability that a pair crosses
-    pcc: float = 0.9  # probability that a row (CGA) or gene (poly) of a crossing pair crosses
-    pmi: float = 0.5  # probability that an individual mutates
-    pmc: float = 0.1  # probability that a row (CGA) or gene (poly) of a mutating individual mutates
-    coefficients: int = 10  # N_T, polynomial degree (27)
-    sigma_mut: float = 0.1  # Gaussian mutation sigma of the polynomial GA
-    eta: float = 2.0  # SBX distribution index
-    sigma_error: float = 5.0  # sigma_1 of (24)
-    sigma_energy: float = 100.0  # sigma_2 of (24)
-    init: str = "gauss"  # CGA initial curves: (6) modified Gaussian or (7) tanh
+    problem: Problem
+    start_deg: tuple[float, float, float, float]  # the start as given (degrees), as the log records it
+    fitness: FitnessSettings
+    algorithm: str = DEFAULT_ALGORITHM
+    params: Params | None = None  # the algorithm's (None: the reference optimiser)
     seed: int = 0
-    boundary: str = "free"  # end conditions of q(t): "free" (the report's) or "rest" (qd(0) = qd(T) = 0)
-    quadrature: int = 0  # energies at the samples (0) or at K Gauss-Legendre nodes per segment
-    starts: int = DEFAULT_STARTS  # the reference optimiser's starts (its first phase; optimize, --reference)
-    sigma_error_rule: str = "fixed"  # "silverman": sigma_1 from the population's errors each generation
-    sigma_energy_rule: str = "fixed"  # "silverman": sigma_2 from the population's energies each generation
-    reach: str = "penalty"  # "penalty" (the report's (21)) or "exact" (the final sample on the target's IK set)
-    polish: int = 0  # memetic: refine the elite by the optimiser every K generations and at the end (0: never)
+    starts: int = DEFAULT_STARTS  # the reference optimiser's first-phase starts (optimize, and grading)
+    unused: tuple[tuple[str, Any], ...] = ()  # settings given that this algorithm does not take (logged)
 
     @property
-    def n_generations(self) -> int:
-        """Generations to run (the algorithm's default when not set)."""
-        return self.generations if self.generations is not None else DEFAULT_GENERATIONS[self.algorithm]
+    def generations(self) -> int:
+        """Generations to run (0 for the optimiser)."""
+        return self.params.generations if self.params is not None else 0
 
     @property
-    def start_rad(self) -> np.ndarray:
-        """The start configuration in radians, ``(4,)``."""
-        return np.radians(np.asarray(self.start, dtype=float))
+    def reach(self) -> str:
+        """The encoding's reach ("exact": the final sample on the IK set), "penalty" when not a parameter."""
+        return str(getattr(self.params, "reach", "penalty"))
+
+    def objective(self) -> Objective:
+        """The fitness this run optimises."""
+        p, f = self.problem, self.fitness
+        weights = evaluation_nodes(p.samples, p.duration, p.quadrature)[1] if p.quadrature else None
+        return Objective(
+            f.form,
+            p.energy,
+            f.lambda_,
+            np.asarray(p.target, dtype=float),
+            f.sigma_error,
+            f.sigma_energy,
+            weights,
+            silverman_error=f.sigma_error_rule == "silverman",
+            silverman_energy=f.sigma_energy_rule == "silverman",
+            energy_only=self.reach == "exact",
+        )
 
     def to_dict(self) -> dict:
-        """Every setting by its file/option name (``lambda``, not ``lambda_``); generations resolved."""
-        d = dataclasses.asdict(self)
-        d["lambda"] = d.pop("lambda_")
-        d["generations"] = self.n_generations
-        d["target"] = list(self.target)
-        d["start"] = list(self.start)
-        return d
+        """Every setting by its file/option name (``lambda``, not ``lambda_``), in :data:`SETTING_NAMES` order:
+        this run's values, and the defaults of the settings its algorithm does not take."""
+        p, f = self.problem, self.fitness
+        own: dict[str, Any] = {
+            "algorithm": self.algorithm,
+            "fitness": f.form,
+            "energy": p.energy,
+            "target": list(p.target),
+            "start": list(self.start_deg),
+            "lambda": f.lambda_,
+            "samples": p.samples,
+            "duration": p.duration,
+            "sigma_error": f.sigma_error,
+            "sigma_energy": f.sigma_energy,
+            "seed": self.seed,
+            "boundary": p.boundary,
+            "quadrature": p.quadrature,
+            "starts": self.starts,
+            "sigma_error_rule": f.sigma_error_rule,
+            "sigma_energy_rule": f.sigma_energy_rule,
+            "generations": self.generations,
+            **(dataclasses.asdict(self.params) if self.params is not None else {}),
+            **dict(self.unused),
+        }
+        return {name: own.get(name, PARAM_DEFAULTS.get(name)) for name in SETTING_NAMES}
 
 
+# Every parameter any algorithm takes: its schema and its first owner's default (a parameter's
+# meaning is one, whichever algorithm takes it).
+def _param_fields() -> tuple[dict[str, Schema], dict[str, Any], dict[str, type[Params]]]:
+    schemas: dict[str, Schema] = {}
+    defaults: dict[str, Any] = {}
+    owners: dict[str, type[Params]] = {}
+    for entry in registry().values():
+        hints = get_type_hints(entry.params)
+        for f in dataclasses.fields(entry.params):
+            if f.name in schemas:
+                continue
+            doc, choices = f.metadata["doc"], f.metadata["choices"]
+            kind = hints[f.name]
+            schemas[f.name] = text(doc, choices) if kind is str else integer(doc) if kind is int else num(doc)
+            defaults[f.name], owners[f.name] = f.default, entry.params
+    return schemas, defaults, owners
+
+
+PARAM_SCHEMAS, PARAM_DEFAULTS, _PARAM_OWNERS = _param_fields()
 SETTING_SCHEMAS: dict[str, Schema] = {
     "algorithm": text("solver", ALGORITHMS),
     "fitness": text("fitness form (21)-(24)", FITNESSES),
-    "energy": text("the optimised energy", ENERGIES),
+    "energy": text("the optimised energy", tuple(ENERGIES)),
     "target": vector(3, "target position, m, world frame (origin at the shoulder)"),
     "start": vector(4, "start configuration, degrees, per joint 1..4"),
     "lambda": num("energy weight of (21), in (0, 1)"),
-    "population": integer("individuals per generation"),
-    "generations": integer("generations of variation (0 for the optimiser)"),
     "samples": integer("N_s, samples of the trajectory"),
     "duration": num("T, s"),
-    "pci": num("probability that a pair crosses"),
-    "pcc": num("probability that a row (CGA) or gene (poly) of a crossing pair crosses"),
-    "pmi": num("probability that an individual mutates"),
-    "pmc": num("probability that a row or gene of a mutating individual mutates"),
-    "coefficients": integer("N_T, polynomial degree (27)"),
-    "sigma_mut": num("Gaussian mutation sigma of the polynomial GA, rad/s^m"),
-    "eta": num("SBX distribution index"),
     "sigma_error": num("sigma_1 of (24), m^2"),
     "sigma_energy": num("sigma_2 of (24), energy units"),
-    "init": text("CGA initial curves: (6) modified Gaussian or (7) tanh", INITS),
     "seed": integer("random seed"),
     "boundary": text("end conditions: free (the report's) or rest (qd(0) = qd(T) = 0)", BOUNDARIES),
     "quadrature": integer("Gauss-Legendre nodes per segment of the evaluation grid (0: the samples)"),
     "starts": integer("starts of the reference optimiser's coarsest phase (a third as many on the next)"),
     "sigma_error_rule": text("sigma_1 of (24): fixed, or Silverman's rule on each generation's errors", SIGMA_RULES),
     "sigma_energy_rule": text("sigma_2 of (24): fixed, or Silverman's rule on each generation's energies", SIGMA_RULES),
-    "reach": text("penalty: the report's (21); exact: the final sample on the target's IK set", REACHES),
-    "polish": integer("refine the elite by the reference optimiser every K generations and at the end (0: never)"),
+    **PARAM_SCHEMAS,
 }
-
-SETTING_NAMES: tuple[str, ...] = tuple(
-    "lambda" if f.name == "lambda_" else f.name for f in dataclasses.fields(RunConfig)
-)
+SETTING_NAMES: tuple[str, ...] = tuple(SETTING_SCHEMAS)
+CONFIG_SCHEMA = run_config_schema(SETTING_SCHEMAS)  # ikbench.RunConfig, the /ikbench/config channel's
 
 
 def _number(name: str, value: object, *, integer: bool = False) -> float | int:
@@ -152,131 +190,123 @@ def _choice(name: str, value: object, allowed: tuple[str, ...]) -> str:
     return str(value)
 
 
+def _value(name: str, value: object) -> Any:
+    """A setting's value checked against its schema's type (a number, a whole number, a choice, a vector)."""
+    schema = SETTING_SCHEMAS[name]
+    if schema["type"] == "string":
+        return _choice(name, value, tuple(schema["enum"]))
+    if schema["type"] == "array":
+        return _vector(name, value, schema["minItems"])
+    return _number(name, value, integer=schema["type"] == "integer")
+
+
 def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunConfig:
     """A checked :class:`RunConfig` from setting names to values (missing: defaults).
 
-    Raises InputError naming the bad key or value and what is allowed: unknown keys,
-    non-finite numbers, probabilities outside [0, 1], lambda outside (0, 1), population
-    < 2, generations < 1, samples < 4, a start outside the joint limits, a target out
-    of reach (farther than L2 + L3 + L4 from the shoulder) or below the foot of the base.
+    Raises InputError naming the bad key or value and what is allowed: unknown keys, values of
+    the wrong type, non-finite numbers, out of range (lambda outside (0, 1), samples < 4, the
+    algorithm's own checks), a setting the algorithm refuses, a run past the memory available.
+    With ``arm``, also a start outside its joint limits or a target out of its reach.
     """
     unknown = sorted(set(settings) - set(SETTING_NAMES))
     if unknown:
         raise InputError(f"unknown setting(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(SETTING_NAMES)}")
-    arm = arm or Arm.load()
     s = dict(settings)
-    kw: dict[str, Any] = {}
-    if "algorithm" in s:
-        kw["algorithm"] = _choice("algorithm", s["algorithm"], ALGORITHMS)
-    if "fitness" in s:
-        kw["fitness"] = _choice("fitness", s["fitness"], FITNESSES)
-    if "energy" in s:
-        kw["energy"] = _choice("energy", s["energy"], ENERGIES)
-    if "init" in s:
-        kw["init"] = _choice("init", s["init"], INITS)
     for name in ("sigma_error", "sigma_energy"):
         if s.get(name) == "silverman":  # sigma_error = "silverman": the rule, not a value
             s.pop(name)
             s[f"{name}_rule"] = "silverman"
-    for name in ("sigma_error_rule", "sigma_energy_rule"):
-        if name in s:
-            kw[name] = _choice(name, s[name], SIGMA_RULES)
-    if "reach" in s:
-        kw["reach"] = _choice("reach", s["reach"], REACHES)
-    if "boundary" in s:
-        kw["boundary"] = _choice("boundary", s["boundary"], BOUNDARIES)
-    if "target" in s:
-        kw["target"] = _vector("target", s["target"], 3)
-    if "start" in s:
-        kw["start"] = _vector("start", s["start"], 4)
-    for name in ("lambda", "duration", "pci", "pcc", "pmi", "pmc", "sigma_mut", "eta", "sigma_error", "sigma_energy"):
-        if name in s:
-            kw["lambda_" if name == "lambda" else name] = _number(name, s[name])
-    for name in ("population", "samples", "coefficients", "seed", "quadrature", "starts", "polish"):
-        if name in s:
-            kw[name] = _number(name, s[name], integer=True)
-    if s.get("generations") is not None:
-        kw["generations"] = _number("generations", s["generations"], integer=True)
-    cfg = RunConfig(**kw)
-    _check_ranges(cfg, arm)
+    if s.get("generations") is None:
+        s.pop("generations", None)  # the algorithm's default
+    v = {name: _value(name, value) for name, value in s.items()}
+    algorithm = v.get("algorithm", DEFAULT_ALGORITHM)
+    start = v.get("start", (90.0, -30.0, 30.0, -20.0))
+    problem = Problem(
+        start=tuple(float(a) for a in np.radians(np.asarray(start, dtype=float))),
+        target=v.get("target", (1.0, 1.0, 2.0)),
+        samples=v.get("samples", 20),
+        duration=v.get("duration", 1.0),
+        boundary=v.get("boundary", "free"),
+        energy=v.get("energy", "simple"),
+        quadrature=v.get("quadrature", 0),
+    )
+    fitness = FitnessSettings(
+        **{k: v[n] for k, n in _FITNESS_SETTINGS.items() if n in v},
+    )
+    params, unused = _params(algorithm, {k: x for k, x in v.items() if k in PARAM_SCHEMAS}, problem)
+    cfg = RunConfig(
+        problem, start, fitness, algorithm, params, v.get("seed", 0), v.get("starts", DEFAULT_STARTS), unused
+    )
+    _check(cfg)
+    if arm is not None:
+        check_problem(problem, arm)
     return cfg
 
 
-def _check_ranges(cfg: RunConfig, arm: Arm) -> None:
-    if not 0.0 < cfg.lambda_ < 1.0:
-        raise InputError(f"lambda must be in (0, 1), got {cfg.lambda_}")
-    for name in ("pci", "pcc", "pmi", "pmc"):
-        value = getattr(cfg, name)
-        if not 0.0 <= value <= 1.0:
-            raise InputError(f"{name} is a probability and must be in [0, 1], got {value}")
-    if cfg.population < 2:
-        raise InputError(f"population must be >= 2, got {cfg.population}")
+_FITNESS_SETTINGS = {
+    "form": "fitness",
+    "lambda_": "lambda",
+    "sigma_error": "sigma_error",
+    "sigma_energy": "sigma_energy",
+    "sigma_error_rule": "sigma_error_rule",
+    "sigma_energy_rule": "sigma_energy_rule",
+}
+
+
+def _params(algorithm: str, given: dict[str, Any], problem: Problem) -> tuple[Params | None, tuple]:
+    """The algorithm's checked parameters, and the settings given that it does not take (each checked
+    by the algorithm that does, unless this one refuses it with a reason)."""
+    entry = registry().get(algorithm)
+    own = {f.name for f in dataclasses.fields(entry.params)} if entry is not None else set()
+    unused = []
+    for name, value in given.items():
+        if name in own:
+            continue
+        if entry is not None and name in entry.refuses and value != PARAM_DEFAULTS[name]:
+            raise InputError(entry.refuses[name])
+        if name not in ("population", "generations"):  # every algorithm's: checked by the chosen one
+            _PARAM_OWNERS[name](**{name: value}).check(problem)
+        unused.append((name, value))
+    if entry is None:
+        return None, tuple(unused)
+    params = entry.params(**{k: x for k, x in given.items() if k in own})
+    params.check(problem)
+    return params, tuple(unused)
+
+
+def _check(cfg: RunConfig) -> None:
+    p, f = cfg.problem, cfg.fitness
+    if not 0.0 < f.lambda_ < 1.0:
+        raise InputError(f"lambda must be in (0, 1), got {f.lambda_}")
     if cfg.starts < 1:
         raise InputError(f"starts must be >= 1, got {cfg.starts}")
-    if cfg.polish < 0:
-        raise InputError(f"polish must be >= 0 generations (0: never), got {cfg.polish}")
-    if cfg.algorithm == "nsga2" and cfg.population % 4:
+    if p.samples < 4:
+        raise InputError(f"samples must be >= 4, got {p.samples}")
+    if not 0 <= p.quadrature <= MAX_QUADRATURE:
         raise InputError(
-            f"nsga2 needs a population that is a multiple of 4 (DEAP's selTournamentDCD), got {cfg.population}"
+            f"quadrature must be 0 (the samples) or 1..{MAX_QUADRATURE} nodes per segment, got {p.quadrature}"
         )
-    if cfg.algorithm == "nsga2" and cfg.reach == "exact":
-        raise InputError("nsga2 trades the error against the energy: reach exact would make every error 0; use penalty")
-    if cfg.reach == "exact" and cfg.algorithm == "poly":
-        raise InputError(
-            "reach exact is for the CGA (and cmaes): the polynomial GA's regularisation (31)-(32) scales the "
-            "coefficients, which moves the final configuration off the target"
-        )
-    if cfg.polish and cfg.algorithm != "cga":
-        raise InputError(f"polish refines the CGA's spline samples; algorithm {cfg.algorithm!r} has none to refine")
-    if cfg.algorithm in GA_ALGORITHMS and cfg.n_generations < 1:
-        raise InputError(f"generations must be >= 1, got {cfg.n_generations}")
-    if cfg.samples < 4:
-        raise InputError(f"samples must be >= 4, got {cfg.samples}")
-    if cfg.coefficients < 1:
-        raise InputError(f"coefficients must be >= 1, got {cfg.coefficients}")
-    if cfg.boundary == "rest" and cfg.algorithm == "poly" and cfg.coefficients < 3:
-        raise InputError(
-            f"coefficients must be >= 3 with boundary rest (qd(0) = qd(T) = 0 leaves N_T - 2 free), "
-            f"got {cfg.coefficients}"
-        )
-    if not 0 <= cfg.quadrature <= MAX_QUADRATURE:
-        raise InputError(
-            f"quadrature must be 0 (the samples) or 1..{MAX_QUADRATURE} nodes per segment, got {cfg.quadrature}"
-        )
-    for name in ("duration", "sigma_mut", "eta", "sigma_error", "sigma_energy"):
-        if getattr(cfg, name) <= 0:
-            raise InputError(f"{name} must be > 0, got {getattr(cfg, name)}")
+    for name, value in (("duration", p.duration), ("sigma_error", f.sigma_error), ("sigma_energy", f.sigma_energy)):
+        if value <= 0:
+            raise InputError(f"{name} must be > 0, got {value}")
     if not 0 <= cfg.seed <= MAX_SEED:
         raise InputError(f"seed must be a whole number in [0, {MAX_SEED}] (2^64 - 1), got {cfg.seed}")
-    for name in ("sigma_error", "sigma_energy"):
-        if getattr(cfg, name) > MAX_SIGMA:
+    for name, value in (("sigma_error", f.sigma_error), ("sigma_energy", f.sigma_energy)):
+        if value > MAX_SIGMA:
             raise InputError(
-                f"{name} must be at most {MAX_SIGMA:g} (its square must be a finite number), got {getattr(cfg, name):g}"
+                f"{name} must be at most {MAX_SIGMA:g} (its square must be a finite number), got {value:g}"
             )
     need, have = memory_estimate(cfg), available_memory()
     if need > 0.8 * have:
+        population = cfg.params.population if cfg.params is not None else None
         raise InputError(
-            f"this run needs about {need / 2**30:.3g} GiB of memory (population {cfg.population}, "
-            f"{cfg.samples} samples, quadrature {cfg.quadrature}, duration {cfg.duration:g} s); "
+            f"this run needs about {need / 2**30:.3g} GiB of memory ("
+            + (f"population {population}, " if population is not None else "")
+            + f"{p.samples} samples, quadrature {p.quadrature}, duration {p.duration:g} s); "
             f"this machine has {have / 2**30:.3g} GiB available"
         )
-    lo, hi = np.degrees(arm.lower), np.degrees(arm.upper)
-    for i, (v, a, b) in enumerate(zip(cfg.start, lo, hi, strict=True)):
-        if not a - 1e-9 <= v <= b + 1e-9:
-            raise InputError(f"start angle {i + 1} = {v} deg is outside the joint limits [{a:g}, {b:g}] deg")
-    target = np.asarray(cfg.target)
-    distance = float(np.linalg.norm(target))
-    if distance > arm.reach + 1e-12:
-        raise InputError(
-            f"target {list(cfg.target)} is {distance:.4g} m from the shoulder; "
-            f"the arm reaches {arm.reach:g} m (L2+L3+L4)"
-        )
-    if target[2] < -arm.lengths[0]:
-        raise InputError(f"target z = {target[2]:g} m is below the foot of the base (z >= {-arm.lengths[0]:g} m)")
 
 
-MAX_SEED = 2**64 - 1
-MAX_SIGMA = 1e100
 _WORKING_COPIES = 40  # float arrays of a population's trajectories alive at once in a generation (measured order)
 _DENSE_COPIES = 30  # arrays of the 1 ms dense evaluation, the playback and MuJoCo's replay
 
@@ -284,10 +314,12 @@ _DENSE_COPIES = 30  # arrays of the 1 ms dense evaluation, the playback and MuJo
 def memory_estimate(cfg: RunConfig) -> int:
     """Bytes a run needs at its peak: the population's trajectories on the evaluation grid, or the
     dense (1 ms) evaluation, playback and MuJoCo replay of the result, whichever is larger."""
-    points = cfg.samples if cfg.quadrature == 0 else cfg.quadrature * (cfg.samples - 1)
-    population = cfg.population if cfg.algorithm in GA_ALGORITHMS else 8 * cfg.samples  # optimize: one gradient
-    ga = population * max(points, cfg.samples, cfg.coefficients) * 4 * 8 * _WORKING_COPIES
-    dense = (cfg.duration / 1e-3 + 1) * 4 * 8 * _DENSE_COPIES
+    p = cfg.problem
+    points = p.samples if p.quadrature == 0 else p.quadrature * (p.samples - 1)
+    population = cfg.params.population if cfg.params is not None else 8 * p.samples  # optimize: one gradient
+    genes = int(getattr(cfg.params, "coefficients", 0))
+    ga = population * max(points, p.samples, genes) * 4 * 8 * _WORKING_COPIES
+    dense = (p.duration / 1e-3 + 1) * 4 * 8 * _DENSE_COPIES
     return int(max(ga, dense))
 
 

@@ -16,9 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ikbench.arm import Arm, integral_rms, torque_rms_of
+from ikbench.problem import ENERGIES, Energy
 from ikbench.trajectory import Trajectory
 
-NEAR_TARGET_M = 1e-3  # a result this close to the target counts as reaching it (grading, NSGA-II's best)
+FITNESSES = ("mse", "inverse", "correntropy")
 MAXIMISED = {"mse": False, "inverse": True, "correntropy": True}
 
 
@@ -56,7 +57,7 @@ class Objective:
     target: np.ndarray  # (3,) m
     sigma_error: float = 5.0
     sigma_energy: float = 100.0
-    weights: np.ndarray | None = None  # (M,) the evaluation grid's weights; None: the samples' plain mean
+    grid_weights: np.ndarray | None = None  # (M,) the evaluation grid's weights; None: the samples' plain mean
     silverman_error: bool = False  # sigma_1 from the population's errors each generation (Silverman's rule)
     silverman_energy: bool = False  # sigma_2 from the population's energies
     energy_only: bool = False  # exact reach: every individual reaches, the fitness is the energy term alone
@@ -67,9 +68,14 @@ class Objective:
         return MAXIMISED[self.fitness]
 
     @property
-    def weight(self) -> float:
-        """DEAP fitness weight: +1 maximise, -1 minimise."""
+    def sign(self) -> float:
+        """+1 when maximised, -1 when minimised (DEAP's fitness weight): ``sign * fitness`` is larger for better."""
         return 1.0 if self.maximise else -1.0
+
+    @property
+    def energy_kind(self) -> Energy:
+        """The energy object of :attr:`energy`."""
+        return ENERGIES[self.energy]
 
     def combine(self, error: np.ndarray, energy: np.ndarray, sigmas: tuple[float, float] | None = None) -> np.ndarray:
         """f from e and E by (21) with (22), (23) or (24); ``sigmas`` (sigma_1, sigma_2) override the fixed ones.
@@ -90,15 +96,11 @@ class Objective:
     # save the per-call checks in the GA's hot loop (they were a tenth of its time).
     def energies(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Simple energy (20) and torque RMS (18, N m) of trajectories on the grid ``(P, M, 4)`` -> ``(P,)`` each."""
-        return arm._simple_energy(q, qd), torque_rms_of(arm._torques(q, qd, qdd), self.weights)
+        return arm._simple_energy(q, qd), torque_rms_of(arm._torques(q, qd, qdd), self.grid_weights)
 
     def energy_of(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """The optimised energy of trajectories on the grid ``(P, M, 4)`` -> ``(P,)``."""
-        if self.energy == "simple":
-            return arm._simple_energy(q, qd)
-        if self.energy == "torque-rms":
-            return torque_rms_of(arm._torques(q, qd, qdd), self.weights)
-        raise ValueError(f"energy must be 'simple' or 'torque-rms', got {self.energy!r}")
+        return self.energy_kind.value(arm, q, qd, qdd, self.grid_weights)
 
     def error_of(self, arm: Arm, final: np.ndarray) -> np.ndarray:
         """e = |r_target - r(theta(T))|^2 (m^2) of final configurations ``(P, 4)`` -> ``(P,)``."""

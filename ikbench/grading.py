@@ -2,8 +2,8 @@
 
 A GA result is graded by ``optimality_ratio`` = E / E*, E the energy the solver
 optimised and E* the reference optimum of the same problem (:mod:`ikbench.optimize`),
-beside the distance to the target: a result that misses the target by more than
-:data:`COMPARABLE_MM` reached a different (easier) problem, and the block says so.
+beside the distance to the target: a result that does not reach the target
+(:data:`~ikbench.problem.REACHED_M`) solved a different (easier) problem, and the block says so.
 
 The reference is computed once per distinct problem and kept as JSON under the cache
 folder (``$IKBENCH_CACHE``, else ``$XDG_CACHE_HOME/ikbench/reference``, else
@@ -20,31 +20,14 @@ import os
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 from ikbench import __version__
 from ikbench.arm import Arm
-from ikbench.config import DEFAULT_STARTS, RunConfig
-from ikbench.fitness import NEAR_TARGET_M, dense_torque_rms
-from ikbench.optimize import Optimum, Problem, optimize
+from ikbench.fitness import dense_torque_rms
+from ikbench.optimize import DEFAULT_STARTS, Optimum, optimize
+from ikbench.problem import REACHED_M, Problem, distance_mm
 
-COMPARABLE_MM = NEAR_TARGET_M * 1000.0  # a result farther than this from the target is not comparable to E*
-# 2: a coarse phase; 3, 4: coarse-to-fine at two resolutions (4: preconditioned, capped);
-# 5: gradients by reverse passes (other round-off, so other SLSQP paths)
-CACHE_FORMAT = 5
-
-
-def problem_of(cfg: RunConfig) -> Problem:
-    """The problem a run solves: start, target, samples, duration, boundary, energy, evaluation grid."""
-    return Problem(
-        start=tuple(float(a) for a in cfg.start_rad),
-        target=tuple(float(v) for v in cfg.target),
-        samples=cfg.samples,
-        duration=cfg.duration,
-        boundary=cfg.boundary,
-        energy=cfg.energy,
-        quadrature=cfg.quadrature,
-    )
+COMPARABLE_MM = REACHED_M * 1000.0  # a result farther than this from the target is not comparable to E*
+CACHE_FORMAT = 5  # bumped when a search finds other optima for the same key (CHANGELOG)
 
 
 def cache_dir() -> Path:
@@ -77,7 +60,7 @@ def optimum_record(arm: Arm, opt: Optimum) -> dict:
         "torque_rms": opt.torque_rms,
         "torque_rms_dense": dense_torque_rms(arm, opt.trajectory),
         "error": opt.error,
-        "distance_mm": float(np.sqrt(opt.error) * 1000.0),
+        "distance_mm": distance_mm(opt.error),
         "status": opt.status,
         **opt.search(),
         "elapsed_s": opt.elapsed_s,
@@ -107,17 +90,18 @@ def reference_optimum(
     return {**record, "cached": False}
 
 
-def grade(energy: float, distance_mm: float, reference: dict) -> dict:
-    """The ``reference`` block of a summary: E* and its figures, the baseline, and E / E*."""
+def grade(energy: float, distance: float, reference: dict) -> dict:
+    """The ``reference`` block of a summary of a result of ``energy`` ending ``distance`` mm from the target:
+    E* and its figures, the baseline, and E / E*."""
     e_star = float(reference["energy"])
     ratio = energy / e_star if e_star > 0 else float("inf")
-    comparable = distance_mm <= COMPARABLE_MM
+    comparable = distance <= COMPARABLE_MM
     block = {k: v for k, v in reference.items() if k not in ("samples", "problem")}
     block["optimality_ratio"] = ratio
     block["comparable"] = comparable
     if not comparable:
         block["note"] = (
-            f"the result ends {distance_mm:.1f} mm from the target (> {COMPARABLE_MM:g} mm): it solved an easier "
+            f"the result ends {distance:.1f} mm from the target (> {COMPARABLE_MM:g} mm): it solved an easier "
             f"problem than E* (exact reach), so optimality_ratio {ratio:.3g} flatters it"
         )
     return block

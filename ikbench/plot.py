@@ -4,6 +4,7 @@
 - ``arm.png``: the arm at the start and at the end with the target, side and top views
   (like the report's figures 4.2-4.4).
 - ``convergence.png``: best and mean fitness per generation; best error and energy.
+- ``starts.png`` (optimize), ``front.png`` (NSGA-II, ``--front``); a sweep's ``error_vs_energy.png``.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
-from ikbench.fitness import NEAR_TARGET_M
+from ikbench.problem import ENERGIES, REACHED_M, distance_mm
 from ikbench.runlog import TOPIC_FRONT, TOPIC_START, RunLog, read_run, sampled
 from ikbench.trajectory import trajectory_from_dict
 
@@ -93,7 +94,7 @@ def plot_arm(run: RunLog, arm: Arm, path: Path) -> Path:
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    distance = np.sqrt(msg["error"]) * 1000.0
+    distance = distance_mm(msg["error"])
     fig.suptitle(f"Arm at start and end — final distance to target {distance:.1f} mm")
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -193,7 +194,7 @@ def plot_front(run: RunLog, path: Path) -> Path:
         ax.plot(f, e, style, ms=4, label=f"{label} ({note})")
     if run.result:
         ax.plot(
-            run.result["torque_rms" if run.config["energy"] == "torque-rms" else "simple_energy"],
+            run.result[ENERGIES[run.config["energy"]].field],
             max(run.result["error"], 1e-30),
             "*",
             ms=14,
@@ -203,7 +204,7 @@ def plot_front(run: RunLog, path: Path) -> Path:
         ref = run.result.get("reference")
         if ref:
             ax.axvline(ref["energy"], color="k", ls="--", lw=1, label=f"E* = {ref['energy']:.4g} (exact reach)")
-    ax.axhline(NEAR_TARGET_M**2, color="0.5", ls=":", lw=1, label=f"{NEAR_TARGET_M * 1000:g} mm from the target")
+    ax.axhline(REACHED_M**2, color="0.5", ls=":", lw=1, label=f"{REACHED_M * 1000:g} mm from the target")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(f"energy ({run.config['energy']})")
@@ -267,3 +268,46 @@ def plot_tracking(
         ax.set_title(f"θ{j + 1}")
         ax.set_ylabel("deg")
     return _finish_joint_panels(fig, axes, "Tracking: planned vs forward-simulated motion", path)
+
+
+def plot_cells(path: Path, name: str, axes: list[str], cells: list[dict]) -> Path:
+    """A sweep's figure: mean error vs mean energy per cell (log-log), with std bars; E* and the baseline
+    as lines. ``name`` is the sweep's, ``axes`` its axis names (each cell's label).
+
+    The energy axis is the one the cells optimised (the simple energy when they differ).
+    """
+    kinds = {c.get("energy_kind", "simple") for c in cells}
+    kind = ENERGIES[kinds.pop() if len(kinds) == 1 else "simple"]
+    field = kind.field
+    fig, ax = plt.subplots(figsize=(8, 6), constrained_layout=True)
+    drawn: set[float] = set()
+    for c in cells:
+        if c.get("energy_kind") == kind.name and c["reference_energy"] not in drawn:
+            first = not drawn
+            drawn.add(c["reference_energy"])
+            ax.axvline(
+                c["reference_energy"], color="k", ls="--", lw=1, label="E* (reference optimum)" if first else None
+            )
+            ax.axvline(c["baseline_energy"], color="0.5", ls=":", lw=1, label="trivial baseline" if first else None)
+    for c in cells:
+        label = ", ".join(f"{k}={v}" for k, v in c.items() if k in axes)
+        ax.errorbar(
+            c[f"{field}_mean"],
+            c["error_mean"],
+            xerr=c[f"{field}_std"],
+            yerr=c["error_std"],
+            fmt="o",
+            capsize=2,
+            label=label,
+        )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(f"{kind.label} (mean over seeds)")
+    ax.set_ylabel("error e [m²] (mean over seeds)")
+    ax.set_title(f"Sweep {name}: error vs energy per cell")
+    ax.grid(alpha=0.3, which="both")
+    if len(cells) <= 20:
+        ax.legend(fontsize=7, loc="best")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -38,11 +38,9 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory
 from mcap_protobuf.schema import register_schema
 
-from ikbench.config import SETTING_SCHEMAS
 from ikbench.errors import InputError
 from ikbench.scene import ArmScene, log_message
-from ikbench.schemas import SCHEMAS as MESSAGE_SCHEMAS
-from ikbench.schemas import run_config_schema
+from ikbench.schemas import SCHEMAS
 from ikbench.trajectory import time_grid, trajectory_from_dict
 
 MODEL_ATTACHMENT = "models/arm4dof.xml"
@@ -60,9 +58,6 @@ TOPIC_LOG = "/log"
 PLAYBACK_RATE_HZ = 100.0  # /tf and /joint_states messages per second of trajectory time
 CHUNK_SIZE = 8 * 1024  # bytes: about one generation's messages (a best trajectory is ~7 kB of JSON)
 WHOLE_FILE_CHUNK_SIZE = 1024 * 1024  # a log written in one go (validation.mcap): MCAP's default
-PLAYBACK_GAP_NS = 1_000_000_000  # the playback starts this long after the last GA message
-
-SCHEMAS: dict[str, dict] = {"ikbench.RunConfig": run_config_schema(SETTING_SCHEMAS), **MESSAGE_SCHEMAS}
 
 
 def foxglove_layout() -> Path:
@@ -100,10 +95,16 @@ class McapLog:
     """An MCAP run log: JSON and Foxglove protobuf channels, the model attached; channels made on first use."""
 
     def __init__(
-        self, path: str | Path, model_xml: str, command_line: list[str] | None = None, chunk_size: int = CHUNK_SIZE
+        self,
+        path: str | Path,
+        model_xml: str,
+        command_line: list[str] | None = None,
+        chunk_size: int = CHUNK_SIZE,
+        schemas: dict[str, dict] | None = None,
     ) -> None:
         """``chunk_size``: small for a log written as a run goes (a crash loses one chunk), larger for
-        one written at once (better compression)."""
+        one written at once (better compression). ``schemas``: JSON Schemas by name beyond
+        :data:`ikbench.schemas.SCHEMAS` (the run's config)."""
         self.path = Path(path)
         try:
             self._file: IO[bytes] = self.path.open("xb")  # exclusive creation: a log is never overwritten
@@ -115,6 +116,7 @@ class McapLog:
         self._writer.start(profile="", library=f"ikbench {versions()['ikbench']}")
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
+        self._json_schemas = {**SCHEMAS, **(schemas or {})}
         self.last_ns = 0
         meta = versions()
         meta["command_line"] = json.dumps(command_line if command_line is not None else sys.argv)
@@ -141,12 +143,12 @@ class McapLog:
             self._flushed = self._file.tell()
 
     def write(self, topic: str, schema: str, message: dict, ns: int | None = None) -> None:
-        """Write one JSON message on ``topic`` (``schema`` one of :data:`SCHEMAS`) at ``ns``."""
+        """Write one JSON message on ``topic`` (``schema`` a name of the log's JSON Schemas) at ``ns``."""
         channel = self._channel(
             topic,
             schema,
             "json",
-            lambda: self._writer.register_schema(schema, "jsonschema", to_json(SCHEMAS[schema])),
+            lambda: self._writer.register_schema(schema, "jsonschema", to_json(self._json_schemas[schema])),
         )
         self._add(channel, ns, to_json(message))
 

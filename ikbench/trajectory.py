@@ -25,7 +25,6 @@ from scipy.interpolate import CubicSpline
 
 from ikbench.arm import as_array
 
-Boundary = Literal["free", "rest"]
 BOUNDARIES: tuple[str, ...] = ("free", "rest")
 _BC_TYPE: dict[str, Literal["not-a-knot", "clamped"]] = {"free": "not-a-knot", "rest": "clamped"}
 
@@ -191,7 +190,7 @@ class EvaluationGrid:
     quadrature: int
 
 
-def grid_times(samples: int, duration: float, quadrature: int) -> tuple[np.ndarray, np.ndarray]:
+def evaluation_nodes(samples: int, duration: float, quadrature: int) -> tuple[np.ndarray, np.ndarray]:
     """Times ``(M,)`` (s) and weights ``(M,)`` of the evaluation grid (see :class:`EvaluationGrid`)."""
     t = time_grid(samples, duration)
     if quadrature == 0:
@@ -207,7 +206,7 @@ def grid_times(samples: int, duration: float, quadrature: int) -> tuple[np.ndarr
 
 @lru_cache(maxsize=32)
 def _evaluation_grid(samples: int, duration: float, boundary: str, quadrature: int) -> EvaluationGrid:
-    t, w = grid_times(samples, duration, quadrature)
+    t, w = evaluation_nodes(samples, duration, quadrature)
     if quadrature == 0:
         b1, b2 = _spline_operators(samples, duration, boundary)
         b0 = np.eye(samples)

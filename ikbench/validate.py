@@ -30,7 +30,7 @@ from ikbench.files import prepare_out_dir
 from ikbench.model import inverse_dynamics
 from ikbench.runlog import PLAYBACK_RATE_HZ, WHOLE_FILE_CHUNK_SIZE, McapLog, RunLog, read_run, sampled
 from ikbench.scene import ArmScene
-from ikbench.trajectory import Trajectory, grid_times, trajectory_from_dict
+from ikbench.trajectory import Trajectory, evaluation_nodes, trajectory_from_dict
 
 VALIDATION_LOG_NAME = "validation.mcap"
 SIMULATED_PREFIX = "simulated/"  # frame prefix of the simulated arm in validation.mcap
@@ -130,7 +130,7 @@ def validate(
     tau_mj = inverse_dynamics(model, qs, qds, qdds)
     tau_an = arm.torques(qs, qds, qdds)
     if quadrature:
-        tg, weights = grid_times(len(ts), traj.duration, quadrature)
+        tg, weights = evaluation_nodes(len(ts), traj.duration, quadrature)
         mujoco_rms = float(torque_rms_of(inverse_dynamics(model, *traj.evaluate(tg)), weights))
     else:
         mujoco_rms = float(torque_rms_of(tau_mj))

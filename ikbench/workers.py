@@ -1,6 +1,6 @@
 """Local worker processes: a pool whose workers die with the main process and leave Ctrl-C and
-SIGTERM to it (the main process decides what stopping means). Used by the sweep (one run a task)
-and by the optimiser (one refinement a task)."""
+SIGTERM to it (the main process decides what stopping means), and the one scheduler that hands them
+jobs (:func:`schedule`): the sweep's runs and the optimiser's refinements."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import os
 import signal
 import sys
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
 
 from threadpoolctl import threadpool_limits
@@ -47,3 +47,62 @@ def process_pool(workers: int, setup: Callable[..., None] | None = None, *args: 
     """A pool of ``workers`` processes started by :func:`worker_init` (the platform's default start:
     a fork on Linux, which costs milliseconds; elsewhere ``setup`` and ``args`` must pickle)."""
     return ProcessPoolExecutor(max_workers=workers, initializer=worker_init, initargs=(setup, *args))
+
+
+def schedule(
+    jobs: list[Any],
+    local: Callable[[Any], Any],
+    remote: Callable[[Any], Any],
+    on_result: Callable[[int, Any], list[Any]],
+    should_stop: Callable[[], bool] | None = None,
+    workers: int = 1,
+    setup: Callable[..., None] | None = None,
+    setup_args: tuple = (),
+) -> tuple[list[Any], bool]:
+    """Run every job, in this process by ``local(job)`` (``workers`` 1) or on a pool of ``workers``
+    processes by ``remote(job)`` (top level, picklable; each worker first runs ``setup(*setup_args)``).
+
+    ``on_result(j, result)`` sees each result as it comes (in this process) and returns jobs to
+    add, numbered on from the last; they run before the jobs still waiting. Jobs are handed to
+    the workers as they free up (two each queued ahead), so added jobs can go first and a stop
+    leaves little queued. Once ``should_stop()`` is true no job starts any more. Returns the
+    results by job number (None for a job not run) and whether ``should_stop`` stopped it.
+    """
+    out: list[Any] = [None] * len(jobs)
+    waiting = list(enumerate(jobs))
+
+    def finished(j: int, result: Any) -> None:
+        out[j] = result
+        extras = on_result(j, result)
+        waiting[:0] = [(len(out) + k, extra) for k, extra in enumerate(extras)]
+        out.extend([None] * len(extras))
+
+    def stopping() -> bool:
+        return should_stop is not None and should_stop()
+
+    if workers <= 1:
+        while waiting:
+            j, job = waiting.pop(0)
+            finished(j, local(job))
+            if stopping():
+                return out, True
+        return out, False
+    pool = process_pool(workers, setup, *setup_args)
+    try:
+        pending: dict[Future, int] = {}
+        stopped = False
+        while waiting or pending:
+            while waiting and len(pending) < 2 * workers and not stopped:
+                j, job = waiting.pop(0)
+                pending[pool.submit(remote, job)] = j
+            if not pending:
+                break
+            done, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+            for future in done:
+                finished(pending.pop(future), future.result())
+            if not stopped and stopping():
+                stopped = True
+                waiting.clear()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    return out, stopped

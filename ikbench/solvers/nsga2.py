@@ -5,25 +5,31 @@ the multi-objective fitness, ``selTournamentDCD`` for the parents and ``selNSGA2
 (mu + lambda) survivors; the CGA supplies initialisation and variation. Each generation's
 first front is reported with its hypervolume against a reference point fixed from the
 initial population, which never decreases (the survivors are elitist). The run's best
-trajectory is the front member of least energy among those within 1 mm of the target
-(the one nearest the target if none is).
+trajectory is the front member of least energy among those that reach the target
+(:data:`~ikbench.problem.REACHED_M`; the one nearest the target if none does).
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from deap import base, creator, tools
 
 from ikbench.arm import Arm
-from ikbench.fitness import NEAR_TARGET_M, Objective
-from ikbench.solvers.cga import CGA
-from ikbench.solvers.loop import Best, Generation, Outcome, _DeapRandom, best_of, generation_record, report
+from ikbench.encoding import SplineEncoding
+from ikbench.errors import InputError
+from ikbench.fitness import Objective, Scores
+from ikbench.problem import REACHED_M, Problem
+from ikbench.solvers.base import DeapRandom, Entry, Step
+from ikbench.solvers.cga import CGAVariation, VariationParams
 
-NEAR_M2 = NEAR_TARGET_M**2  # m^2: a front member this close to the target counts as reaching it
+NAME = "nsga2"
+REFUSES = {
+    "reach": "nsga2 trades the error against the energy: reach exact would make every error 0; use penalty",
+    "polish": "polish refines the CGA's spline samples; algorithm 'nsga2' has none to refine",
+}
 REFERENCE_MARGIN = 1.1  # the hypervolume's reference point: the initial population's worst, times this
 
 
@@ -68,61 +74,76 @@ def _types() -> type:
     return creator.IkIndividualFront
 
 
-def run_nsga2(
-    solver: CGA,
-    objective: Objective,
-    arm: Arm,
-    generations: int,
-    seed: int,
-    on_generation: Callable[[Generation, Best], None] | None = None,
-    should_stop: Callable[[], bool] | None = None,
-    on_front: Callable[[FrontRecord], None] | None = None,
-) -> Outcome:
-    """NSGA-II for ``generations`` generations after the initial population (size a multiple of 4)."""
-    deap_random = _DeapRandom(seed)
-    rng = np.random.default_rng(seed)
-    individual = _types()
-    logbook = tools.Logbook()
-    t0 = time.perf_counter()
+@dataclass(frozen=True)
+class NSGA2Params(VariationParams):
+    """NSGA-II's parameters: the CGA's variation; the population a multiple of 4."""
 
-    def scored(genome: np.ndarray) -> tuple[list, np.ndarray, np.ndarray]:
-        error = objective.error_of(arm, solver.final(genome))
-        energy = objective.energy_of(arm, *solver.trajectories(genome))
-        inds = []
-        for i, (e, f) in enumerate(zip(error.tolist(), energy.tolist(), strict=True)):
-            ind = individual([i])
+    def check(self, problem: Problem) -> None:
+        super().check(problem)
+        if self.population % 4:
+            raise InputError(
+                f"nsga2 needs a population that is a multiple of 4 (DEAP's selTournamentDCD), got {self.population}"
+            )
+
+
+class NSGA2:
+    """NSGA-II (mu + lambda, mu = lambda = the population) on the CGA's genomes."""
+
+    name: ClassVar[str] = NAME
+    elitist: ClassVar[bool] = True  # the pick is a member of the survivors' first front
+
+    def __init__(self, params: NSGA2Params, problem: Problem, arm: Arm, objective: Objective, seed: int) -> None:
+        self.encoding = SplineEncoding(problem, arm)
+        self.variation = CGAVariation(params, self.encoding)
+        self.objective = objective
+        self._random = DeapRandom(seed)
+        self._individual = _types()
+        self._population: list = []
+        self._reference = (0.0, 0.0)
+        self._index = 0
+
+    def ask(self, rng: np.random.Generator) -> np.ndarray:
+        if not self._population:
+            return self.variation.initialize(rng)
+        parents = self._random.run(tools.selTournamentDCD, self._population, len(self._population))
+        return self.variation.vary(np.stack([p.genome for p in parents]), rng)
+
+    def tell(self, genomes: np.ndarray, scores: Scores) -> Step:
+        scored = []
+        for i, (e, f) in enumerate(zip(scores.error.tolist(), scores.energy.tolist(), strict=True)):
+            ind = self._individual([i])
             ind.fitness.values = (e, f)
-            ind.genome = genome[i]
-            inds.append(ind)
-        return inds, error, energy
-
-    population, error, energy = scored(solver.initialize(rng))
-    reference = (float(error.max()) * REFERENCE_MARGIN, float(energy.max()) * REFERENCE_MARGIN)
-    population = tools.selNSGA2(population, len(population))
-    evaluations, status, done = len(population), "completed", 0
-    best: Best | None = None
-    for gen in range(generations + 1):
-        if gen > 0:
-            parents = deap_random.run(tools.selTournamentDCD, population, len(population))
-            children, _, _ = scored(solver.vary(np.stack([p.genome for p in parents]), rng))
-            evaluations += len(children)
-            population = tools.selNSGA2(population + children, len(population))
-        front = tools.sortNondominated(population, len(population), first_front_only=True)[0]
+            ind.genome = genomes[i]
+            scored.append(ind)
+        if not self._population:
+            self._reference = (
+                float(scores.error.max()) * REFERENCE_MARGIN,
+                float(scores.energy.max()) * REFERENCE_MARGIN,
+            )
+            self._population = tools.selNSGA2(scored, len(scored))
+        else:
+            self._population = tools.selNSGA2(self._population + scored, len(self._population))
+        front = tools.sortNondominated(self._population, len(self._population), first_front_only=True)[0]
         points = np.array([ind.fitness.values for ind in front])
-        near = points[:, 0] <= NEAR_M2
+        near = points[:, 0] <= REACHED_M**2
         pick = int(np.argmin(np.where(near, points[:, 1], np.inf))) if near.any() else int(np.argmin(points[:, 0]))
         chosen = front[pick]
         e, f = chosen.fitness.values
-        fitness = float(objective.combine(np.array([e]), np.array([f]))[0])
-        best = best_of(solver, objective, arm, chosen.genome, fitness, e, f)
-        values = np.array([ind.fitness.values for ind in population])
-        combined = objective.combine(values[:, 0], values[:, 1])
-        done = gen
-        if on_front is not None:
-            on_front(FrontRecord(gen, points[:, 0], points[:, 1], hypervolume_2d(points, reference), reference))
-        record = generation_record(gen, evaluations, best, combined, objective, t0)
-        if report(record, best, logbook, on_generation, should_stop) and gen < generations:
-            status = "interrupted"
-            break
-    assert best is not None
-    return Outcome(status, best, done, evaluations, time.perf_counter() - t0, logbook)
+        values = np.array([ind.fitness.values for ind in self._population])
+        record = FrontRecord(
+            self._index, points[:, 0], points[:, 1], hypervolume_2d(points, self._reference), self._reference
+        )
+        self._index += 1
+        return Step(
+            genome=chosen.genome,
+            fitness=float(self.objective.combine(np.array([e]), np.array([f]))[0]),
+            error=e,
+            energy=f,
+            population_fitness=self.objective.combine(values[:, 0], values[:, 1]),
+            sigma_error=self.objective.sigma_error,
+            sigma_energy=self.objective.sigma_energy,
+            front=record,
+        )
+
+
+ENTRY = Entry(NAME, NSGA2Params, NSGA2, "NSGA-II (DEAP) on the CGA's genomes: the error-energy front", REFUSES)

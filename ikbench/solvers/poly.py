@@ -1,67 +1,86 @@
 """The polynomial GA (report 3.2.2): genomes are the coefficients a_h1..a_hNT of (27).
 
-With ``boundary = "rest"`` every genome is kept on the plane a_h1 = 0, qd_h(T) = 0 by
-:func:`~ikbench.trajectory.rest_projection` after initialisation and after every
-operator (before regularisation, which only scales and so keeps it): the end
-conditions hold by the representation, not by a penalty.
+SBX crossover and Gaussian mutation on the genes, each followed by regularisation (31)-(32)
+and, with ``boundary = "rest"``, the projection onto a_h1 = 0, qd_h(T) = 0
+(:class:`~ikbench.encoding.PolynomialEncoding`): the end conditions hold by the representation,
+not by a penalty. The report's generational loop (:class:`~ikbench.solvers.ga.GenerationalGA`).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ikbench.arm import Arm
-from ikbench.config import RunConfig
-from ikbench.operators import gaussian_mutation, regularize, sbx_crossover
-from ikbench.trajectory import PolynomialTrajectory, grid_times, polynomial_basis, rest_projection, time_grid
+from ikbench.encoding import PolynomialEncoding
+from ikbench.errors import InputError
+from ikbench.fitness import Objective
+from ikbench.operators import gaussian_mutation, sbx_crossover
+from ikbench.problem import Problem
+from ikbench.solvers.base import Entry, at_least, setting
+from ikbench.solvers.ga import GAParams, GenerationalGA
+
+NAME = "poly"
+REFUSES = {
+    "reach": "reach exact is for the CGA (and cmaes): the polynomial GA's regularisation (31)-(32) scales the "
+    "coefficients, which moves the final configuration off the target",
+    "polish": "polish refines the CGA's spline samples; algorithm 'poly' has none to refine",
+}
 
 
-class PolynomialGA:
-    """Genome ``(P, N_T, 4)``: coefficient m (1..N_T) of t^m (t in s) for each joint."""
+@dataclass(frozen=True)
+class PolyParams(GAParams):
+    """The polynomial GA's parameters (report defaults)."""
 
-    name = "poly"
+    generations: int = setting(70, "generations of variation (0 for the optimiser)")
+    coefficients: int = setting(10, "N_T, polynomial degree (27)")
+    sigma_mut: float = setting(0.1, "Gaussian mutation sigma of the polynomial GA, rad/s^m")
+    eta: float = setting(2.0, "SBX distribution index")
 
-    def __init__(self, cfg: RunConfig, arm: Arm) -> None:
-        self.cfg = cfg
-        self.lower, self.upper = arm.lower, arm.upper
-        self.start = cfg.start_rad
-        self.rest = cfg.boundary == "rest"
-        v0, v1, v2 = polynomial_basis(time_grid(cfg.samples, cfg.duration), cfg.coefficients)
-        self.v0, self.v1, self.v2 = v0[:, 1:], v1[:, 1:], v2[:, 1:]  # a_h0 = theta_h(0) is fixed
-        t, _ = grid_times(cfg.samples, cfg.duration, cfg.quadrature)
-        self.g0, self.g1, self.g2 = (b[:, 1:] for b in polynomial_basis(t, cfg.coefficients))
+    def check(self, problem: Problem) -> None:
+        super().check(problem)
+        at_least("coefficients", self.coefficients, 1)
+        if problem.boundary == "rest" and self.coefficients < 3:
+            raise InputError(
+                f"coefficients must be >= 3 with boundary rest (qd(0) = qd(T) = 0 leaves N_T - 2 free), "
+                f"got {self.coefficients}"
+            )
+        for name in ("sigma_mut", "eta"):
+            if getattr(self, name) <= 0:
+                raise InputError(f"{name} must be > 0, got {getattr(self, name)}")
 
-    def _regularize(self, genome: np.ndarray) -> np.ndarray:
-        if self.rest:
-            genome = rest_projection(genome, self.cfg.duration)
-        return regularize(genome, self.start, self.v0, self.lower, self.upper)
+
+class PolyVariation:
+    """The polynomial GA's operators on a :class:`PolynomialEncoding`'s genomes."""
+
+    def __init__(self, params: PolyParams, encoding: PolynomialEncoding) -> None:
+        self.params, self.encoding = params, encoding
 
     def initialize(self, rng: np.random.Generator) -> np.ndarray:
         """Coefficients uniform in [-1, 1], regularised (31)-(32)."""
-        genome = rng.uniform(-1.0, 1.0, (self.cfg.population, self.cfg.coefficients, 4))
-        return self._regularize(genome)
+        genome = rng.uniform(-1.0, 1.0, (self.params.population, self.params.coefficients, 4))
+        return self.encoding.regularize(genome)
 
     def vary(self, parents: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """SBX then Gaussian mutation on the genes, each followed by regularisation."""
-        shape = parents.shape
-        flat = sbx_crossover(rng, parents.reshape(shape[0], -1), self.cfg.pci, self.cfg.pcc, self.cfg.eta)
-        children = self._regularize(flat.reshape(shape))
-        flat = gaussian_mutation(rng, children.reshape(shape[0], -1), self.cfg.pmi, self.cfg.pmc, self.cfg.sigma_mut)
-        return self._regularize(flat.reshape(shape))
+        p, shape = self.params, parents.shape
+        flat = sbx_crossover(rng, parents.reshape(shape[0], -1), p.pci, p.pcc, p.eta)
+        children = self.encoding.regularize(flat.reshape(shape))
+        flat = gaussian_mutation(rng, children.reshape(shape[0], -1), p.pmi, p.pmc, p.sigma_mut)
+        return self.encoding.regularize(flat.reshape(shape))
 
-    def final(self, genome: np.ndarray) -> np.ndarray:
-        """Final configurations ``(P, 4)`` rad."""
-        return self.start + self.v0[-1] @ genome
 
-    def trajectories(self, genome: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, qd, qdd on the evaluation grid, each ``(P, M, 4)``."""
-        return self.start + self.g0 @ genome, self.g1 @ genome, self.g2 @ genome
+class PolynomialGA(GenerationalGA):
+    """The report's polynomial GA."""
 
-    def samples(self, genome: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, qd, qdd at the sample times, each ``(..., N, 4)``."""
-        return self.start + self.v0 @ genome, self.v1 @ genome, self.v2 @ genome
+    name = NAME
 
-    def representation(self, individual: np.ndarray) -> PolynomialTrajectory:
-        """The trajectory of one genome ``(N_T, 4)``: coefficients ``(N_T + 1, 4)``, a_0 = start."""
-        coefficients = np.vstack([self.start[None, :], individual])
-        return PolynomialTrajectory(coefficients, self.cfg.duration, self.cfg.boundary)
+    def __init__(self, params: PolyParams, problem: Problem, arm: Arm, objective: Objective, seed: int) -> None:
+        encoding = PolynomialEncoding(problem, arm, params.coefficients)
+        super().__init__(encoding, PolyVariation(params, encoding), objective, seed)
+
+
+ENTRY = Entry(
+    NAME, PolyParams, PolynomialGA, "the report's polynomial GA: the coefficients of (27) are the genome", REFUSES
+)

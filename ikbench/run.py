@@ -1,36 +1,31 @@
-"""One run end to end: checked config -> solver -> run log (MCAP) -> figures -> summary.
+"""One run end to end: checked config -> algorithm (or the reference optimiser) -> run log (MCAP) ->
+figures -> summary.
 
-:func:`evolve` runs a GA (``ikbench evolve``), :func:`optimize_run` the reference
-optimiser (``ikbench optimize``); both write the same ``run.mcap`` layout, so
-``ikbench validate`` and ``ikbench plot`` read either. With ``reference=True`` a run's
-summary is graded against the reference optimum of its problem (:mod:`ikbench.grading`).
+:func:`evolve` runs a registered algorithm (``ikbench evolve``), :func:`optimize_run` the reference
+optimiser (``ikbench optimize``); both write the same ``run.mcap`` layout, so ``ikbench validate``
+and ``ikbench plot`` read either. With ``reference=True`` a run's summary is graded against the
+reference optimum of its problem (:mod:`ikbench.grading`).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ikbench.arm import Arm
-from ikbench.config import POLISH_ITERATIONS, RunConfig
+from ikbench.config import CONFIG_SCHEMA, RunConfig
 from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
-from ikbench.fitness import Objective, dense_torque_rms
-from ikbench.grading import grade, problem_of, reference_optimum
-from ikbench.optimize import (
-    REACH_TOLERANCE_M,
-    LocalResult,
-    Transcription,
-    optimize,
-    reference_front,
-    refine,
-    search_size,
-)
+from ikbench.fitness import dense_torque_rms
+from ikbench.grading import grade, reference_optimum
+from ikbench.optimize import LocalResult, optimize, reference_front, search_size
+from ikbench.problem import FEASIBLE_M, check_problem, distance_mm
 from ikbench.runlog import (
     PLAYBACK_RATE_HZ,
     TOPIC_BEST,
@@ -43,11 +38,9 @@ from ikbench.runlog import (
     foxglove_layout,
 )
 from ikbench.scene import ArmScene
-from ikbench.solvers import SOLVERS, Best, Generation, make_solver, run_ga
-from ikbench.solvers.cga import CGA
-from ikbench.solvers.cmaes import run_cmaes
-from ikbench.solvers.nsga2 import FrontRecord, run_nsga2
-from ikbench.trajectory import SplineTrajectory, Trajectory, grid_times, spline_operators, time_grid
+from ikbench.solvers import NAMES, make_algorithm
+from ikbench.solvers.driver import Best, Generation, Observer, Outcome, drive
+from ikbench.trajectory import SplineTrajectory, Trajectory, spline_operators, time_grid
 from ikbench.workers import worker_count
 
 RUN_LOG_NAME = "run.mcap"
@@ -62,23 +55,6 @@ def default_out_dir(cfg: RunConfig, root: str | Path = "runs") -> Path:
     while out.exists():
         out, k = base.with_name(f"{base.name}-{k}"), k + 1
     return out
-
-
-def objective_of(cfg: RunConfig) -> Objective:
-    """The fitness a config asks for."""
-    weights = grid_times(cfg.samples, cfg.duration, cfg.quadrature)[1] if cfg.quadrature else None
-    return Objective(
-        cfg.fitness,
-        cfg.energy,
-        cfg.lambda_,
-        np.asarray(cfg.target, dtype=float),
-        cfg.sigma_error,
-        cfg.sigma_energy,
-        weights,
-        silverman_error=cfg.sigma_error_rule == "silverman",
-        silverman_energy=cfg.sigma_energy_rule == "silverman",
-        energy_only=cfg.reach == "exact",
-    )
 
 
 def trajectory_message(best: Best, cfg: RunConfig, arm: Arm, generation: int | None = None) -> dict:
@@ -98,7 +74,7 @@ def trajectory_message(best: Best, cfg: RunConfig, arm: Arm, generation: int | N
     if generation is not None:
         msg["generation"] = generation
     else:
-        t = time_grid(cfg.samples, cfg.duration)
+        t = time_grid(cfg.problem.samples, cfg.problem.duration)
         tau = arm.torques(best.q, best.qd, best.qdd)
         msg["samples"] = [
             {"t": float(t[k]), "q": best.q[k], "qd": best.qd[k], "qdd": best.qdd[k], "torque": tau[k]}
@@ -107,18 +83,34 @@ def trajectory_message(best: Best, cfg: RunConfig, arm: Arm, generation: int | N
     return msg
 
 
-def polisher(cfg: RunConfig, arm: Arm, solver: CGA) -> Callable[[np.ndarray], tuple[np.ndarray, int]]:
-    """The memetic polish of a CGA run: a few SLSQP iterations of the reference optimiser (least
-    energy at exact reach) from an individual; returns its genome and the trajectories evaluated
-    (each exact gradient, a reverse pass through the batched model, counts as one)."""
-    transcription = Transcription(arm, problem_of(cfg))
+class RunLogObserver(Observer):
+    """Writes each generation's record, its best and a progress event every few generations to the log."""
 
-    def polish(genome: np.ndarray) -> tuple[np.ndarray, int]:
-        before = transcription.evaluations
-        result = refine(transcription, solver.samples(genome)[0], max_iterations=POLISH_ITERATIONS)
-        return solver.genome_of(result.samples), transcription.evaluations - before
+    def __init__(self, log: McapLog, cfg: RunConfig, arm: Arm) -> None:
+        self.log, self.cfg, self.arm = log, cfg, arm
 
-    return polish
+    def generation(self, record: Generation, best: Best) -> None:
+        self.log.write(TOPIC_GENERATION, "ikbench.Generation", record.to_dict())
+        self.log.write(TOPIC_BEST, "ikbench.Trajectory", trajectory_message(best, self.cfg, self.arm, record.index))
+        if record.index % PROGRESS_EVERY == 0 and record.index:
+            self.log.event(
+                "info",
+                f"generation {record.index}: best fitness {record.best_fitness:.6g}, "
+                f"e {record.best_error:.3g} m^2, energy {record.best_energy:.6g}",
+            )
+
+    def front(self, front: Any) -> None:
+        self.log.write(TOPIC_FRONT, "ikbench.Front", front.to_dict())
+
+
+class Progress(Observer):
+    """Calls ``report(record)`` after each generation (a progress bar)."""
+
+    def __init__(self, report: Callable[[Generation], None]) -> None:
+        self.report = report
+
+    def generation(self, record: Generation, best: Best) -> None:
+        self.report(record)
 
 
 def _with_figures(summary: dict, log_path: Path, figures: bool) -> dict:
@@ -141,19 +133,19 @@ def _claim(cfg: RunConfig, out_dir: str | Path | None) -> Path:
 
 def _summary(cfg: RunConfig, arm: Arm, best: Best, status: str, log_path: Path) -> dict:
     """The keys every run summary has (evolve and optimize)."""
-    effector = arm.effector(best.q[-1])
+    p = cfg.problem
     return {
         "status": status,
         "algorithm": cfg.algorithm,
-        "fitness": cfg.fitness,
-        "energy": cfg.energy,
-        "boundary": cfg.boundary,
-        "quadrature": cfg.quadrature,
+        "fitness": cfg.fitness.form,
+        "energy": p.energy,
+        "boundary": p.boundary,
+        "quadrature": p.quadrature,
         "seed": cfg.seed,
-        "target": list(cfg.target),
-        "effector": effector.tolist(),
+        "target": list(p.target),
+        "effector": arm.effector(best.q[-1]).tolist(),
         "error": best.error,
-        "distance_mm": float(np.sqrt(best.error) * 1000.0),
+        "distance_mm": distance_mm(best.error),
         "simple_energy": best.simple_energy,
         "torque_rms": best.torque_rms,
         "torque_rms_dense": dense_torque_rms(arm, best.trajectory),
@@ -167,7 +159,7 @@ def playback(log: McapLog, arm: Arm, trajectory: Trajectory, target: np.ndarray,
     """The motion at :data:`PLAYBACK_RATE_HZ` of trajectory time, on one timeline after what the log holds.
 
     It starts at the wall clock now (and after the log's last message), so Foxglove shows
-    the GA's messages, then the motion, never the two overlapping.
+    the search's messages, then the motion, never the two overlapping.
     """
     start = max(time.time_ns(), log.last_ns + 1)
     t = np.linspace(0.0, trajectory.duration, round(trajectory.duration * PLAYBACK_RATE_HZ) + 1)
@@ -178,14 +170,14 @@ def playback(log: McapLog, arm: Arm, trajectory: Trajectory, target: np.ndarray,
 def _finish(log: McapLog, cfg: RunConfig, arm: Arm, best: Best, summary: dict, reference: bool) -> dict:
     """Grade (if asked), write the result, the end event and the playback; the summary."""
     if reference:
-        ref = reference_optimum(arm, problem_of(cfg), starts=cfg.starts)
+        ref = reference_optimum(arm, cfg.problem, starts=cfg.starts)
         summary["reference"] = grade(best.energy, summary["distance_mm"], ref)
     log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg, arm)})
     log.event(
         "info" if summary["status"] == "completed" else "warning",
-        f"run {summary['status']}: distance {summary['distance_mm']:.3g} mm, {cfg.energy} {best.energy:.6g}",
+        f"run {summary['status']}: distance {summary['distance_mm']:.3g} mm, {cfg.problem.energy} {best.energy:.6g}",
     )
-    playback(log, arm, best.trajectory, np.asarray(cfg.target), ArmScene(arm.model))
+    playback(log, arm, best.trajectory, np.asarray(cfg.problem.target), ArmScene(arm.model))
     return summary
 
 
@@ -193,16 +185,41 @@ def _finish(log: McapLog, cfg: RunConfig, arm: Arm, best: Best, summary: dict, r
 def _run_log(log_path: Path, arm: Arm, cfg: RunConfig, command_line: list[str] | None) -> Iterator[McapLog]:
     """A new run log with its config and start event; an error is logged on ``/log``, and the log
     is closed (complete) whatever happens."""
-    log = McapLog(log_path, arm.xml, command_line)
+    log = McapLog(log_path, arm.xml, command_line, schemas={"ikbench.RunConfig": CONFIG_SCHEMA})
     try:
         log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict())
-        log.event("info", f"{cfg.algorithm} run started: target {list(cfg.target)} m, seed {cfg.seed}")
+        log.event("info", f"{cfg.algorithm} run started: target {list(cfg.problem.target)} m, seed {cfg.seed}")
         yield log
     except Exception as exc:
         log.event("error", f"{type(exc).__name__}: {exc}")
         raise
     finally:
         log.close()
+
+
+def _polish(cfg: RunConfig, algorithm: Any, arm: Arm) -> Any:
+    """The memetic polish a config asks for (``polish`` K > 0 on a spline encoding), or None."""
+    every = int(getattr(cfg.params, "polish", 0))
+    if not every:
+        return None
+    from ikbench.solvers.polish import MemeticPolish
+
+    return MemeticPolish(algorithm.encoding, cfg.objective(), arm, every)
+
+
+def search(
+    cfg: RunConfig,
+    arm: Arm,
+    observers: Sequence[Observer] = (),
+    should_stop: Callable[[], bool] | None = None,
+) -> Outcome:
+    """The search of ``cfg``'s algorithm alone (no log, no figures): the driver's outcome."""
+    if cfg.algorithm not in NAMES or cfg.params is None:
+        raise InputError(f"evolve runs an algorithm: one of {', '.join(NAMES)}, got {cfg.algorithm!r}")
+    objective = cfg.objective()
+    algorithm = make_algorithm(cfg.algorithm, cfg.params, cfg.problem, arm, objective, cfg.seed)
+    polish = _polish(cfg, algorithm, arm)
+    return drive(algorithm, objective, arm, cfg.generations, cfg.seed, observers, polish, should_stop=should_stop)
 
 
 def evolve(
@@ -214,62 +231,25 @@ def evolve(
     should_stop: Callable[[], bool] | None = None,
     figures: bool = True,
     reference: bool = False,
+    observers: Sequence[Observer] = (),
 ) -> dict:
-    """Run the GA of ``cfg``, log it to ``out_dir/run.mcap``, draw figures; return the summary.
+    """Run the algorithm of ``cfg``, log it to ``out_dir/run.mcap``, draw figures; return the summary.
 
     The summary (also the ``/ikbench/result`` message, with the samples added) has
     status, algorithm, fitness, energy, boundary, quadrature, seed, target, effector (m),
     error (m^2), distance_mm, simple_energy and torque_rms (N m) on the evaluation grid,
-    torque_rms_dense (1 ms grid), fitness_value, generations, evaluations, elapsed_s (GA
-    loop wall time) and log (path); with ``reference`` also the ``reference`` block.
+    torque_rms_dense (1 ms grid), fitness_value, generations, evaluations, polish_evaluations,
+    elapsed_s (search wall time) and log (path); with ``reference`` also the ``reference`` block.
+    ``progress`` sees every generation's record; ``observers`` watch the run beside the log.
     """
-    if cfg.algorithm not in SOLVERS:
-        raise InputError(f"evolve runs a GA: algorithm must be one of {', '.join(SOLVERS)}, got {cfg.algorithm!r}")
+    if cfg.algorithm not in NAMES or cfg.params is None:
+        raise InputError(f"evolve runs an algorithm: one of {', '.join(NAMES)}, got {cfg.algorithm!r}")
     arm = arm or Arm.load()
+    check_problem(cfg.problem, arm)
     log_path = _claim(cfg, out_dir)
-    solver = make_solver(cfg, arm)
-    objective = objective_of(cfg)
     with _run_log(log_path, arm, cfg, command_line) as log:
-
-        def on_generation(record: Generation, best: Best) -> None:
-            log.write(TOPIC_GENERATION, "ikbench.Generation", record.to_dict())
-            log.write(TOPIC_BEST, "ikbench.Trajectory", trajectory_message(best, cfg, arm, record.index))
-            if record.index % PROGRESS_EVERY == 0 and record.index:
-                log.event(
-                    "info",
-                    f"generation {record.index}: best fitness {record.best_fitness:.6g}, "
-                    f"e {record.best_error:.3g} m^2, energy {record.best_energy:.6g}",
-                )
-            if progress is not None:
-                progress(record)
-
-        def on_front(front: FrontRecord) -> None:
-            log.write(TOPIC_FRONT, "ikbench.Front", front.to_dict())
-
-        if cfg.algorithm == "cmaes":
-            assert isinstance(solver, CGA)
-            outcome = run_cmaes(
-                solver, objective, arm, cfg.n_generations, cfg.seed, cfg.population, on_generation, should_stop
-            )
-        elif cfg.algorithm == "nsga2":
-            assert isinstance(solver, CGA)
-            outcome = run_nsga2(
-                solver, objective, arm, cfg.n_generations, cfg.seed, on_generation, should_stop, on_front
-            )
-        else:
-            memetic = solver if cfg.polish and isinstance(solver, CGA) else None  # config allows polish on the CGA only
-            outcome = run_ga(
-                solver,
-                objective,
-                arm,
-                cfg.n_generations,
-                cfg.seed,
-                on_generation,
-                should_stop,
-                polish=polisher(cfg, arm, memetic) if memetic is not None else None,
-                polish_every=cfg.polish,
-                niches=memetic.niches if memetic is not None and cfg.reach == "exact" else None,
-            )
+        watchers = [RunLogObserver(log, cfg, arm), *([Progress(progress)] if progress else []), *observers]
+        outcome = search(cfg, arm, watchers, should_stop)
         if outcome.status == "interrupted":
             log.event("warning", f"interrupted after generation {outcome.generations}")
         summary = _summary(cfg, arm, outcome.best, outcome.status, log_path)
@@ -301,19 +281,21 @@ def optimize_run(
     epsilon-constraint method (:func:`ikbench.optimize.reference_front`), drawn in ``front.png``.
 
     Summary: evolve's keys (algorithm ``"optimize"``, fitness_value = E*, generations 0)
-    plus solver_status, starts, local_optima, iterations, constraint_violation (m) and
-    baseline (the trivial baseline's energy, both energies and error). Each refined start
+    plus solver_status, starts (refinements run), local_optima, iterations, constraint_violation
+    (m) and baseline (the trivial baseline's energy, both energies and error). Each refinement
     is logged on ``/ikbench/start``.
     """
     arm = arm or Arm.load()
+    check_problem(cfg.problem, arm)
+    workers = worker_count(workers)
     log_path = _claim(cfg, out_dir)
-    problem = problem_of(cfg)
+    problem = cfg.problem
     with _run_log(log_path, arm, cfg, command_line) as log:
         best_energy = [np.inf]
         total = search_size(problem, cfg.starts)
 
         def on_start(i: int, result: LocalResult) -> None:
-            feasible = result.violation <= REACH_TOLERANCE_M
+            feasible = result.violation <= FEASIBLE_M
             if feasible:
                 best_energy[0] = min(best_energy[0], result.energy)
             record = {
@@ -338,11 +320,11 @@ def optimize_run(
             seed=cfg.seed,
             on_start=on_start,
             should_stop=should_stop,
-            workers=worker_count(workers),
+            workers=workers,
         )
-        d1, d2 = spline_operators(cfg.samples, cfg.duration, cfg.boundary)
+        d1, d2 = spline_operators(problem.samples, problem.duration, problem.boundary)
         best = Best(
-            trajectory=SplineTrajectory(opt.samples, cfg.duration, cfg.boundary),
+            trajectory=SplineTrajectory(opt.samples, problem.duration, problem.boundary),
             q=opt.samples,
             qd=d1 @ opt.samples,
             qdd=d2 @ opt.samples,

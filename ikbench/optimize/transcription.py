@@ -1,0 +1,222 @@
+"""The transcribed problem and its local solver: samples as decision variables, exact gradients, SLSQP.
+
+Decision variables: the samples q_1..q_{N-1} (q_0 is the start), joined by the same cubic
+spline as the CGA; the effector at the target is an equality constraint (exact reach), the
+joint limits are bounds, and the energy on the evaluation grid is the objective.
+
+Gradients are exact. Every energy is a sum over grid points of a pointwise function of
+(q, qd, qdd), and q, qd, qdd on the grid are linear in the samples (the matrices of
+:class:`~ikbench.trajectory.EvaluationGrid`). So the gradient is the chain rule through those
+matrices of the energy's own pullback (:meth:`~ikbench.problem.Energy.objective`: one batched
+reverse pass, exact to round-off). The torque RMS is smooth (its square is minimised); the
+simple energy's |x| is smoothed and the smoothing tightened in steps (continuation); the true
+value is reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+from scipy.linalg import solve_triangular
+from scipy.optimize import LinearConstraint, NonlinearConstraint, minimize
+
+from ikbench.arm import Arm
+from ikbench.problem import Problem
+from ikbench.trajectory import EvaluationGrid, evaluation_grid
+
+
+class Transcription:
+    """The transcribed problem: x = samples q_1..q_{N-1} flattened ``(4 (N - 1),)``."""
+
+    def __init__(self, arm: Arm, problem: Problem) -> None:
+        self.arm, self.problem = arm, problem
+        self.energy_kind = problem.energy_kind
+        self.start = np.asarray(problem.start, dtype=float)
+        self.target = np.asarray(problem.target, dtype=float)
+        self.grid: EvaluationGrid = evaluation_grid(
+            problem.samples, problem.duration, problem.boundary, problem.quadrature
+        )
+        self.lower = np.tile(arm.lower, problem.samples - 1)
+        self.upper = np.tile(arm.upper, problem.samples - 1)
+        self.evaluations = 0  # trajectories scored (a value with its gradient counts as one)
+
+    # -- layout -------------------------------------------------------------------
+    def samples_of(self, x: np.ndarray) -> np.ndarray:
+        """The samples ``(..., N, 4)`` of decision vectors ``(..., 4 (N - 1))``."""
+        x = np.asarray(x, dtype=float)
+        body = x.reshape(*x.shape[:-1], self.problem.samples - 1, 4)
+        head = np.broadcast_to(self.start, (*x.shape[:-1], 1, 4))
+        return np.concatenate([head, body], axis=-2)
+
+    def x_of(self, samples: np.ndarray) -> np.ndarray:
+        """Decision vectors of samples ``(..., N, 4)`` (the first sample dropped)."""
+        return np.asarray(samples)[..., 1:, :].reshape(*np.shape(samples)[:-2], -1)
+
+    def on_grid(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qd, qdd on the evaluation grid of samples ``(..., N, 4)``."""
+        g = self.grid
+        return g.b0 @ samples, g.b1 @ samples, g.b2 @ samples
+
+    # -- figures --------------------------------------------------------------------
+    def energies(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Simple energy and torque RMS (N m) on the grid of samples ``(..., N, 4)`` (batched)."""
+        q, qd, qdd = self.on_grid(samples)
+        return self.arm.simple_energy(q, qd), self.arm.torque_rms(q, qd, qdd, self.grid.weights)
+
+    def energy(self, samples: np.ndarray) -> np.ndarray:
+        """The problem's energy of samples ``(..., N, 4)``."""
+        return self.energy_kind.value(self.arm, *self.on_grid(samples), self.grid.weights)
+
+    def error(self, samples: np.ndarray) -> np.ndarray:
+        """e (m^2) of samples ``(..., N, 4)``."""
+        d = self.arm.effector(samples[..., -1, :]) - self.target
+        return (d * d).sum(-1)
+
+    # -- objective and constraint with exact gradients ------------------------------
+    def _chain(self, gq: np.ndarray, gqd: np.ndarray, gqdd: np.ndarray | None) -> np.ndarray:
+        """Gradient in x from gradients in q, qd, qdd at the grid points ``(M, 4)``."""
+        g = self.grid
+        total = g.b0.T @ gq + g.b1.T @ gqd
+        if gqdd is not None:
+            total = total + g.b2.T @ gqdd
+        return total[1:].ravel()
+
+    def torque_jacobian(self, samples: np.ndarray) -> np.ndarray:
+        """d r / d samples ``(4 M, 4 N)`` of the residuals r = sqrt(w_k) tau_k (tau_RMS^2 = r . r)."""
+        g = self.grid
+        _, pull = self.arm.torques_vjp(*self.on_grid(samples))
+        # the pullbacks of each output's unit vector, the four in one broadcast call: (M, 4 out, 4 in)
+        units = np.broadcast_to(np.eye(4)[:, None, :], (4, len(g.t), 4))
+        jq, jqd, jqdd = (np.moveaxis(j, 0, -2) for j in pull(units))
+        root_w = np.sqrt(g.weights)[:, None, None, None]
+        jac = root_w * (
+            np.einsum("kij,kn->kinj", jq, g.b0)
+            + np.einsum("kij,kn->kinj", jqd, g.b1)
+            + np.einsum("kij,kn->kinj", jqdd, g.b2)
+        )
+        return jac.reshape(4 * len(g.t), 4 * self.problem.samples)
+
+    def objective(self, x: np.ndarray, width: float | None) -> tuple[float, np.ndarray]:
+        """The energy's objective (:meth:`~ikbench.problem.Energy.objective`) and its gradient in x."""
+        self.evaluations += 1
+        q, qd, qdd = self.on_grid(self.samples_of(x))
+        value, gradients = self.energy_kind.objective(self.arm, q, qd, qdd, self.grid.weights, width)
+        return value, self._chain(*gradients)
+
+    def reach(self, x: np.ndarray) -> np.ndarray:
+        """Effector minus target (m) at the last sample (the last four entries of x), ``(3,)``."""
+        return self.arm._effector(np.asarray(x, dtype=float)[-4:]) - self.target
+
+    def reach_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """d reach / d x ``(3, 4 (N - 1))``: only the last sample's four angles enter."""
+        jac = np.zeros((3, len(self.lower)))
+        jac[:, -4:] = self.arm.effector_jacobian(np.asarray(x, dtype=float)[-4:])
+        return jac
+
+
+@dataclass
+class LocalResult:
+    """One start refined by SLSQP."""
+
+    samples: np.ndarray  # (N, 4) rad
+    energy: float
+    violation: float  # |effector - target| (m)
+    success: bool
+    iterations: int
+    message: str
+
+
+def _preconditioner(tr: Transcription, x0: np.ndarray, scale: float) -> np.ndarray:
+    """P ``(n, n)`` such that in y, x = x0 + P y, the Gauss-Newton Hessian of tau_RMS^2 / ``scale``
+    at x0 is the identity (up to a relative 1e-6 floor for directions of no curvature).
+
+    SLSQP's quasi-Newton model starts from the identity; the samples' Hessian is dominated by
+    the accelerations (the spline's second derivative, ~1 / h^2), so in x it needs ~2x more
+    iterations to learn the curvature (measured: 200 -> 90 on the default problem).
+    """
+    jac = tr.torque_jacobian(tr.samples_of(x0))[:, 4:]
+    h = 2.0 * (jac.T @ jac) / scale
+    h += 1e-6 * float(np.trace(h)) / len(h) * np.eye(len(h))
+    upper = np.linalg.cholesky(h).T  # h = upper^T upper
+    return solve_triangular(upper, np.eye(len(h)))
+
+
+def refine(
+    tr: Transcription,
+    samples0: np.ndarray,
+    max_iterations: int = 500,
+    tolerance: float = 1e-12,
+    epsilon: float | None = None,
+    precondition: bool | None = None,
+) -> LocalResult:
+    """SLSQP from samples ``(N, 4)``: least energy subject to exact reach (or to e <= ``epsilon`` m^2,
+    the epsilon-constraint of a front), within the limits.
+
+    A least-squares energy (the torque RMS) is solved in preconditioned variables if
+    ``precondition`` (default: on a quadrature grid; :func:`_preconditioner`, the joint limits
+    then are linear inequalities); a smoothed one (the simple energy) in the samples themselves,
+    once per smoothing width (continuation), each stage from the previous result.
+    """
+    kind = tr.energy_kind
+    if precondition is None:
+        # Measured: half the iterations on a quadrature grid; at the samples the aliased optima's
+        # basins are narrow, and the preconditioned path from the coarse optimum that leads to
+        # 36.40 on the default rest problem ends at 36.62 instead.
+        precondition = tr.problem.quadrature > 0
+    precondition = precondition and kind.least_squares
+    x0 = np.clip(tr.x_of(samples0), tr.lower, tr.upper)
+    iterations, success, message = 0, True, ""
+    # The objective is scaled to ~1 at the start.
+    if kind.least_squares:
+        scale = max(tr.objective(x0, None)[0], 1e-12)
+    else:
+        scale = max(float(tr.energy(tr.samples_of(x0))), 1e-9)
+    widths = kind.widths(scale, tr.arm)
+    p = _preconditioner(tr, x0, scale) if precondition else np.eye(len(x0))
+    x = x0
+
+    def of(y: np.ndarray) -> np.ndarray:
+        return x + p @ y
+
+    if epsilon is None:
+        constraint = NonlinearConstraint(
+            lambda y: tr.reach(of(y)), 0.0, 0.0, jac=lambda y: tr.reach_jacobian(of(y)) @ p
+        )
+    else:
+        constraint = NonlinearConstraint(
+            lambda y: np.array([float(tr.reach(of(y)) @ tr.reach(of(y)))]),
+            -np.inf,
+            epsilon,
+            jac=lambda y: (2.0 * tr.reach(of(y)) @ tr.reach_jacobian(of(y)) @ p)[None, :],
+        )
+
+    def scaled(y: np.ndarray, width: float | None) -> tuple[float, np.ndarray]:
+        value, grad = tr.objective(of(y), width)
+        return value / scale, (grad @ p) / scale
+
+    for width in widths:
+        # the limits: bounds in the samples; linear inequalities in preconditioned variables
+        limits = LinearConstraint(p, tr.lower - x, tr.upper - x)
+        res = minimize(
+            partial(scaled, width=width),
+            np.zeros_like(x),
+            jac=True,
+            method="SLSQP",
+            bounds=None if precondition else list(zip(tr.lower - x, tr.upper - x, strict=True)),
+            constraints=[constraint, limits] if precondition else [constraint],
+            options={"maxiter": max_iterations, "ftol": tolerance},
+        )
+        x = np.clip(of(res.x), tr.lower, tr.upper)
+        iterations += int(res.nit)
+        success, message = bool(res.success), str(res.message)
+    samples = tr.samples_of(x)
+    return LocalResult(
+        samples=samples,
+        energy=float(tr.energy(samples)),
+        violation=float(np.linalg.norm(tr.reach(x))),
+        success=success,
+        iterations=iterations,
+        message=message,
+    )

@@ -1,0 +1,173 @@
+"""What is solved: the problem of one run, the energies it can minimise, and what "reached" means.
+
+A :class:`Problem` is the start configuration, the target, the trajectory's time grid
+(samples, duration), its boundary conditions, the energy and the evaluation grid. It is
+what the reference optimum E* is the optimum of (:mod:`ikbench.optimize`), what a run is
+graded on (:mod:`ikbench.grading`), and what a sweep's cells share.
+
+The two energies are objects (:data:`ENERGIES`), not strings to switch on: each gives its
+value on an evaluation grid, the objective the gradient optimiser minimises with its
+pullback, and the summary field that reports it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ikbench.arm import torque_rms_of
+from ikbench.errors import InputError
+
+if TYPE_CHECKING:
+    from ikbench.arm import Arm
+
+REACHED_M = 1e-3  # a result this close to the target reaches it (grading's "comparable", NSGA-II's pick)
+FEASIBLE_M = 1e-6  # the reference optimiser's feasibility: the effector within 1 micrometre (e <= 1e-12 m^2)
+
+
+def distance_mm(error: float) -> float:
+    """The distance to the target (mm) of a position error e (m^2)."""
+    return float(np.sqrt(error) * 1000.0)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """What defines one reference optimum (radians, metres, seconds)."""
+
+    start: tuple[float, ...]  # (4,) rad
+    target: tuple[float, ...]  # (3,) m
+    samples: int = 20
+    duration: float = 1.0
+    boundary: str = "free"
+    energy: str = "simple"
+    quadrature: int = 0
+
+    def to_dict(self) -> dict:
+        """Every field, JSON-ready (start in degrees, as people read it)."""
+        return {
+            "start_deg": [float(np.degrees(a)) for a in self.start],
+            "target": list(self.target),
+            "samples": self.samples,
+            "duration": self.duration,
+            "boundary": self.boundary,
+            "energy": self.energy,
+            "quadrature": self.quadrature,
+        }
+
+    @property
+    def energy_kind(self) -> Energy:
+        """The energy object of :attr:`energy`."""
+        return ENERGIES[self.energy]
+
+    def resampled(self, samples: int) -> Problem:
+        """The same problem on ``samples`` samples (the optimiser's coarse phases)."""
+        return Problem(**{**self.__dict__, "samples": samples})
+
+
+def check_problem(problem: Problem, arm: Arm) -> None:
+    """InputError unless the start is within the joint limits and the target within reach (at most
+    L2 + L3 + L4 from the shoulder, not below the foot of the base)."""
+    lo, hi = np.degrees(arm.lower), np.degrees(arm.upper)
+    start = np.degrees(np.asarray(problem.start, dtype=float))
+    for i, (v, a, b) in enumerate(zip(start, lo, hi, strict=True)):
+        if not a - 1e-9 <= v <= b + 1e-9:
+            raise InputError(f"start angle {i + 1} = {v:.12g} deg is outside the joint limits [{a:g}, {b:g}] deg")
+    target = np.asarray(problem.target, dtype=float)
+    distance = float(np.linalg.norm(target))
+    if distance > arm.reach + 1e-12:
+        raise InputError(
+            f"target {list(problem.target)} is {distance:.4g} m from the shoulder; "
+            f"the arm reaches {arm.reach:g} m (L2+L3+L4)"
+        )
+    if target[2] < -arm.lengths[0]:
+        raise InputError(f"target z = {target[2]:g} m is below the foot of the base (z >= {-arm.lengths[0]:g} m)")
+
+
+# The gradient of an energy's objective in q, qd and qdd at the grid points (qdd None: it does not enter).
+Gradients = tuple[np.ndarray, np.ndarray, np.ndarray | None]
+
+
+class Energy:
+    """One energy a run can minimise: its value on a grid, its optimiser objective and that objective's
+    gradient (a reverse pass through the batched model)."""
+
+    name: str  # the setting's value ("simple", "torque-rms")
+    field: str  # the summary and log field that reports it
+    label: str  # for figure axes
+    least_squares: bool  # the objective is a sum of squares (a Gauss-Newton preconditioner applies)
+
+    def value(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
+        """The energy of trajectories on a grid ``(..., M, 4)`` -> ``(...)``; ``weights`` ``(M,)`` the grid's
+        (None: the plain mean over the points)."""
+        raise NotImplementedError
+
+    def objective(
+        self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
+    ) -> tuple[float, Gradients]:
+        """What the optimiser minimises for one trajectory on its grid ``(M, 4)``, and its gradients."""
+        raise NotImplementedError
+
+    def widths(self, scale: float, arm: Arm) -> tuple[float | None, ...]:
+        """The continuation of the objective's smoothing (None: not smoothed), from the start's ``scale``."""
+        return (None,)
+
+
+class TorqueRMS(Energy):
+    """The torque RMS (18), N m; the optimiser minimises its square sum_k w_k |tau_k|^2."""
+
+    name, field, label, least_squares = "torque-rms", "torque_rms", "torque RMS [N m]", True
+
+    def value(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
+        return torque_rms_of(arm._torques(q, qd, qdd), weights)
+
+    def objective(
+        self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
+    ) -> tuple[float, Gradients]:
+        tau, pull = arm.torques_vjp(q, qd, qdd)
+        gradients = pull(2.0 * weights[:, None] * tau)  # d f / d tau_k = 2 w_k tau_k
+        return float(weights @ (tau * tau).sum(-1)), gradients
+
+
+# Smoothing widths of the simple energy's |x|, relative to its scale per unit of moving mass.
+_SMOOTHING = (1e-1, 1e-2, 1e-3, 1e-4, 1e-6)
+
+
+class SimpleEnergy(Energy):
+    """The simple energy (20); the optimiser minimises it with |d| smoothed to sqrt(d^2 + width^2), the
+    width tightened in steps (continuation)."""
+
+    name, field, label, least_squares = "simple", "simple_energy", "simple energy", False
+
+    def value(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
+        return arm._simple_energy(q, qd)
+
+    def objective(
+        self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
+    ) -> tuple[float, Gradients]:
+        assert width is not None, "the simple energy's objective is smoothed"
+        m = arm.masses[1:]
+        v2, pull = arm.speeds_squared_vjp(q, qd)  # v2 (M, 3)
+        d = np.diff(v2, axis=0)
+        root = np.sqrt(d * d + width * width)
+        slope = m * d / root  # d E / d d, (M-1, 3)
+        gv = np.zeros_like(v2)
+        gv[:-1] -= slope
+        gv[1:] += slope
+        gq, gqd = pull(gv)
+        return float((m * root).sum()), (gq, gqd, None)
+
+    def widths(self, scale: float, arm: Arm) -> tuple[float | None, ...]:
+        m_total = float(arm.masses[1:].sum())
+        return tuple(e * scale / m_total for e in _SMOOTHING)
+
+
+ENERGIES: dict[str, Energy] = {e.name: e for e in (SimpleEnergy(), TorqueRMS())}
+
+
+def energy_named(name: str) -> Energy:
+    """The energy object of a setting's value (InputError naming the allowed ones)."""
+    if name not in ENERGIES:
+        raise InputError(f"energy must be one of {', '.join(ENERGIES)}; got {name!r}")
+    return ENERGIES[name]

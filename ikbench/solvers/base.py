@@ -1,0 +1,184 @@
+"""What an algorithm is: its parameters (a frozen dataclass with defaults) and an ask/tell interface.
+
+An algorithm proposes genomes (``ask``), the driver (:mod:`ikbench.solvers.driver`) scores them
+in one batched call, and the algorithm learns from the scores (``tell``), naming the individual it
+would return now (its :class:`Step`). Everything else of a run (the best so far, the generation
+records, the memetic polish, the budget, stopping, the observers) is the driver's.
+
+Parameters are settings people write (``population = 300`` in a TOML file, ``--population``): each
+field's metadata holds its description (``doc``, with units) and, for a choice, its allowed
+values (``choices``); :meth:`Params.check` refuses values out of range with
+:class:`~ikbench.errors.InputError`, naming the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+from deap import tools
+
+from ikbench.encoding import Encoding
+from ikbench.errors import InputError
+from ikbench.fitness import Scores
+from ikbench.problem import Problem
+
+
+def setting(default: Any, doc: str, choices: tuple[str, ...] = ()) -> Any:
+    """A parameter field: its default, its description (with units) and, for text, its allowed values."""
+    return field(default=default, metadata={"doc": doc, "choices": choices})
+
+
+def probability(name: str, value: float) -> None:
+    """InputError unless ``value`` is in [0, 1]."""
+    if not 0.0 <= value <= 1.0:
+        raise InputError(f"{name} is a probability and must be in [0, 1], got {value}")
+
+
+def at_least(name: str, value: float, low: float, note: str = "") -> None:
+    """InputError unless ``value`` >= ``low``."""
+    if value < low:
+        raise InputError(f"{name} must be >= {low:g}{note}, got {value}")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Every algorithm's parameters: the population (a batch per generation) and the generations."""
+
+    population: int = setting(300, "individuals per generation")
+    generations: int = setting(50, "generations of variation (0 for the optimiser)")
+
+    def check(self, problem: Problem) -> None:
+        """InputError for a value out of range (subclasses add their own checks)."""
+        at_least("population", self.population, 2)
+        at_least("generations", self.generations, 1)
+
+    def replace(self, **changes: Any) -> Params:
+        """A copy with ``changes``."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class Step:
+    """What an algorithm says after a ``tell``: the individual it would return now and the population's
+    figures for the generation's record."""
+
+    genome: np.ndarray  # its pick: one genome
+    fitness: float
+    error: float  # m^2
+    energy: float  # the optimised energy
+    population_fitness: np.ndarray  # (P,) the fitness of the population the record describes
+    sigma_error: float  # sigma_1 of (24) used
+    sigma_energy: float  # sigma_2 of (24) used
+    front: Any = None  # a multi-objective algorithm's first front (its own record type), for the observers
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A registered algorithm: its name, parameters and the class built from (params, problem, arm,
+    objective, seed); a line for the command line's help; the settings it refuses and why."""
+
+    name: str
+    params: type[Params]
+    factory: Callable[..., Algorithm]
+    summary: str
+    refuses: dict[str, str] = field(default_factory=dict)
+
+
+class Algorithm(Protocol):
+    """An ask/tell search over an encoding's genomes."""
+
+    name: ClassVar[str]
+    # True when every told batch holds the best found so far (an elite), so that the step's pick is the
+    # run's best; False: the driver keeps the best ever by fitness.
+    elitist: ClassVar[bool]
+
+    @property
+    def encoding(self) -> Encoding:
+        """How the genomes become trajectories."""
+        ...
+
+    def ask(self, rng: np.random.Generator) -> np.ndarray:
+        """The genomes to score next ``(P, ...)``."""
+        ...
+
+    def tell(self, genomes: np.ndarray, scores: Scores) -> Step:
+        """Learn from the scores of the genomes just asked for."""
+        ...
+
+
+_RANDOM_LOCK = threading.Lock()
+
+
+class DeapRandom:
+    """A private stream of the global ``random`` module for DEAP's operators.
+
+    DEAP draws from the global ``random`` module. Each run keeps its own state of it and swaps
+    it in, under a lock, only for a DEAP call: runs in threads side by side (a Dask worker) or
+    other users of ``random`` then cannot change each other's numbers.
+    """
+
+    def __init__(self, seed: int) -> None:
+        self._random = random.Random(seed)
+
+    def run(self, tool: Callable[..., list], *args: Any, **kwargs: Any) -> list:
+        """Call a DEAP tool that draws from ``random`` on this stream."""
+        with _RANDOM_LOCK:
+            saved = random.getstate()
+            random.setstate(self._random.getstate())
+            try:
+                return tool(*args, **kwargs)
+            finally:
+                self._random.setstate(random.getstate())
+                random.setstate(saved)
+
+    def tournament(self, population: list, tournsize: int = 3) -> list:
+        """DEAP's tournament selection of ``len(population)`` individuals, on this stream."""
+        return self.run(tools.selTournament, population, k=len(population), tournsize=tournsize)
+
+    def tournament_indices(self, weighted: np.ndarray, tournsize: int = 3) -> np.ndarray:
+        """Exactly what :meth:`tournament` selects (the same draws from the same stream), as indices.
+
+        ``weighted`` ``(P,)`` is each individual's fitness times its DEAP weight. DEAP's
+        ``selTournament`` draws each entrant by ``random.choice``, i.e. ``getrandbits(k)`` with
+        k = P.bit_length(), redrawn while >= P; each such call takes one 32-bit word of the
+        Mersenne Twister, its top k bits. Here the words come in bulk, the accepted ones are
+        picked in numpy, and the stream is advanced by exactly the words DEAP would have used.
+        The winner is the first entrant of highest weighted fitness, as ``max`` picks it.
+        """
+        n = len(weighted)
+        bits, need = n.bit_length(), n * tournsize
+        state = self._random.getstate()
+        words = 2 * need
+        while True:
+            raw = self._random.getrandbits(32 * words).to_bytes(4 * words, "little")
+            drawn = np.frombuffer(raw, dtype="<u4") >> np.uint32(32 - bits)
+            accepted = np.flatnonzero(drawn < n)
+            if len(accepted) >= need:
+                break
+            self._random.setstate(state)
+            words *= 2
+        used = int(accepted[need - 1]) + 1
+        self._random.setstate(state)
+        self._random.getrandbits(32 * used)  # advance by exactly the words DEAP would draw
+        entrants = drawn[accepted[:need]].astype(np.intp).reshape(n, tournsize)
+        return entrants[np.arange(n), np.argmax(weighted[entrants], axis=1)]
+
+
+def batch_step(genomes: np.ndarray, scores: Scores, sign: float) -> Step:
+    """The step of an algorithm whose pick is the batch's best: the first of the highest ``sign * fitness``."""
+    k = int(np.argmax(sign * scores.fitness))
+    return Step(
+        genomes[k].copy(),
+        float(scores.fitness[k]),
+        float(scores.error[k]),
+        float(scores.energy[k]),
+        scores.fitness,
+        scores.sigma_error,
+        scores.sigma_energy,
+    )

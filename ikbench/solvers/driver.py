@@ -1,0 +1,200 @@
+"""The one driver of every algorithm: ask, score in one batched call, polish, tell, record, stop.
+
+It owns what all algorithms share: the best so far (:class:`Best`), the generation records
+(:class:`Generation`, and DEAP's ``Logbook``), the optional memetic polish between scoring and
+telling, the evaluation budget, stopping and interruption, and the observers that watch the run
+(the MCAP log, a progress bar): an :class:`Observer` sees every generation and, from a
+multi-objective algorithm, its front.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from deap import tools
+
+from ikbench.arm import Arm
+from ikbench.encoding import Encoding
+from ikbench.fitness import Objective, Scores
+from ikbench.solvers.base import Algorithm, Step
+from ikbench.trajectory import Trajectory
+
+
+@dataclass
+class Best:
+    """The best individual so far, with both energies (on the run's evaluation grid)."""
+
+    trajectory: Trajectory
+    q: np.ndarray  # (N, 4) rad at the sample times
+    qd: np.ndarray
+    qdd: np.ndarray
+    fitness: float
+    error: float  # m^2
+    energy: float  # the optimised energy
+    simple_energy: float
+    torque_rms: float  # N m
+
+
+@dataclass
+class Generation:
+    """One generation's figures (``ikbench.Generation`` in the run log)."""
+
+    index: int
+    evaluations: int
+    best_fitness: float
+    mean_fitness: float
+    worst_fitness: float
+    best_error: float
+    best_energy: float
+    best_simple_energy: float
+    best_torque_rms: float
+    elapsed_s: float
+    sigma_error: float  # sigma_1 of (24) used this generation
+    sigma_energy: float  # sigma_2 of (24) used this generation
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class Outcome:
+    """What a finished (or interrupted) run returns."""
+
+    status: str  # "completed" | "interrupted"
+    best: Best
+    generations: int  # generations of variation completed
+    evaluations: int
+    elapsed_s: float
+    logbook: tools.Logbook = field(repr=False)
+    polish_evaluations: int = 0  # trajectories the memetic polish evaluated (in evaluations too)
+
+
+class Observer:
+    """Watches a run; every method is optional."""
+
+    def generation(self, record: Generation, best: Best) -> None:
+        """After each generation (0 = the initial population)."""
+
+    def front(self, front: Any) -> None:
+        """A multi-objective algorithm's first front, just before the generation's record."""
+
+
+class Polish(Protocol):
+    """A memetic refinement hook: improves some of a scored batch in place, between scoring and telling."""
+
+    def apply(self, generation: int, generations: int, genomes: np.ndarray, scores: Scores) -> int:
+        """Polish the chosen individuals of ``genomes`` (and their ``scores``) in place; the trajectories
+        it evaluated."""
+        ...
+
+
+def best_of(encoding: Encoding, objective: Objective, arm: Arm, step: Step) -> Best:
+    """The :class:`Best` record of an algorithm's pick."""
+    simple, rms = objective.energies(arm, *encoding.trajectories(step.genome[None]))
+    q, qd, qdd = encoding.samples(step.genome)
+    return Best(
+        trajectory=encoding.representation(step.genome),
+        q=q.copy(),
+        qd=qd.copy(),
+        qdd=qdd.copy(),
+        fitness=step.fitness,
+        error=step.error,
+        energy=step.energy,
+        simple_energy=float(simple[0]),
+        torque_rms=float(rms[0]),
+    )
+
+
+def _record(index: int, evaluations: int, best: Best, step: Step, objective: Objective, started: float) -> Generation:
+    fitness = step.population_fitness
+    return Generation(
+        index=index,
+        evaluations=evaluations,
+        best_fitness=best.fitness,
+        mean_fitness=float(fitness.mean()),
+        worst_fitness=float(fitness.min() if objective.maximise else fitness.max()),
+        best_error=best.error,
+        best_energy=best.energy,
+        best_simple_energy=best.simple_energy,
+        best_torque_rms=best.torque_rms,
+        elapsed_s=time.perf_counter() - started,
+        sigma_error=step.sigma_error,
+        sigma_energy=step.sigma_energy,
+    )
+
+
+def _replaces(step: Step, best: Best | None, genome: np.ndarray, objective: Objective, elitist: bool) -> bool:
+    """Whether the step's pick becomes the best so far (rebuilt only when it is another individual)."""
+    if best is None:
+        return True
+    if elitist:
+        return best.fitness != step.fitness or not np.array_equal(genome, step.genome)
+    return objective.sign * step.fitness > objective.sign * best.fitness
+
+
+def drive(
+    algorithm: Algorithm,
+    objective: Objective,
+    arm: Arm,
+    generations: int,
+    seed: int,
+    observers: Sequence[Observer] = (),
+    polish: Polish | None = None,
+    budget: int | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> Outcome:
+    """Run ``algorithm`` for ``generations`` generations after the initial batch.
+
+    Each generation: ``ask`` with the run's Generator (seeded by ``seed``), one batched
+    evaluation of the genomes, the ``polish`` if given, ``tell``, the best so far and the record
+    (every observer sees it). The run ends early as "interrupted" when ``should_stop()`` is true
+    after a generation, and as "completed" once ``budget`` evaluations are spent.
+    """
+    rng = np.random.default_rng(seed)
+    encoding = algorithm.encoding
+    logbook = tools.Logbook()
+    logbook.header = ["gen", "evals", "best", "mean", "worst", "error", "energy"]
+    t0 = time.perf_counter()
+    evaluations = polished = done = 0
+    status = "completed"
+    best: Best | None = None
+    best_genome = np.empty(0)
+    for gen in range(generations + 1):
+        genomes = algorithm.ask(rng)
+        scores = objective.evaluate(arm, encoding.final(genomes), *encoding.trajectories(genomes))
+        evaluations += len(genomes)
+        if polish is not None:
+            cost = polish.apply(gen, generations, genomes, scores)
+            polished += cost
+            evaluations += cost
+        step = algorithm.tell(genomes, scores)
+        if _replaces(step, best, best_genome, objective, algorithm.elitist):
+            best = best_of(encoding, objective, arm, step)
+            best_genome = step.genome
+        assert best is not None
+        done = gen
+        record = _record(gen, evaluations, best, step, objective, t0)
+        logbook.record(
+            gen=record.index,
+            evals=record.evaluations,
+            best=record.best_fitness,
+            mean=record.mean_fitness,
+            worst=record.worst_fitness,
+            error=record.best_error,
+            energy=record.best_energy,
+        )
+        for observer in observers:
+            if step.front is not None:
+                observer.front(step.front)
+            observer.generation(record, best)
+        if budget is not None and evaluations >= budget:
+            break
+        if should_stop is not None and should_stop() and gen < generations:
+            status = "interrupted"
+            break
+    assert best is not None
+    return Outcome(status, best, done, evaluations, time.perf_counter() - t0, logbook, polished)
