@@ -4,18 +4,20 @@ import itertools
 
 import numpy as np
 import pytest
+from algorithms import algorithm_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ikbench import Arm
 from ikbench.config import make_config
 from ikbench.errors import InputError
-from ikbench.evolve import evolve, objective_of, polisher
 from ikbench.fitness import silverman
 from ikbench.inverse import ReachMap
+from ikbench.run import evolve
 from ikbench.runlog import read_run
-from ikbench.solvers import make_solver, run_ga
+from ikbench.solvers.driver import drive
 from ikbench.solvers.nsga2 import hypervolume_2d
+from ikbench.solvers.polish import MemeticPolish
 from ikbench.trajectory import blend
 
 SMALL = {"population": 24, "generations": 6, "samples": 8}
@@ -56,14 +58,14 @@ def test_gene_of_an_arc_end_maps_back_to_that_end_not_to_the_next_arc():
 
 def test_every_individual_of_every_generation_reaches_with_exact_reach(tmp_path):
     cfg = make_config({**SMALL, "reach": "exact", "boundary": "rest"}, ARM)
-    solver = make_solver(cfg, ARM)
+    ga = algorithm_of(cfg, ARM)
     worst = []
     rng = np.random.default_rng(0)
-    genome = solver.initialize(rng)
+    genome = ga.variation.initialize(rng)
     for _ in range(5):
-        d = np.linalg.norm(ARM.effector(solver.final(genome)) - cfg.target, axis=1)
+        d = np.linalg.norm(ARM.effector(ga.encoding.final(genome)) - cfg.problem.target, axis=1)
         worst.append(d.max())
-        genome = solver.vary(genome[rng.integers(0, len(genome), len(genome))], rng)
+        genome = ga.variation.vary(genome[rng.integers(0, len(genome), len(genome))], rng)
     assert max(worst) <= 1e-9
     # the run: every generation's best reaches, and the fitness is the energy alone
     run = read_run(evolve(cfg, tmp_path / "exact", ARM, figures=False)["log"])
@@ -71,22 +73,35 @@ def test_every_individual_of_every_generation_reaches_with_exact_reach(tmp_path)
     assert all(g["best_fitness"] == pytest.approx(g["best_energy"]) for g in run.generations)
 
 
+class CountedPolish(MemeticPolish):
+    """The run's polish, recording each individual it refines: (its niche with exact reach, the cost)."""
+
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
+        self.calls: list[tuple[int, int]] = []
+
+    def _polish(self, k, genomes, scores) -> int:
+        niche = int(self.encoding.niches(genomes[k : k + 1])[0]) if self.encoding.exact else -1
+        cost = super()._polish(k, genomes, scores)
+        self.calls.append((niche, cost))
+        return cost
+
+
+def _polished_run(cfg):
+    """The search of ``cfg`` with a counted polish, and the polish."""
+    ga, objective = algorithm_of(cfg, ARM), cfg.objective()
+    polish = CountedPolish(ga.encoding, objective, ARM, cfg.params.polish)
+    return drive(ga, objective, ARM, cfg.generations, cfg.seed, polish=polish), polish, ga
+
+
 def test_polish_never_makes_the_elite_worse_and_counts_its_evaluations():
     cfg = make_config({**SMALL, "reach": "exact", "boundary": "rest", "energy": "torque-rms", "polish": 2}, ARM)
-    solver = make_solver(cfg, ARM)
-    plain = run_ga(make_solver(cfg, ARM), objective_of(cfg), ARM, cfg.n_generations, cfg.seed)
-    calls = []
-    polish = polisher(cfg, ARM, solver)
-
-    def counted(genome):
-        before = solver.samples(genome)[0]
-        out, cost = polish(genome)
-        calls.append((before, out, cost))
-        return out, cost
-
-    memetic = run_ga(solver, objective_of(cfg), ARM, cfg.n_generations, cfg.seed, polish=counted, polish_every=2)
-    assert len(calls) == 3  # generations 2, 4, 6 (the last)
-    assert memetic.polish_evaluations == sum(c for _, _, c in calls) + len(calls) > 0
+    plain = drive(algorithm_of(cfg, ARM), cfg.objective(), ARM, cfg.generations, cfg.seed)
+    memetic, polish, _ = _polished_run(cfg)
+    # generation 0: the best of each arc of the IK set; then generations 2, 4, 6 (the last)
+    arcs = len(polish.encoding.reach_map.arcs)
+    assert len(polish.calls) == arcs + 3
+    assert memetic.polish_evaluations == sum(c for _, c in polish.calls) > len(polish.calls)
     assert memetic.evaluations == plain.evaluations + memetic.polish_evaluations
     assert memetic.best.energy <= plain.best.energy + 1e-9  # here much lower: the polish converges the elite
     best = list(memetic.logbook.select("best"))
@@ -95,37 +110,25 @@ def test_polish_never_makes_the_elite_worse_and_counts_its_evaluations():
 
 def test_memetic_variant_seeds_blends_to_every_arc_and_polishes_each_arc_at_generation_zero():
     cfg = make_config({**SMALL, "reach": "exact", "boundary": "rest", "energy": "torque-rms", "polish": 3}, ARM)
-    solver = make_solver(cfg, ARM)
-    arcs = len(solver.reach_map.arcs)
-    genome = solver.initialize(np.random.default_rng(0))
+    ga = algorithm_of(cfg, ARM)
+    encoding = ga.encoding
+    arcs = len(encoding.reach_map.arcs)
+    genome = ga.variation.initialize(np.random.default_rng(0))
     seeds = genome[: 3 * arcs]
     # the seeds end at both ends and the middle of each arc, at the target, at rest at both ends
-    assert list(solver.niches(genome)[: 3 * arcs]) == [i for i in range(arcs) for _ in range(3)]
-    assert np.linalg.norm(ARM.effector(solver.final(seeds)) - cfg.target, axis=1).max() <= 1e-9
-    _, qd, _ = solver.samples(seeds)
+    assert list(encoding.niches(genome)[: 3 * arcs]) == [i for i in range(arcs) for _ in range(3)]
+    assert np.linalg.norm(ARM.effector(encoding.final(seeds)) - cfg.problem.target, axis=1).max() <= 1e-9
+    _, qd, _ = encoding.samples(seeds)
     assert np.abs(qd[:, [0, -1]]).max() <= 1e-12
-    t = np.linspace(0.0, cfg.duration, cfg.samples)
-    assert np.allclose(seeds[:, : cfg.samples], blend(cfg.start_rad, solver.final(seeds), t, "rest"), atol=1e-12)
-    calls = []
-    polish = polisher(cfg, ARM, solver)
-
-    def counted(g):
-        calls.append(int(solver.niches(g[None])[0]))
-        return polish(g)
-
-    out = run_ga(
-        solver,
-        objective_of(cfg),
-        ARM,
-        cfg.n_generations,
-        cfg.seed,
-        polish=counted,
-        polish_every=3,
-        niches=solver.niches,
-    )
-    assert sorted(calls[:arcs]) == list(range(arcs))  # generation 0: the best of every arc
-    assert len(calls) == arcs + 2  # then generations 3 and 6 (the last), the elite only
-    assert out.best.energy <= min(float(objective_of(cfg).energy_of(ARM, *solver.trajectories(genome)).min()), np.inf)
+    t = np.linspace(0.0, cfg.problem.duration, cfg.problem.samples)
+    start = np.asarray(cfg.problem.start)
+    assert np.allclose(seeds[:, : cfg.problem.samples], blend(start, encoding.final(seeds), t, "rest"), atol=1e-12)
+    out, polish, _ = _polished_run(cfg)
+    niches = [n for n, _ in polish.calls]
+    assert sorted(niches[:arcs]) == list(range(arcs))  # generation 0: the best of every arc
+    assert len(niches) == arcs + 2  # then generations 3 and 6 (the last), the elite only
+    energies = cfg.objective().energy_of(ARM, *encoding.trajectories(genome))
+    assert out.best.energy <= float(energies.min())
 
 
 def test_nsga2_front_is_non_dominated_and_its_hypervolume_never_falls(tmp_path):
@@ -152,7 +155,7 @@ def test_hypervolume_of_known_points():
 def test_cmaes_spends_the_ga_budget_and_reaches_exactly(tmp_path):
     cfg = make_config({**SMALL, "algorithm": "cmaes", "reach": "exact", "energy": "torque-rms"}, ARM)
     summary = evolve(cfg, tmp_path / "c", ARM, figures=False)
-    assert summary["evaluations"] == cfg.population * (cfg.n_generations + 1)
+    assert summary["evaluations"] == cfg.params.population * (cfg.generations + 1)
     assert summary["distance_mm"] <= 1e-6
     again = evolve(cfg, tmp_path / "c2", ARM, figures=False)
     assert again["torque_rms"] == summary["torque_rms"]  # seeded
@@ -165,7 +168,7 @@ def test_silverman_width_equals_the_formula_on_a_known_sample(tmp_path):
     assert silverman(x) == pytest.approx(0.9 * min(std, iqr / 1.34) * 5 ** (-0.2))
     assert silverman(np.full(10, 3.0)) > 0  # a converged population keeps a positive width
     cfg = make_config({**SMALL, "fitness": "correntropy", "sigma_error": "silverman", "sigma_energy": 7.0}, ARM)
-    assert cfg.sigma_error_rule == "silverman" and cfg.sigma_energy_rule == "fixed"
+    assert cfg.fitness.sigma_error_rule == "silverman" and cfg.fitness.sigma_energy_rule == "fixed"
     run = read_run(evolve(cfg, tmp_path / "s", ARM, figures=False)["log"])
     assert all(g["sigma_energy"] == 7.0 for g in run.generations)
     assert len({g["sigma_error"] for g in run.generations}) > 1  # set from each generation's errors

@@ -14,7 +14,7 @@ import pytest
 from commands import cli, start
 
 from ikbench.config import make_config
-from ikbench.evolve import evolve
+from ikbench.run import evolve
 from ikbench.runlog import read_log, read_run, sampled
 from ikbench.trajectory import trajectory_from_dict
 
@@ -69,7 +69,7 @@ def test_log_has_every_channel_and_the_result_matches_the_summary(arm, tmp_path,
     assert summary["status"] == "completed"
     # the logged samples are the logged representation's, and the figures follow from them
     traj = trajectory_from_dict(result["representation"])
-    t, q_logged, qd_logged, qdd_logged = sampled(result, cfg.samples)
+    t, q_logged, qd_logged, qdd_logged = sampled(result, cfg.problem.samples)
     q, qd, qdd = traj.evaluate(t)
     np.testing.assert_allclose(q, q_logged, atol=1e-12)
     np.testing.assert_allclose(qd, qd_logged, atol=1e-9)
@@ -77,7 +77,7 @@ def test_log_has_every_channel_and_the_result_matches_the_summary(arm, tmp_path,
     torque = np.asarray([s["torque"] for s in result["samples"]])
     np.testing.assert_allclose(torque, arm.torques(q_logged, qd_logged, qdd_logged), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(arm.effector(q[-1]), summary["effector"], atol=1e-12)
-    assert summary["error"] == pytest.approx(float(((arm.effector(q[-1]) - cfg.target) ** 2).sum()))
+    assert summary["error"] == pytest.approx(float(((arm.effector(q[-1]) - cfg.problem.target) ** 2).sum()))
     assert summary["torque_rms"] == pytest.approx(float(arm.torque_rms(q, qd, qdd)), rel=1e-9)
     assert summary["simple_energy"] == pytest.approx(float(arm.simple_energy(q, qd)), rel=1e-9)
     assert summary["distance_mm"] == pytest.approx(np.sqrt(summary["error"]) * 1000)
@@ -247,14 +247,15 @@ def test_foxglove_reader_opens_the_log(arm, tmp_path):
 def test_other_users_of_random_do_not_change_a_run(arm):
     import random
 
-    from ikbench.evolve import objective_of
-    from ikbench.solvers import make_solver, run_ga
+    from ikbench.run import search
+    from ikbench.solvers.driver import Observer
 
     cfg = make_config({**SMALL, "seed": 11}, arm)
 
-    def go(callback=None):
-        return run_ga(make_solver(cfg, arm), objective_of(cfg), arm, cfg.n_generations, cfg.seed, callback)
+    class Noisy(Observer):
+        def generation(self, record, best) -> None:
+            random.random()  # something else draws from `random` every generation
 
-    quiet = go()
-    noisy = go(lambda *_: random.random())  # something else draws from `random` every generation
+    quiet = search(cfg, arm)
+    noisy = search(cfg, arm, [Noisy()])
     np.testing.assert_array_equal(quiet.best.q, noisy.best.q)

@@ -26,8 +26,8 @@ def test_fitness_values_by_the_equations():
     assert Objective("inverse", "simple", lam, t).combine(e, E) == pytest.approx(0.9 / 1.04 + 0.1 / 31)
     c = Objective("correntropy", "simple", lam, t, 5.0, 100.0).combine(e, E)
     assert c == pytest.approx(0.9 * np.exp(-0.04 / 50) + 0.1 * np.exp(-900 / 20000))
-    assert Objective("mse", "simple", lam, t).weight == -1.0
-    assert Objective("inverse", "simple", lam, t).weight == 1.0
+    assert Objective("mse", "simple", lam, t).sign == -1.0
+    assert Objective("inverse", "simple", lam, t).sign == 1.0
 
 
 def test_evaluate_scores_a_population_in_one_call(arm):

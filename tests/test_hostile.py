@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 from commands import cli, start
 
+from ikbench.config import CONFIG_SCHEMA
 from ikbench.runlog import McapLog, read_run
 
 TINY = ["--population", "12", "--generations", "2", "--samples", "6"]
@@ -121,7 +122,8 @@ def test_negative_numbers_in_exponent_form_are_numbers(tmp_path):
 
 def test_plot_and_validate_of_a_log_whose_model_is_not_the_arm(tmp_path):
     path = tmp_path / "run.mcap"
-    log = McapLog(path, "<mujoco><worldbody><body><geom size='1'/></body></worldbody></mujoco>")
+    xml = "<mujoco><worldbody><body><geom size='1'/></body></worldbody></mujoco>"
+    log = McapLog(path, xml, schemas={"ikbench.RunConfig": CONFIG_SCHEMA})
     log.write("/ikbench/config", "ikbench.RunConfig", {"algorithm": "cga", "samples": 6, "target": [1, 1, 2]})
     log.close()
     refused(cli("plot", str(path)), "attached model cannot be used")

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from algorithms import algorithm_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -14,18 +15,17 @@ from ikbench.operators import (
     regularize,
     sbx_crossover,
 )
-from ikbench.solvers import CGA, PolynomialGA
 from ikbench.trajectory import polynomial_basis, time_grid
 
 
 @pytest.fixture
 def cga(arm):
-    return CGA(make_config({"population": 40, "samples": 12}, arm), arm)
+    return algorithm_of(make_config({"population": 40, "samples": 12}, arm), arm).variation
 
 
 @pytest.fixture
 def poly(arm):
-    return PolynomialGA(make_config({"algorithm": "poly", "population": 40}, arm), arm)
+    return algorithm_of(make_config({"algorithm": "poly", "population": 40}, arm), arm).variation
 
 
 def test_cga_fixed_entries_and_limits_survive_every_operator(cga, arm):
@@ -33,7 +33,7 @@ def test_cga_fixed_entries_and_limits_survive_every_operator(cga, arm):
     genome = cga.initialize(rng)
     for _ in range(20):
         for g in (genome, genome := cga.vary(genome[rng.permutation(len(genome))], rng)):
-            np.testing.assert_array_equal(g[:, 0, :], np.broadcast_to(cga.start, (len(g), 4)))
+            np.testing.assert_array_equal(g[:, 0, :], np.broadcast_to(cga.encoding.start, (len(g), 4)))
             np.testing.assert_array_equal(g[:, -1, 0], np.arctan2(1.0, 1.0))  # target (1, 1, 2)
             assert (g >= arm.lower).all() and (g <= arm.upper).all()
     # the free final angles do move
@@ -42,9 +42,8 @@ def test_cga_fixed_entries_and_limits_survive_every_operator(cga, arm):
 
 def test_cga_on_a_target_on_the_vertical_axis_keeps_theta1(arm):
     cfg = make_config({"population": 10, "target": [0.0, 0.0, 2.5]}, arm)
-    solver = CGA(cfg, arm)
-    genome = solver.initialize(np.random.default_rng(1))
-    np.testing.assert_array_equal(genome[:, -1, 0], cfg.start_rad[0])
+    genome = algorithm_of(cfg, arm).variation.initialize(np.random.default_rng(1))
+    np.testing.assert_array_equal(genome[:, -1, 0], cfg.problem.start[0])
 
 
 def test_crossing_identical_parents_returns_them():
@@ -125,10 +124,10 @@ def test_poly_start_is_fixed_and_samples_stay_in_limits(poly, arm):
     genome = poly.initialize(rng)
     for _ in range(10):
         genome = poly.vary(genome, rng)
-        q, _, _ = poly.trajectories(genome)
-        np.testing.assert_allclose(q[:, 0], np.broadcast_to(poly.start, (len(q), 4)), atol=1e-15)
+        q, _, _ = poly.encoding.trajectories(genome)
+        np.testing.assert_allclose(q[:, 0], np.broadcast_to(poly.encoding.start, (len(q), 4)), atol=1e-15)
         assert (q >= arm.lower - 1e-12).all() and (q <= arm.upper + 1e-12).all()
-    traj = poly.representation(genome[0])
+    traj = poly.encoding.representation(genome[0])
     np.testing.assert_allclose(traj.evaluate(time_grid(20, 1.0))[0], q[0], atol=1e-12)
 
 
@@ -146,16 +145,17 @@ def test_sbx_children_spread_around_the_parents():
 def test_vectorised_tournament_is_deaps_exactly(n, seed, weight):
     """The loop's tournament draws what DEAP's selTournament draws, from the same stream, and leaves it
     in the same state: seeded runs keep their numbers."""
-    from ikbench.solvers.loop import _deap_types, _DeapRandom
+    from ikbench.solvers.base import DeapRandom
+    from ikbench.solvers.ga import deap_types
 
-    _, individual = _deap_types(weight)
+    _, individual = deap_types(weight)
     values = np.random.default_rng(seed).integers(0, 10, n).astype(float)  # ties on purpose
     population = []
     for i, v in enumerate(values):
         ind = individual([i])
         ind.fitness.values = (v,)
         population.append(ind)
-    deap_way, ours = _DeapRandom(seed), _DeapRandom(seed)
+    deap_way, ours = DeapRandom(seed), DeapRandom(seed)
     for _ in range(3):
         expected = [ind[0] for ind in deap_way.tournament(population, 3)]
         assert ours.tournament_indices(weight * values, 3).tolist() == expected

@@ -9,10 +9,11 @@ from commands import cli
 
 from ikbench import Arm
 from ikbench.config import make_config
-from ikbench.evolve import evolve, optimize_run
-from ikbench.grading import cache_key, grade, problem_of, reference_optimum
+from ikbench.grading import cache_key, grade, reference_optimum
 from ikbench.inverse import ik_set
-from ikbench.optimize import Problem, Transcription, baseline, optimize, search_size
+from ikbench.optimize import Transcription, baseline, optimize, search_size
+from ikbench.problem import Problem
+from ikbench.run import evolve, optimize_run
 from ikbench.runlog import read_run
 from ikbench.validate import validate
 
@@ -40,7 +41,7 @@ def test_gradients_are_exact(arm, energy, quadrature):
     x = tr.x_of(START + np.random.default_rng(1).normal(0, 0.3, (8, 4)))
 
     def f(y):
-        return tr.torque_objective(y) if energy == "torque-rms" else tr.simple_objective(y, 0.05)
+        return tr.objective(y, None if energy == "torque-rms" else 0.05)
 
     value, grad = f(x)
     h = 1e-6
@@ -64,7 +65,7 @@ def test_gradients_are_exact(arm, energy, quadrature):
         r = (np.sqrt(tr.grid.weights)[:, None] * arm.torques(q, qd, qdd)).ravel()
         np.testing.assert_allclose(2.0 * tr.torque_jacobian(samples)[:, 4:].T @ r, grad, rtol=1e-10, atol=1e-10)
     else:
-        assert tr.simple_objective(x, 1e-9)[0] == pytest.approx(float(tr.energy(samples)), rel=1e-6)
+        assert tr.objective(x, 1e-9)[0] == pytest.approx(float(tr.energy(samples)), rel=1e-6)
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +81,7 @@ def test_optimum_reaches_the_target_and_is_a_constrained_minimum(arm, rest_optim
     assert opt.energy < opt.baseline.energy
     tr = Transcription(arm, opt.problem)
     x = tr.x_of(opt.samples)
-    _, grad = tr.torque_objective(x)
+    _, grad = tr.objective(x, None)
     # first order: the gradient projected on the constraint's tangent space vanishes (no active bounds here)
     free = (x > tr.lower + 1e-6) & (x < tr.upper - 1e-6)
     jac = tr.reach_jacobian(x)[:, free]
@@ -101,11 +102,11 @@ def test_optimum_reaches_the_target_and_is_a_constrained_minimum(arm, rest_optim
 
 
 def test_preconditioning_whitens_the_curvature_and_both_variables_find_the_same_optimum(arm, rest_optimum):
-    from ikbench.optimize import _preconditioner, refine
+    from ikbench.optimize.transcription import _preconditioner, refine
 
     tr = Transcription(arm, rest_optimum.problem)
     x = tr.x_of(rest_optimum.samples)
-    scale = tr.torque_objective(x)[0]
+    scale = tr.objective(x, None)[0]
     p = _preconditioner(tr, x, scale)
     jac = tr.torque_jacobian(rest_optimum.samples)[:, 4:]
     h = 2.0 * jac.T @ jac / scale
@@ -134,8 +135,8 @@ def test_worker_processes_give_the_same_optimum_and_log_every_refinement(arm):
     two = optimize(arm, problem, starts=4, seed=3, workers=2, on_start=lambda i, r: seen.append((i, r.energy)))
     # the same refinements (BLAS threads differ between the processes: equal to round-off)
     assert two.energy == pytest.approx(one.energy, rel=1e-9) and np.allclose(two.samples, one.samples, atol=1e-6)
-    assert (two.starts, two.local_optima) == (one.starts, one.local_optima)
-    assert sorted(i for i, _ in seen) == list(range(two.starts))
+    assert (two.refinements, two.local_optima) == (one.refinements, one.local_optima)
+    assert sorted(i for i, _ in seen) == list(range(two.refinements))
 
 
 def test_free_optimum_is_far_below_rest(arm, rest_optimum):
@@ -230,9 +231,9 @@ def test_optimize_run_logs_like_evolve_and_validates(arm, tmp_path, quadrature):
     # every refinement is logged: the coarse phases' starts (2 on 6 samples, 1 on 8 = this problem's
     # own resolution) and the full problem's, from the best distinct coarse optima
     logged = run.contents.messages["/ikbench/start"]
-    assert summary["starts"] == len(logged) <= search_size(problem_of(cfg), 2)
+    assert summary["starts"] == len(logged) <= search_size(cfg.problem, 2)
     assert [m["samples"] for m in logged].count(6) == 2
-    assert len(logged) > 3 and all(m["samples"] in (6, cfg.samples) for m in logged)
+    assert len(logged) > 3 and all(m["samples"] in (6, cfg.problem.samples) for m in logged)
     assert [m["index"] for m in logged] == list(range(len(logged)))
     assert run.result["torque_rms"] == summary["torque_rms"]
     checked = validate(summary["log"], tmp_path / "val", figures=False)

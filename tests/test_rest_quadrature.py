@@ -2,18 +2,18 @@
 
 import numpy as np
 import pytest
+from algorithms import ga_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.interpolate import CubicSpline
 
 from ikbench.config import make_config
 from ikbench.fitness import dense_torque_rms
-from ikbench.solvers import make_solver
 from ikbench.trajectory import (
     PolynomialTrajectory,
     SplineTrajectory,
     evaluation_grid,
-    grid_times,
+    evaluation_nodes,
     polynomial_basis,
     rest_projection,
     time_grid,
@@ -46,7 +46,7 @@ def test_rest_projection_holds_both_end_conditions_and_is_idempotent(seed, n, du
 @given(seed=st.integers(0, 2**31 - 1))
 def test_every_operator_keeps_rest_genomes_at_rest(arm, algorithm, seed):
     cfg = make_config({"algorithm": algorithm, "boundary": "rest", "population": 40, "samples": 12, "seed": 1}, arm)
-    solver = make_solver(cfg, arm)
+    solver = ga_of(cfg, arm)
     rng = np.random.default_rng(seed)
     genome = solver.initialize(rng)
     assert _end_speeds(solver, genome) <= END_SPEED
@@ -55,7 +55,7 @@ def test_every_operator_keeps_rest_genomes_at_rest(arm, algorithm, seed):
         assert _end_speeds(solver, genome) <= END_SPEED
     # and the representation the log keeps is at rest too
     traj = solver.representation(genome[0])
-    qd = traj.evaluate(np.array([0.0, cfg.duration]))[1]
+    qd = traj.evaluate(np.array([0.0, cfg.problem.duration]))[1]
     assert np.abs(qd).max() <= END_SPEED
 
 
@@ -63,16 +63,16 @@ def test_rest_runs_are_within_the_limits_and_differ_from_free(arm):
     free = make_config({"algorithm": "poly", "population": 20, "samples": 10}, arm)
     rest = make_config({"algorithm": "poly", "boundary": "rest", "population": 20, "samples": 10}, arm)
     rng = np.random.default_rng(0)
-    g_rest = make_solver(rest, arm).initialize(rng)
-    q = make_solver(rest, arm).samples(g_rest)[0]
+    g_rest = ga_of(rest, arm).initialize(rng)
+    q = ga_of(rest, arm).samples(g_rest)[0]
     assert (q >= arm.lower - 1e-12).all() and (q <= arm.upper + 1e-12).all()
-    g_free = make_solver(free, arm).initialize(np.random.default_rng(0))
-    assert _end_speeds(make_solver(free, arm), g_free) > 1e-3
+    g_free = ga_of(free, arm).initialize(np.random.default_rng(0))
+    assert _end_speeds(ga_of(free, arm), g_free) > 1e-3
 
 
 @pytest.mark.parametrize("k", [1, 2, 4])
 def test_quadrature_weights_integrate_polynomials_of_degree_2k_minus_1_exactly(k):
-    t, w = grid_times(7, 2.0, k)
+    t, w = evaluation_nodes(7, 2.0, k)
     assert w.sum() == pytest.approx(1.0, abs=1e-14)
     assert (np.diff(t) > 0).all() and t[0] > 0 and t[-1] < 2.0
     for degree in range(2 * k):
@@ -111,13 +111,13 @@ def test_quadrature_torque_rms_is_the_integral_the_samples_alias(arm):
 
 def test_polynomial_ga_scores_on_the_quadrature_nodes(arm):
     cfg = make_config({"algorithm": "poly", "quadrature": 2, "population": 6, "samples": 8}, arm)
-    solver = make_solver(cfg, arm)
+    solver = ga_of(cfg, arm)
     genome = solver.initialize(np.random.default_rng(0))
     q, qd, _ = solver.trajectories(genome)
-    t, _ = grid_times(8, 1.0, 2)
+    t, _ = evaluation_nodes(8, 1.0, 2)
     assert q.shape == (6, len(t), 4)
-    v0, v1, _ = polynomial_basis(t, cfg.coefficients)
-    coefficients = np.concatenate([np.broadcast_to(cfg.start_rad, (6, 1, 4)), genome], axis=1)
+    v0, v1, _ = polynomial_basis(t, cfg.params.coefficients)
+    coefficients = np.concatenate([np.broadcast_to(cfg.problem.start, (6, 1, 4)), genome], axis=1)
     np.testing.assert_allclose(q, v0 @ coefficients, atol=1e-12)
     np.testing.assert_allclose(qd, v1 @ coefficients, atol=1e-12)
 

@@ -8,10 +8,13 @@ import pytest
 from commands import cli
 from mcap.reader import make_reader
 
-from ikbench.config import SETTING_NAMES, SETTING_SCHEMAS, make_config
-from ikbench.evolve import evolve, optimize_run
-from ikbench.runlog import CHUNK_SIZE, SCHEMAS, read_log, read_run
+from ikbench.config import CONFIG_SCHEMA, SETTING_NAMES, SETTING_SCHEMAS, make_config
+from ikbench.run import evolve, optimize_run
+from ikbench.runlog import CHUNK_SIZE, read_log, read_run
+from ikbench.schemas import SCHEMAS as MESSAGE_SCHEMAS
 from ikbench.validate import validate
+
+SCHEMAS = {**MESSAGE_SCHEMAS, "ikbench.RunConfig": CONFIG_SCHEMA}  # every JSON channel's
 
 SMALL = {"population": 30, "generations": 12, "samples": 10}
 

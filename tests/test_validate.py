@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 from commands import cli
 
-from ikbench.config import make_config
-from ikbench.evolve import evolve
+from ikbench.config import CONFIG_SCHEMA, make_config
+from ikbench.run import evolve
 from ikbench.runlog import MODEL_ATTACHMENT, McapLog, read_log, read_run
 from ikbench.validate import validate
 
 SMALL = {"population": 30, "generations": 5, "samples": 10}
+
+RUN_SCHEMAS = {"ikbench.RunConfig": CONFIG_SCHEMA}
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +54,7 @@ def test_real_runs_pass_and_the_simulation_tracks_the_plan(runs, tmp_path, algor
 def _doctor(src: Path, dst: Path, *, model_xml: str | None = None, result=None) -> Path:
     """Copy a run log, with another attached model and/or the result message changed by ``result``."""
     run = read_run(src)
-    log = McapLog(dst, model_xml if model_xml is not None else run.model_xml)
+    log = McapLog(dst, model_xml if model_xml is not None else run.model_xml, schemas=RUN_SCHEMAS)
     for topic, msgs in run.contents.messages.items():
         for msg, ns in zip(msgs, run.contents.log_times[topic], strict=True):
             if topic == "/ikbench/result" and result is not None:
