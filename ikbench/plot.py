@@ -46,7 +46,7 @@ def _finish_joint_panels(fig: plt.Figure, axes: np.ndarray, title: str, path: Pa
 
 def plot_joints(run: RunLog, arm: Arm, path: Path) -> Path:
     """Joint angles in degrees over time, with the joint limits."""
-    msg = run.final_trajectory()
+    msg = run.latest_trajectory()
     traj = trajectory_from_dict(msg["representation"])
     t = np.linspace(0.0, traj.duration, 400)
     q = np.degrees(traj.evaluate(t)[0])
@@ -71,7 +71,7 @@ def _in_plane(points: np.ndarray, theta1: float | np.ndarray) -> np.ndarray:
 
 def plot_arm(run: RunLog, arm: Arm, path: Path) -> Path:
     """Side view (horizontal reach r vs z) and top view (x vs y) at start and end, with the target."""
-    msg = run.final_trajectory()
+    msg = run.latest_trajectory()
     q = sampled(msg, int(run.config["samples"]))[1]
     target = np.asarray(run.config["target"], dtype=float)
     effector_path = arm.effector(q)

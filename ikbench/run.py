@@ -167,7 +167,7 @@ def playback(log: McapLog, arm: Arm, trajectory: Trajectory, target: np.ndarray,
     log.playback(scene, t, q, qd, arm.torques(q, qd, qdd), target, start, path=arm.effector(q))
 
 
-def _finish(log: McapLog, cfg: RunConfig, arm: Arm, best: Best, summary: dict, reference: bool) -> dict:
+def _close_with_result(log: McapLog, cfg: RunConfig, arm: Arm, best: Best, summary: dict, reference: bool) -> dict:
     """Grade (if asked), write the result, the end event and the playback; the summary."""
     if reference:
         ref = reference_optimum(arm, cfg.problem, starts=cfg.starts)
@@ -259,7 +259,7 @@ def evolve(
             polish_evaluations=outcome.polish_evaluations,
             elapsed_s=outcome.elapsed_s,
         )
-        _finish(log, cfg, arm, outcome.best, summary, reference)
+        _close_with_result(log, cfg, arm, outcome.best, summary, reference)
     return _with_figures(summary, log_path, figures)
 
 
@@ -346,5 +346,5 @@ def optimize_run(
         )
         if front:
             summary["front"] = reference_front(arm, opt)
-        _finish(log, cfg, arm, best, summary, reference=False)
+        _close_with_result(log, cfg, arm, best, summary, reference=False)
     return _with_figures(summary, log_path, figures)

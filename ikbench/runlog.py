@@ -332,7 +332,7 @@ class RunLog:
         last = f", up to generation {self.generations[-1]['index']}" if self.generations else ""
         return f"truncated: recovered {self.contents.count} messages{last}"
 
-    def final_trajectory(self) -> dict:
+    def latest_trajectory(self) -> dict:
         """The result's trajectory message, or the last best of a run with no result."""
         msg = self.result or (self.bests[-1] if self.bests else None)
         if msg is None:

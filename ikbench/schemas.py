@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from ikbench.solvers import NAMES as ALGORITHMS
+
 Schema = dict[str, Any]
 
 
@@ -134,7 +136,7 @@ REFERENCE = obj(
 
 SUMMARY_FIELDS: dict[str, Schema] = {
     "status": text("how the run ended", ("completed", "interrupted")),
-    "algorithm": text("solver", ("cga", "poly", "nsga2", "cmaes", "optimize")),
+    "algorithm": text("solver", (*ALGORITHMS, "optimize")),
     "fitness": text("fitness form (21)-(24), or energy for the reference optimiser"),
     "energy": text("the optimised energy", ("simple", "torque-rms")),
     "boundary": text("end conditions", ("free", "rest")),

@@ -110,7 +110,7 @@ def validate(
         check_render_path(render)
     run = read_run(log)
     out = prepare_out_dir(out_dir if out_dir is not None else run.path.parent)
-    plan, run_status = run.final_trajectory(), run.status
+    plan, run_status = run.latest_trajectory(), run.status
     try:
         traj: Trajectory = trajectory_from_dict(plan["representation"])
         ts, qs, qds, qdds = sampled(plan, int(run.config["samples"]))

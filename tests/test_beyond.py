@@ -131,6 +131,7 @@ def test_memetic_variant_seeds_blends_to_every_arc_and_polishes_each_arc_at_gene
     assert out.best.energy <= float(energies.min())
 
 
+@pytest.mark.slow
 def test_nsga2_front_is_non_dominated_and_its_hypervolume_never_falls(tmp_path):
     cfg = make_config({**SMALL, "algorithm": "nsga2", "energy": "torque-rms", "generations": 8}, ARM)
     summary = evolve(cfg, tmp_path / "n", ARM, figures=True)

@@ -118,6 +118,7 @@ def test_same_seed_same_log_and_another_seed_differs(arm, tmp_path):
     assert runs[0]["/ikbench/result"] != runs[2]["/ikbench/result"]
 
 
+@pytest.mark.slow
 def test_cli_json_prints_one_object_and_figures_are_drawn(tmp_path):
     out = cli(
         "evolve", "--population", "20", "--generations", "3", "--samples", "8", "--out", str(tmp_path / "run"), "--json"
@@ -136,6 +137,7 @@ def test_cli_json_prints_one_object_and_figures_are_drawn(tmp_path):
     assert (tmp_path / "again" / "convergence.png").is_file()
 
 
+@pytest.mark.slow
 def test_config_file_and_flags(tmp_path):
     (tmp_path / "c.toml").write_text(
         'algorithm = "poly"\npopulation = 20\ngenerations = 2\nsigma_energy = 50\nsamples = 6\nlambda = 0.2\n'
@@ -146,6 +148,7 @@ def test_config_file_and_flags(tmp_path):
     assert config["algorithm"] == "poly" and config["sigma_energy"] == 50 and config["lambda"] == 0.3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("args", "toml", "message"),
     [
@@ -188,6 +191,7 @@ def test_an_existing_run_is_not_overwritten(arm, tmp_path):
     assert log.read_bytes() == before
 
 
+@pytest.mark.slow
 def test_sigint_leaves_a_readable_interrupted_log(tmp_path):
     log = tmp_path / "r" / "run.mcap"
     proc = start(

@@ -18,6 +18,8 @@ from commands import cli, start
 from ikbench.config import CONFIG_SCHEMA
 from ikbench.runlog import McapLog, read_run
 
+pytestmark = pytest.mark.slow  # the command line under hostile use: a subprocess a case
+
 TINY = ["--population", "12", "--generations", "2", "--samples", "6"]
 GRID = """
 [base]

@@ -240,6 +240,7 @@ def test_optimize_run_logs_like_evolve_and_validates(arm, tmp_path, quadrature):
     assert checked["passed"] and checked["relative_difference"] <= 1e-9
 
 
+@pytest.mark.slow
 def test_optimize_cli_prints_one_json_summary(tmp_path):
     out = cli(
         "optimize",
@@ -264,6 +265,7 @@ def test_optimize_cli_prints_one_json_summary(tmp_path):
     assert bad.returncode == 2 and "--workers must be >= 1, got 0" in bad.stderr and "Traceback" not in bad.stderr
 
 
+@pytest.mark.slow
 def test_reference_front_by_epsilon_constraint(arm, rest_optimum, tmp_path):
     from ikbench.optimize import reference_front
 

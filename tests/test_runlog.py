@@ -191,6 +191,7 @@ def test_the_shipped_foxglove_layout_refers_to_channels_and_fields_a_run_has(log
                 assert hasattr(joint, field.rsplit(".", 1)[1]), (panel, field)
 
 
+@pytest.mark.slow
 def test_evolve_prints_the_layout_path(tmp_path):
     out = cli("evolve", "--population", "10", "--generations", "1", "--samples", "6", "--out", str(tmp_path / "r"))
     assert out.returncode == 0, out.stderr

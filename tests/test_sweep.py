@@ -51,6 +51,7 @@ def test_the_six_report_grids_ship_and_match_the_report(arm):
         assert grid.base["boundary"] == "free" and grid.base["quadrature"] == 0  # the report's problem, pinned
 
 
+@pytest.mark.slow
 def test_local_runs_write_the_tables_and_resume(grid_file, tmp_path, arm):
     grid = load_grid(str(grid_file), arm)
     first = sweep(grid, tmp_path / "out", workers=2)
@@ -74,6 +75,7 @@ def test_local_runs_write_the_tables_and_resume(grid_file, tmp_path, arm):
     assert _figures(again) == rows
 
 
+@pytest.mark.slow
 def test_same_numbers_on_a_dask_cluster(grid_file, tmp_path, arm):
     distributed = pytest.importorskip("distributed")
     grid = load_grid(str(grid_file), arm)
@@ -86,6 +88,7 @@ def test_same_numbers_on_a_dask_cluster(grid_file, tmp_path, arm):
     assert _figures(remote) == _figures(local)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("text", "message"),
     [
@@ -107,6 +110,7 @@ def test_bad_grids_are_refused_before_anything_runs(tmp_path, text, message):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_cli_json_and_unknown_grid(grid_file, tmp_path):
     out = cli("sweep", str(grid_file), "--workers", "2", "--out", str(tmp_path / "o"), "--json")
     assert out.returncode == 0, out.stderr
@@ -118,6 +122,7 @@ def test_cli_json_and_unknown_grid(grid_file, tmp_path):
     assert cli("sweep", str(grid_file), "--workers", "0").returncode == 2
 
 
+@pytest.mark.slow
 def test_a_rerun_with_other_settings_is_refused_before_any_work(grid_file, tmp_path, arm):
     """A complete run made with generations = 3 is not reused for a grid that now asks 5."""
     sweep(load_grid(str(grid_file), arm), tmp_path / "out", workers=2)
@@ -130,6 +135,7 @@ def test_a_rerun_with_other_settings_is_refused_before_any_work(grid_file, tmp_p
     assert {p: p.stat().st_mtime_ns for p in (tmp_path / "out").rglob("run.mcap")} == before  # nothing touched
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("old", "new", "message"),
     [

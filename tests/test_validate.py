@@ -75,6 +75,7 @@ def _heavier(xml: str) -> str:
     return out
 
 
+@pytest.mark.slow
 def test_a_log_whose_torque_rms_was_changed_by_one_percent_fails(runs, tmp_path):
     doctored = _doctor(
         runs["cga", "simple"], tmp_path / "run.mcap", result=lambda m: {**m, "torque_rms": m["torque_rms"] * 1.01}
@@ -86,6 +87,7 @@ def test_a_log_whose_torque_rms_was_changed_by_one_percent_fails(runs, tmp_path)
     assert summary["relative_difference"] == pytest.approx(0.01 / 1.0, rel=0.02)
 
 
+@pytest.mark.slow
 def test_a_log_whose_attached_model_has_a_heavier_link_fails(runs, tmp_path):
     src = runs["poly", "torque-rms"]
     doctored = _doctor(src, tmp_path / "run.mcap", model_xml=_heavier(read_run(src).model_xml))
@@ -102,6 +104,7 @@ def test_a_log_whose_attached_model_is_broken_exits_2(runs, tmp_path):
     assert "Traceback" not in out.stderr
 
 
+@pytest.mark.slow
 def test_the_tolerance_option_is_honoured(runs, tmp_path):
     doctored = _doctor(
         runs["cga", "simple"], tmp_path / "run.mcap", result=lambda m: {**m, "torque_rms": m["torque_rms"] * 1.01}
@@ -109,6 +112,7 @@ def test_the_tolerance_option_is_honoured(runs, tmp_path):
     assert cli("validate", str(doctored), "--tolerance", "0.05").returncode == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["missing", "garbage", "empty", "foreign", "folder"])
 def test_bad_files_exit_2(runs, tmp_path, kind):
     path = tmp_path / "x.mcap"
@@ -129,6 +133,7 @@ def test_bad_files_exit_2(runs, tmp_path, kind):
     assert str(path) in out.stderr or "not found" in out.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fraction", [0.35, 0.5, 0.62, 0.77, 0.9, 0.999])
 def test_a_log_cut_off_by_a_crash_validates_its_best_so_far_and_says_truncated(runs, tmp_path, fraction):
     """A file cut at any byte after its first generation (kill -9, a full disk): exit 0 or 1, never 2."""
@@ -156,6 +161,7 @@ def test_an_interrupted_run_validates_its_best_so_far_and_says_so(runs, tmp_path
     assert "best-so-far" in summary["validated"]
 
 
+@pytest.mark.slow
 def test_evolve_validate_and_figures_and_render(tmp_path):
     out = cli(
         "evolve",
