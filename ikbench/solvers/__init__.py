@@ -24,6 +24,7 @@ MODULES: dict[str, str] = {  # algorithm name -> its module, one line an algorit
     "poly": "poly",
     "nsga2": "nsga2",
     "cmaes": "cmaes",
+    "random": "random_search",
 }
 NAMES: tuple[str, ...] = tuple(MODULES)
 DEFAULT_ALGORITHM = NAMES[0]  # the first listed: the report's CGA
