@@ -40,3 +40,15 @@ def test_version_has_one_source():
     pyproject = Path(__file__).parent.parent / "pyproject.toml"
     if pyproject.is_file():  # a clone (CI); an installed sdist has it too
         assert tomllib.loads(pyproject.read_text())["project"]["version"] == ikbench.__version__
+
+
+def test_the_readme_python_examples_run_as_written(tmp_path):
+    """Every ```python block of the README, in order, in one fresh interpreter (in a scratch folder)."""
+    import re
+
+    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    code = "\n".join(re.findall(r"```python\n(.*?)```", readme, flags=re.S))
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "('cga', 'poly', 'nsga2', 'cmaes', 'random')" in out.stdout
+    assert (tmp_path / "runs" / "from-python" / "run.mcap").is_file()
