@@ -189,3 +189,44 @@ def test_silverman_width_equals_the_formula_on_a_known_sample(tmp_path):
 def test_bad_combinations_are_refused(settings_, message):
     with pytest.raises(InputError, match=message):
         make_config(settings_, ARM)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(4, 80),
+    st.integers(1, 80),
+    st.integers(0, 2**31 - 1),
+    st.sampled_from([3, 10, 1000]),
+)
+def test_fast_nsga2_selection_is_deaps_exactly(n, k, seed, levels):
+    """The survivors, their order, their crowding distances and the first front are DEAP's own, on random
+    populations whose objectives tie often (few distinct levels) or rarely."""
+    from deap import base, creator, tools
+
+    from ikbench.solvers.nsga2 import select_nsga2, sort_nondominated
+
+    if not hasattr(creator, "IkIndividualTest"):
+        creator.create("IkFitnessTest", base.Fitness, weights=(-1.0, -1.0))
+        creator.create("IkIndividualTest", list, fitness=creator.IkFitnessTest)
+    rng = np.random.default_rng(seed)
+    values = rng.integers(0, levels, (n, 2)).astype(float) / levels
+    if seed % 3 == 0:
+        values[: n // 2] = values[0]  # many individuals of one fitness
+    k = min(k, n)
+
+    def population():
+        out = []
+        for i, v in enumerate(values.tolist()):
+            ind = creator.IkIndividualTest([i])
+            ind.fitness.values = tuple(v)
+            out.append(ind)
+        return out
+
+    theirs = tools.selNSGA2(population(), k)
+    chosen, crowding = select_nsga2(values, k)
+    assert chosen.tolist() == [ind[0] for ind in theirs]
+    assert crowding.tolist() == [ind.fitness.crowding_dist for ind in theirs]
+    deap_first = tools.sortNondominated(population(), n, first_front_only=True)[0]
+    assert sort_nondominated(values, n, first_front_only=True)[0].tolist() == [ind[0] for ind in deap_first]
+    deap_all = tools.sortNondominated(population(), k)
+    assert [f.tolist() for f in sort_nondominated(values, k)] == [[ind[0] for ind in f] for f in deap_all]

@@ -2,7 +2,9 @@
 
 Two objectives, both minimised: the error e (m^2) and the run's energy. DEAP supplies
 the multi-objective fitness, ``selTournamentDCD`` for the parents and ``selNSGA2`` for the
-(mu + lambda) survivors; the CGA supplies initialisation and variation. Each generation's
+(mu + lambda) survivors (:func:`select_nsga2`: DEAP's ``selNSGA2`` to the individual and its order,
+in numpy: two objectives need no pairwise loop in Python); the CGA supplies initialisation and
+variation. Each generation's
 first front is reported with its hypervolume against a reference point fixed from the
 initial population, which never decreases (the survivors are elitist). The run's best
 trajectory is the front member of least energy among those that reach the target
@@ -67,11 +69,100 @@ def hypervolume_2d(points: np.ndarray, reference: tuple[float, float]) -> float:
     return float(area)
 
 
-def _types() -> type:
+def _groups(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Individuals ``(n, 2)`` grouped by equal fitness, as DEAP's ``sortNondominated`` groups them: the
+    distinct fitnesses ``(u, 2)`` in the order of their first individual, and each individual's group."""
+    _, first, group = np.unique(values + 0.0, axis=0, return_index=True, return_inverse=True)  # + 0.0: -0 is 0
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return values[first[order]], rank[group.ravel()]
+
+
+def sort_nondominated(values: np.ndarray, k: int, first_front_only: bool = False) -> list[np.ndarray]:
+    """DEAP's ``sortNondominated`` of individuals with objective values ``(n, 2)`` (both minimised): the
+    fronts as index arrays, each in DEAP's order, until ``k`` individuals are sorted.
+
+    DEAP ranks distinct fitnesses (in the order of their first individual) and lists each one's
+    individuals together. Its first front is the non-dominated fitnesses in that order; each next
+    front is built as it visits the current front's members in order and, for each, the fitnesses
+    it dominates in order, adding one when its last dominator is visited: so in order of (the
+    position of its last dominator in the current front, its own rank).
+    """
+    if k == 0 or len(values) == 0:
+        return []
+    fits, group = _groups(values)
+    by_group = np.argsort(group, kind="stable")
+    sizes = np.bincount(group, minlength=len(fits))
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    e, f = fits[:, 0], fits[:, 1]
+    # [p, d]: p dominates d (the fitnesses are distinct, so "no worse in both" and not itself)
+    dominates = (e[:, None] <= e[None, :]) & (f[:, None] <= f[None, :])
+    np.fill_diagonal(dominates, False)
+    remaining = dominates.sum(0)  # dominators of each fitness not yet in a front
+    current = np.flatnonzero(remaining == 0)
+    fronts = [current]
+    done, wanted = int(sizes[current].sum()), min(len(values), k)
+    while not first_front_only and done < wanted:
+        by_current = dominates[current]  # (|current|, u)
+        remaining = remaining - by_current.sum(0)
+        fresh = np.flatnonzero((remaining == 0) & by_current.any(0))
+        # the position in the current front of each fresh fitness's last dominator there
+        last = len(current) - 1 - np.argmax(by_current[::-1][:, fresh], axis=0)
+        current = fresh[np.lexsort((fresh, last))]
+        fronts.append(current)
+        done += int(sizes[current].sum())
+    return [np.concatenate([by_group[starts[g] : starts[g + 1]] for g in front]) for front in fronts]
+
+
+def crowding_distances(values: np.ndarray) -> np.ndarray:
+    """DEAP's ``assignCrowdingDist`` of one front's values ``(n, 2)``, to the bit: per objective, in turn, a
+    stable sort (the second from the first's order), the ends infinite, the inner points' neighbour gap
+    over twice the objective's range added."""
+    n, objectives = values.shape
+    distances = np.zeros(n)
+    order = np.arange(n)
+    for i in range(objectives):
+        order = order[np.argsort(values[order, i], kind="stable")]
+        distances[order[0]] = distances[order[-1]] = np.inf
+        low, high = values[order[0], i], values[order[-1], i]
+        if high == low:
+            continue
+        norm = objectives * float(high - low)
+        distances[order[1:-1]] += (values[order[2:], i] - values[order[:-2], i]) / norm
+    return distances
+
+
+def select_nsga2(values: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """DEAP's ``selNSGA2`` of ``k`` of the individuals with objective values ``(n, 2)``: the chosen
+    indices, in DEAP's order, and each one's crowding distance as DEAP sets it (within its front)."""
+    fronts = sort_nondominated(values, k)
+    chosen: list[np.ndarray] = []
+    distances: list[np.ndarray] = []
+    for j, front in enumerate(fronts):
+        crowding = crowding_distances(values[front])
+        if j == len(fronts) - 1:  # DEAP sorts the last front by crowding (sorted(..., reverse=True): stable)
+            order = np.argsort(-crowding, kind="stable")[: k - sum(len(c) for c in chosen)]
+            front, crowding = front[order], crowding[order]
+        chosen.append(front)
+        distances.append(crowding)
+    return np.concatenate(chosen), np.concatenate(distances)
+
+
+class _Member:
+    """An individual of the population as DEAP's ``selTournamentDCD`` reads it: a fitness with its
+    crowding distance, and the genome."""
+
+    __slots__ = ("fitness", "genome")
+
+    def __init__(self, fitness: base.Fitness, genome: np.ndarray) -> None:
+        self.fitness, self.genome = fitness, genome
+
+
+def _fitness_type() -> type:
     if not hasattr(creator, "IkFitnessFront"):
         creator.create("IkFitnessFront", base.Fitness, weights=(-1.0, -1.0))
-        creator.create("IkIndividualFront", list, fitness=creator.IkFitnessFront)
-    return creator.IkIndividualFront
+    return creator.IkFitnessFront
 
 
 @dataclass(frozen=True)
@@ -97,8 +188,9 @@ class NSGA2:
         self.variation = CGAVariation(params, self.encoding)
         self.objective = objective
         self._random = DeapRandom(seed)
-        self._individual = _types()
-        self._population: list = []
+        self._fitness = _fitness_type()
+        self._population: list[_Member] = []
+        self._values = np.empty((0, 2))
         self._reference = (0.0, 0.0)
         self._index = 0
 
@@ -109,33 +201,38 @@ class NSGA2:
         return self.variation.vary(np.stack([p.genome for p in parents]), rng)
 
     def tell(self, genomes: np.ndarray, scores: Scores) -> Step:
-        scored = []
+        members = []
         for i, (e, f) in enumerate(zip(scores.error.tolist(), scores.energy.tolist(), strict=True)):
-            ind = self._individual([i])
-            ind.fitness.values = (e, f)
-            ind.genome = genomes[i]
-            scored.append(ind)
+            fitness = self._fitness()
+            fitness.values = (e, f)
+            members.append(_Member(fitness, genomes[i]))
+        values = np.stack([scores.error, scores.energy], axis=1)
         if not self._population:
             self._reference = (
                 float(scores.error.max()) * REFERENCE_MARGIN,
                 float(scores.energy.max()) * REFERENCE_MARGIN,
             )
-            self._population = tools.selNSGA2(scored, len(scored))
+            k = len(members)
         else:
-            self._population = tools.selNSGA2(self._population + scored, len(self._population))
-        front = tools.sortNondominated(self._population, len(self._population), first_front_only=True)[0]
-        points = np.array([ind.fitness.values for ind in front])
+            k = len(self._population)
+            members, values = self._population + members, np.concatenate([self._values, values])
+        chosen, crowding = select_nsga2(values, k)
+        self._population, self._values = [members[i] for i in chosen.tolist()], values[chosen]
+        for member, distance in zip(self._population, crowding.tolist(), strict=True):
+            member.fitness.crowding_dist = distance
+        values = self._values
+        front = sort_nondominated(values, len(values), first_front_only=True)[0]
+        points = values[front]
         near = points[:, 0] <= REACHED_M**2
         pick = int(np.argmin(np.where(near, points[:, 1], np.inf))) if near.any() else int(np.argmin(points[:, 0]))
-        chosen = front[pick]
-        e, f = chosen.fitness.values
-        values = np.array([ind.fitness.values for ind in self._population])
+        chosen_member = self._population[int(front[pick])]
+        e, f = (float(v) for v in values[front[pick]])
         record = FrontRecord(
             self._index, points[:, 0], points[:, 1], hypervolume_2d(points, self._reference), self._reference
         )
         self._index += 1
         return Step(
-            genome=chosen.genome,
+            genome=chosen_member.genome,
             fitness=float(self.objective.combine(np.array([e]), np.array([f]))[0]),
             error=e,
             energy=f,
