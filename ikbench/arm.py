@@ -27,7 +27,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ikbench.model import default_model_path, load_mujoco_model
+from ikbench.model import compile_model, default_model_path, load_mujoco_model
 
 LINK_BODIES = ("link1", "link2", "link3", "link4")
 JOINTS = ("joint1", "joint2", "joint3", "joint4")
@@ -216,7 +216,7 @@ class Arm:
     @classmethod
     def from_xml(cls, xml: str) -> Arm:
         """The arm from MJCF text (e.g. the model attached to a run log)."""
-        return cls(mujoco.MjModel.from_xml_string(xml), xml)
+        return cls(compile_model(xml), xml)
 
     # -- parameters -------------------------------------------------------------
     @property

@@ -11,8 +11,14 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ikbench.errors import InputError
-from ikbench.solvers import NAMES as ALGORITHMS
+# One BLAS thread in this process, set before numpy loads (a user's own setting wins): its linear
+# algebra is small matrices, where more threads only spin, and on a loaded machine they made a run
+# 3-7x slower. Worker processes pin theirs too (ikbench.workers).
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+from ikbench.errors import InputError  # noqa: E402
+from ikbench.solvers import NAMES as ALGORITHMS  # noqa: E402
 
 if TYPE_CHECKING:
     from ikbench.solvers.driver import Generation

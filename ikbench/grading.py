@@ -19,12 +19,16 @@ import json
 import os
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ikbench import __version__
 from ikbench.arm import Arm
 from ikbench.fitness import dense_torque_rms
-from ikbench.optimize import DEFAULT_STARTS, Optimum, optimize
+from ikbench.optimize import DEFAULT_STARTS
 from ikbench.problem import REACHED_M, Problem, distance_mm
+
+if TYPE_CHECKING:
+    from ikbench.optimize import Optimum
 
 COMPARABLE_MM = REACHED_M * 1000.0  # a result farther than this from the target is not comparable to E*
 CACHE_FORMAT = 5  # bumped when a search finds other optima for the same key (CHANGELOG)
@@ -78,6 +82,8 @@ def reference_optimum(
             return {**json.loads(path.read_text()), "cached": True}
         except (OSError, ValueError):
             pass  # a damaged cache entry is recomputed
+    from ikbench.optimize import optimize
+
     record = optimum_record(arm, optimize(arm, problem, starts=starts, seed=seed))
     if use_cache:
         try:

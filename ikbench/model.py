@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
@@ -33,10 +34,17 @@ def load_mujoco_model(path: str | Path) -> tuple[mujoco.MjModel, str]:
         raise ValueError(f"model file not found: {path}")
     xml = path.read_text()
     try:
-        model = mujoco.MjModel.from_xml_string(xml)
+        model = compile_model(xml)
     except ValueError as exc:
         raise ValueError(f"model file {path} is not a valid MJCF model: {exc}") from exc
     return model, xml
+
+
+@lru_cache(maxsize=8)
+def compile_model(xml: str) -> mujoco.MjModel:
+    """The compiled MJCF text, once per text in a process (a sweep's worker runs many runs of one
+    model). Read only: whoever changes a model's options compiles its own (``validate``)."""
+    return mujoco.MjModel.from_xml_string(xml)
 
 
 def inverse_dynamics(model: mujoco.MjModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:

@@ -10,12 +10,11 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
 from ikbench.arm import Arm
 from ikbench.errors import InputError
@@ -25,23 +24,40 @@ from ikbench.runlog import TOPIC_FRONT, TOPIC_START, RunLog, read_run, sampled
 from ikbench.trajectory import trajectory_from_dict
 
 JOINT_COLORS = ("tab:blue", "tab:green", "tab:red", "tab:purple")
+DPI = 110
 
 
-def _joint_panels() -> tuple[plt.Figure, np.ndarray]:
+def _figure(
+    rows: int, cols: int, size: tuple[float, float], margins: dict[str, float], **kw: Any
+) -> tuple[Figure, Any]:
+    """A figure of ``rows`` x ``cols`` panels with fixed ``margins`` (fractions of the figure, as
+    ``subplots_adjust`` takes them): no pyplot state, and no layout engine, which cost more than the
+    drawing (a third of a second a figure)."""
+    fig = Figure(figsize=size)
+    axes = fig.subplots(rows, cols, **kw)
+    fig.subplots_adjust(**margins)
+    return fig, axes
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _joint_panels() -> tuple[Figure, np.ndarray]:
     """A 2 x 2 figure, one panel per joint, sharing the time axis."""
-    return plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
+    margins = {"left": 0.08, "right": 0.98, "bottom": 0.09, "top": 0.88, "hspace": 0.28, "wspace": 0.22}
+    return _figure(2, 2, (10, 6), margins, sharex=True)
 
 
-def _finish_joint_panels(fig: plt.Figure, axes: np.ndarray, title: str, path: Path) -> Path:
+def _finish_joint_panels(fig: Figure, axes: np.ndarray, title: str, path: Path) -> Path:
     for ax in axes.flat:
         ax.grid(alpha=0.3)
     for ax in axes[1]:
         ax.set_xlabel("t [s]")
     axes[0, 0].legend(loc="best", fontsize=8)
     fig.suptitle(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_joints(run: RunLog, arm: Arm, path: Path) -> Path:
@@ -75,7 +91,8 @@ def plot_arm(run: RunLog, arm: Arm, path: Path) -> Path:
     q = sampled(msg, int(run.config["samples"]))[1]
     target = np.asarray(run.config["target"], dtype=float)
     effector_path = arm.effector(q)
-    fig, (side, top) = plt.subplots(1, 2, figsize=(11, 5), constrained_layout=True)
+    margins = {"left": 0.07, "right": 0.98, "bottom": 0.11, "top": 0.87, "wspace": 0.22}
+    fig, (side, top) = _figure(1, 2, (11, 5), margins)
     for label, qk, style in (("start", q[0], "--"), ("end", q[-1], "-")):
         pts = arm.joint_positions(qk)
         side.plot(_in_plane(pts, qk[0]), pts[:, 2], style, marker="o", label=f"arm at {label}")
@@ -96,12 +113,10 @@ def plot_arm(run: RunLog, arm: Arm, path: Path) -> Path:
         ax.legend(loc="best", fontsize=8)
     distance = distance_mm(msg["error"])
     fig.suptitle(f"Arm at start and end — final distance to target {distance:.1f} mm")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
-def _reference_line(ax: plt.Axes, run: RunLog) -> None:
+def _reference_line(ax: Axes, run: RunLog) -> None:
     """E* (and the baseline) as horizontal lines, when the result carries a reference block."""
     ref = (run.result or {}).get("reference")
     if ref:
@@ -114,7 +129,7 @@ def plot_starts(run: RunLog, path: Path) -> Path:
     starts = run.contents.messages.get(TOPIC_START, [])
     if not starts:
         raise InputError(f"{run.path} has no {TOPIC_START} messages to plot")
-    fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
+    fig, ax = _figure(1, 1, (8, 4.5), {"left": 0.1, "right": 0.97, "bottom": 0.12, "top": 0.9})
     i = np.array([s["index"] for s in starts])
     energy = np.array([s["energy"] for s in starts])
     feasible = np.array([s["feasible"] for s in starts])
@@ -131,9 +146,7 @@ def plot_starts(run: RunLog, path: Path) -> Path:
     ax.set_title(f"Reference optimiser: {len(starts)} starts")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_convergence(run: RunLog, path: Path) -> Path:
@@ -147,7 +160,8 @@ def plot_convergence(run: RunLog, path: Path) -> Path:
     if not gens:
         raise InputError(f"{run.path} has no /ikbench/generation messages to plot")
     g = np.array([r["index"] for r in gens])
-    fig, (fit, parts) = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
+    margins = {"left": 0.07, "right": 0.98, "bottom": 0.12, "top": 0.9, "wspace": 0.2}
+    fig, (fit, parts) = _figure(1, 2, (11, 4.5), margins)
     best = np.array([r["best_fitness"] for r in gens])
     mean = np.array([r["mean_fitness"] for r in gens])
     fit.plot(g, best, label="best fitness")
@@ -165,9 +179,7 @@ def plot_convergence(run: RunLog, path: Path) -> Path:
     for ax in (fit, parts):
         ax.grid(alpha=0.3, which="both")
         ax.legend(loc="best", fontsize=8)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_front(run: RunLog, path: Path) -> Path:
@@ -176,7 +188,7 @@ def plot_front(run: RunLog, path: Path) -> Path:
     reference = (run.result or {}).get("front")
     if not fronts and not reference:
         raise InputError(f"{run.path} has no {TOPIC_FRONT} messages or reference front to plot")
-    fig, ax = plt.subplots(figsize=(8, 5.5), constrained_layout=True)
+    fig, ax = _figure(1, 1, (8, 5.5), {"left": 0.11, "right": 0.97, "bottom": 0.1, "top": 0.92})
     if reference:
         ax.plot(
             [p["energy"] for p in reference],
@@ -212,9 +224,7 @@ def plot_front(run: RunLog, path: Path) -> Path:
     ax.set_title("The error-energy front")
     ax.grid(alpha=0.3, which="both")
     ax.legend(loc="best", fontsize=8)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None) -> list[Path]:
@@ -279,7 +289,7 @@ def plot_cells(path: Path, name: str, axes: list[str], cells: list[dict]) -> Pat
     kinds = {c.get("energy_kind", "simple") for c in cells}
     kind = ENERGIES[kinds.pop() if len(kinds) == 1 else "simple"]
     field = kind.field
-    fig, ax = plt.subplots(figsize=(8, 6), constrained_layout=True)
+    fig, ax = _figure(1, 1, (11, 6), {"left": 0.08, "right": 0.7, "bottom": 0.09, "top": 0.93})
     drawn: set[float] = set()
     for c in cells:
         if c.get("energy_kind") == kind.name and c["reference_energy"] not in drawn:
@@ -307,7 +317,5 @@ def plot_cells(path: Path, name: str, axes: list[str], cells: list[dict]) -> Pat
     ax.set_title(f"Sweep {name}: error vs energy per cell")
     ax.grid(alpha=0.3, which="both")
     if len(cells) <= 20:
-        ax.legend(fontsize=7, loc="best")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the data, never over it
+    return _save(fig, path)

@@ -24,7 +24,6 @@ from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
 from ikbench.fitness import dense_torque_rms
 from ikbench.grading import grade, reference_optimum
-from ikbench.optimize import LocalResult, optimize, reference_front, search_size
 from ikbench.problem import FEASIBLE_M, check_problem, distance_mm
 from ikbench.runlog import (
     PLAYBACK_RATE_HZ,
@@ -285,6 +284,8 @@ def optimize_run(
     (m) and baseline (the trivial baseline's energy, both energies and error). Each refinement
     is logged on ``/ikbench/start``.
     """
+    from ikbench.optimize import LocalResult, optimize, reference_front, search_size
+
     arm = arm or Arm.load()
     check_problem(cfg.problem, arm)
     workers = worker_count(workers)

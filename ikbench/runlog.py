@@ -23,6 +23,7 @@ import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from functools import lru_cache
 from importlib import metadata as importlib_metadata
 from importlib import resources
 from pathlib import Path
@@ -66,8 +67,9 @@ def foxglove_layout() -> Path:
     return Path(str(resources.files("ikbench") / "layouts" / "foxglove-layout.json"))
 
 
+@lru_cache(maxsize=1)
 def versions() -> dict[str, str]:
-    """Versions of ikbench, its main dependencies and Python."""
+    """Versions of ikbench, its main dependencies and Python (read once: the package metadata is slow)."""
     out = {}
     for name in ("ikbench", "mujoco", "numpy", "deap", "scipy", "mcap"):
         try:
@@ -118,7 +120,7 @@ class McapLog:
         self._schemas: dict[str, int] = {}
         self._json_schemas = {**SCHEMAS, **(schemas or {})}
         self.last_ns = 0
-        meta = versions()
+        meta = dict(versions())
         meta["command_line"] = json.dumps(command_line if command_line is not None else sys.argv)
         self._writer.add_metadata(METADATA_NAME, meta)
         now = time.time_ns()

@@ -20,13 +20,12 @@ from threadpoolctl import threadpool_limits
 
 from ikbench.arm import Arm
 from ikbench.inverse import ik_set
+from ikbench.optimize import DEFAULT_STARTS
 from ikbench.optimize.starts import Baseline, baseline, start_set
 from ikbench.optimize.transcription import LocalResult, Transcription, refine
 from ikbench.problem import FEASIBLE_M, Problem
 from ikbench.trajectory import SplineTrajectory, time_grid
 from ikbench.workers import schedule
-
-DEFAULT_STARTS = 48  # starts of the search's first (coarsest) phase
 
 
 @dataclass
