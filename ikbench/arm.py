@@ -23,11 +23,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
 
 from ikbench.model import compile_model, default_model_path, load_mujoco_model
+
+if TYPE_CHECKING:
+    import mujoco
 
 LINK_BODIES = ("link1", "link2", "link3", "link4")
 JOINTS = ("joint1", "joint2", "joint3", "joint4")
@@ -105,6 +108,8 @@ class ArmParameters:
 
 def _link_inertia_in_body(model: mujoco.MjModel, body: int) -> np.ndarray:
     """The 3x3 inertia tensor of ``body`` about its COM, in the body frame."""
+    import mujoco
+
     flat = np.zeros(9)
     mujoco.mju_quat2Mat(flat, model.body_iquat[body])
     rot = flat.reshape(3, 3)
@@ -118,6 +123,7 @@ def read_parameters(model: mujoco.MjModel) -> ArmParameters:
     centres of mass on the link axes, principal axes along the link frames); raises
     ValueError saying what differs.
     """
+    import mujoco
 
     def named(kind: mujoco.mjtObj, name: str) -> int:
         i = mujoco.mj_name2id(model, kind, name)

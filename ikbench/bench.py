@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -101,6 +107,7 @@ def bench_ga_speed(arm: Arm) -> dict:
         "cga_torque_rms_s": {"algorithm": "cga", "energy": "torque-rms"},
         "poly_simple_s": {"algorithm": "poly"},
         "poly_torque_rms_s": {"algorithm": "poly", "energy": "torque-rms"},
+        "nsga2_simple_s": {"algorithm": "nsga2"},
     }
     out = {name: min(_run(arm, s).elapsed_s for _ in range(2)) for name, s in cases.items()}
     out.update({name: _variant_loop_s(arm, s) for name, s in VARIANTS.items()})
@@ -182,4 +189,79 @@ def bench_graded(arm: Arm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
             "distance_mm_mean": float(np.mean([distance_mm(o.best.error) for o in outcomes])),
             "comparable_runs": sum(b["comparable"] for b in blocks),
         }
+    return out
+
+
+def _command_s(args: list[str], cwd: Path, repeats: int = 3) -> float:
+    """Best wall time (s) of ``repeats`` whole processes ``ikbench ARGS``, started as a shell starts them."""
+    best = np.inf
+    for k in range(repeats):
+        argv = [a.replace("{k}", str(k)) for a in args]
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "ikbench.cli", *argv], cwd=cwd, capture_output=True, check=False)
+        best = min(best, time.perf_counter() - t0)
+    return float(best)
+
+
+def bench_process() -> dict:
+    """What a user waits for, whole processes from start to prompt (best of three): ``evolve`` on its
+    defaults (the run, its log and its figures), ``--help``, a refusal of bad input, ``sweep table-4.2
+    --workers 2`` (best of two, its reference optimum cached), and the import of the run module
+    beyond the interpreter's own start."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cwd = Path(tmp)
+        python = [sys.executable, "-c"]
+
+        def interpreter(code: str) -> float:
+            best = np.inf
+            for _ in range(3):
+                t0 = time.perf_counter()
+                subprocess.run([*python, code], capture_output=True, check=True)
+                best = min(best, time.perf_counter() - t0)
+            return float(best)
+
+        return {
+            "evolve_defaults_s": _command_s(["evolve", "--out", "e{k}"], cwd),
+            "help_s": _command_s(["--help"], cwd),
+            "refusal_s": _command_s(["evolve", "--lambda", "2"], cwd),
+            "import_run_module_s": interpreter("import ikbench.run") - interpreter("pass"),
+            "sweep_table_4_2_workers_2_s": _command_s(
+                ["sweep", "table-4.2", "--workers", "2", "--out", "s{k}"], cwd, 2
+            ),
+        }
+
+
+@contextmanager
+def busy_core() -> Iterator[None]:
+    """Another process spinning on one core for as long as the block runs (the machine under load)."""
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"], env={**os.environ, "PYTHONPATH": ""})
+    try:
+        time.sleep(0.2)  # let it start
+        yield
+    finally:
+        spinner.kill()
+        spinner.wait()
+
+
+def _timings(figures: dict) -> dict:
+    """The time figures of a bench block (names ending in _s or _us_per_...), nested as they are."""
+    out: dict = {}
+    for key, value in figures.items():
+        if isinstance(value, dict):
+            inner = _timings(value)
+            if inner:
+                out[key] = inner
+        elif isinstance(value, float) and (key.endswith("_s") or "_us_per_" in key):
+            out[key] = value
+    return out
+
+
+def load_ratios(idle: dict, loaded: dict) -> dict:
+    """Each time figure under load over its idle value, nested as the figures are."""
+    out: dict = {}
+    for key, value in _timings(loaded).items():
+        if isinstance(value, dict):
+            out[key] = load_ratios(idle.get(key, {}), value)
+        elif isinstance(idle.get(key), float) and idle[key] > 0:
+            out[key] = value / idle[key]
     return out

@@ -199,14 +199,15 @@ def _print_run(args: argparse.Namespace, summary: dict) -> None:
 
 
 def _cmd_optimize(args: argparse.Namespace) -> int:
-    from ikbench.arm import Arm
     from ikbench.config import OPTIMIZE, make_config
-    from ikbench.run import optimize_run
 
     settings = _settings(args, OPTIMIZE_OPTIONS)
     settings["algorithm"] = OPTIMIZE
+    cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
+    from ikbench.arm import Arm
+    from ikbench.run import optimize_run
+
     arm = Arm.load()
-    cfg = make_config(settings, arm)
     bar = _Bar(None, "start")  # the total comes with the first refinement
     with _Stop() as stop:
         try:
@@ -226,13 +227,14 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def _cmd_evolve(args: argparse.Namespace) -> int:
-    from ikbench.arm import Arm
     from ikbench.config import make_config
-    from ikbench.run import evolve
 
     settings = _settings(args, EVOLVE_OPTIONS)
+    cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
+    from ikbench.arm import Arm
+    from ikbench.run import evolve
+
     arm = Arm.load()
-    cfg = make_config(settings, arm)
     bar = _Bar(cfg.generations + 1, "gen")
 
     def progress(record: Generation) -> None:
@@ -300,7 +302,16 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from ikbench.arm import Arm
-    from ikbench.bench import bench_dynamics, bench_ga_speed, bench_graded, bench_optimize, bench_quality
+    from ikbench.bench import (
+        bench_dynamics,
+        bench_ga_speed,
+        bench_graded,
+        bench_optimize,
+        bench_process,
+        bench_quality,
+        busy_core,
+        load_ratios,
+    )
 
     arm = Arm.load()
     figures: dict = {"dynamics": bench_dynamics(arm, repeats=3 if args.quick else 20)}
@@ -309,6 +320,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         figures["quality_seeds_1_4"] = bench_quality(arm)
         figures["optimize"] = bench_optimize(arm)
         figures["graded_rest_torque_rms_quadrature4"] = bench_graded(arm)
+        figures["process_seconds"] = bench_process()
+        with busy_core():  # the same time figures with one other busy process on the machine
+            loaded = {
+                "dynamics": bench_dynamics(arm),
+                "ga_loop_seconds": bench_ga_speed(arm),
+                "optimize": bench_optimize(arm),
+                "process_seconds": bench_process(),
+            }
+        figures["under_load_ratio"] = load_ratios(figures, loaded)
     if args.json:
         print(json.dumps(figures))
     else:

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, get_type_hints
 import numpy as np
 
 from ikbench.errors import InputError
-from ikbench.fitness import FITNESSES, Objective
+from ikbench.fitness import FITNESSES
 from ikbench.optimize import DEFAULT_STARTS
 from ikbench.problem import ENERGIES, Problem, check_problem
 from ikbench.schemas import Schema, integer, num, run_config_schema, text, vector
@@ -33,6 +33,7 @@ from ikbench.trajectory import BOUNDARIES, evaluation_nodes
 
 if TYPE_CHECKING:
     from ikbench.arm import Arm
+    from ikbench.fitness import Objective
 
 OPTIMIZE = "optimize"  # the reference optimiser's runs (ikbench optimize)
 ALGORITHMS = (*NAMES, OPTIMIZE)
@@ -79,6 +80,8 @@ class RunConfig:
 
     def objective(self) -> Objective:
         """The fitness this run optimises."""
+        from ikbench.fitness import Objective
+
         p, f = self.problem, self.fitness
         weights = evaluation_nodes(p.samples, p.duration, p.quadrature)[1] if p.quadrature else None
         return Objective(

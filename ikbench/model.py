@@ -5,9 +5,12 @@ from __future__ import annotations
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
+
+if TYPE_CHECKING:
+    import mujoco
 
 MODEL_NAME = "arm4dof.xml"
 
@@ -44,11 +47,15 @@ def load_mujoco_model(path: str | Path) -> tuple[mujoco.MjModel, str]:
 def compile_model(xml: str) -> mujoco.MjModel:
     """The compiled MJCF text, once per text in a process (a sweep's worker runs many runs of one
     model). Read only: whoever changes a model's options compiles its own (``validate``)."""
+    import mujoco  # when first needed: importing ikbench, and refusing bad input, need no physics
+
     return mujoco.MjModel.from_xml_string(xml)
 
 
 def inverse_dynamics(model: mujoco.MjModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
     """MuJoCo's ``qfrc_inverse`` (N m) at each state: ``(K, 4)`` each -> ``(K, 4)``, one ``mj_inverse`` per row."""
+    import mujoco
+
     data = mujoco.MjData(model)
     out = np.empty_like(q)
     for k in range(len(q)):

@@ -18,12 +18,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from ikbench.arm import as_array
+
+if TYPE_CHECKING:
+    from scipy.interpolate import CubicSpline
+
+
+def _cubic_spline(t: np.ndarray, y: np.ndarray, boundary: str) -> CubicSpline:
+    """SciPy's cubic spline through ``y`` at ``t`` along the first axis, with ``boundary``'s end conditions
+    (imported when first needed: SciPy's interpolation package is a third of a second to import)."""
+    from scipy.interpolate import CubicSpline
+
+    return CubicSpline(t, y, axis=0, bc_type=_bc(boundary))
+
 
 BOUNDARIES: tuple[str, ...] = ("free", "rest")
 _BC_TYPE: dict[str, Literal["not-a-knot", "clamped"]] = {"free": "not-a-knot", "rest": "clamped"}
@@ -47,7 +58,7 @@ def _bc(boundary: str) -> Literal["not-a-knot", "clamped"]:
 @lru_cache(maxsize=32)
 def _spline_operators(samples: int, duration: float, boundary: str) -> tuple[np.ndarray, np.ndarray]:
     t = time_grid(samples, duration)
-    basis = CubicSpline(t, np.eye(samples), axis=0, bc_type=_bc(boundary))
+    basis = _cubic_spline(t, np.eye(samples), boundary)
     d1, d2 = basis(t, 1), basis(t, 2)
     d1.setflags(write=False)
     d2.setflags(write=False)
@@ -94,9 +105,7 @@ class SplineTrajectory:
 
     def evaluate(self, t: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, qd, qdd at times ``t`` (s): each ``(len(t), 4)``."""
-        spline = CubicSpline(
-            time_grid(len(self.samples), self.duration), self.samples, axis=0, bc_type=_bc(self.boundary)
-        )
+        spline = _cubic_spline(time_grid(len(self.samples), self.duration), self.samples, self.boundary)
         t = np.asarray(t, dtype=float)
         return spline(t), spline(t, 1), spline(t, 2)
 
@@ -211,7 +220,7 @@ def _evaluation_grid(samples: int, duration: float, boundary: str, quadrature: i
         b1, b2 = _spline_operators(samples, duration, boundary)
         b0 = np.eye(samples)
     else:
-        basis = CubicSpline(time_grid(samples, duration), np.eye(samples), axis=0, bc_type=_bc(boundary))
+        basis = _cubic_spline(time_grid(samples, duration), np.eye(samples), boundary)
         b0, b1, b2 = basis(t), basis(t, 1), basis(t, 2)
     for a in (t, w, b0, b1, b2):
         a.setflags(write=False)
