@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import signal
@@ -138,6 +139,22 @@ class _Bar:
             self._bar.close()
 
 
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite number as None (JSON has no NaN or infinity)."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _json(summary: dict) -> str:
+    """One line of strict JSON (a figure that is not a number, such as the mean of no runs, is null)."""
+    return json.dumps(_finite(summary), allow_nan=False)
+
+
 def _print_table(rows: dict) -> None:
     width = max(map(len, rows))
     for key, value in rows.items():
@@ -172,8 +189,8 @@ def _settings(args: argparse.Namespace, options: dict[str, tuple[str, dict]]) ->
 def _report_run(args: argparse.Namespace, summary: dict, stop: _Stop) -> int:
     """After evolve or optimize: ``--validate`` in MuJoCo if asked, the summary printed; the exit code
     (128 + the signal for an interrupted run, 1 for a failed validation)."""
-    code = stop.exit_code(summary["status"] == "interrupted")
-    if args.validate:
+    code = stop.exit_code(summary["status"] == "interrupted" or stop.stop)  # a stop after the search counts too
+    if args.validate and not stop.stop:
         from ikbench.validate import validate
 
         summary["validation"] = validate(summary["log"])
@@ -185,7 +202,7 @@ def _report_run(args: argparse.Namespace, summary: dict, stop: _Stop) -> int:
 
 def _print_run(args: argparse.Namespace, summary: dict) -> None:
     if args.json:
-        print(json.dumps(summary))
+        print(_json(summary))
         return
     nested = ("validation", "reference", "baseline")
     _print_table({k: v for k, v in summary.items() if k not in nested})
@@ -261,10 +278,10 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
     summary = validate(args.log, args.out, args.tolerance, args.kp, args.kd, args.render)
     if args.json:
-        print(json.dumps(summary))
+        print(_json(summary))
     else:
         _print_table(summary)
-        print("PASSED" if summary["passed"] else "FAILED: MuJoCo's torque RMS differs beyond the tolerance")
+        print("PASSED" if summary["passed"] else f"FAILED: {summary['failure']}")
     return 0 if summary["passed"] else 1
 
 
@@ -281,7 +298,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         finally:
             bar.close()
     if args.json:
-        print(json.dumps(result))
+        print(_json(result))
     else:
         print(Path(result["table_md"]).read_text())
         _print_table({k: v for k, v in result.items() if k != "cells"})
@@ -289,10 +306,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
+    from ikbench.inputs import checked_run
     from ikbench.plot import plot_run
-    from ikbench.runlog import read_run
 
-    run = read_run(args.log)
+    run, _, _ = checked_run(args.log)
     if run.recovery:
         print(f"{run.path}: {run.recovery}", file=sys.stderr)
     for path in plot_run(run, args.out):
@@ -330,7 +347,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             }
         figures["under_load_ratio"] = load_ratios(figures, loaded)
     if args.json:
-        print(json.dumps(figures))
+        print(_json(figures))
     else:
         _print_sections(figures)
     return 0

@@ -1,4 +1,4 @@
-"""Output folders, checked: the one place a command makes the folder it writes into.
+"""Output folders, checked: the one place a command makes the folder it writes into, and holds it.
 
 Every problem is an :class:`~ikbench.errors.InputError` naming the path and what is
 wrong (an empty name, a file where a folder should be, a path under a file, a folder
@@ -8,6 +8,8 @@ that cannot be created or written), raised before any work starts.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from ikbench.errors import InputError
@@ -29,3 +31,39 @@ def prepare_out_dir(path: str | Path, option: str = "--out") -> Path:
     if not os.access(out, os.W_OK | os.X_OK):
         raise InputError(f"{option} {out}: the folder is not writable")
     return out
+
+
+LOCK_NAME = ".ikbench.lock"
+
+
+@contextmanager
+def exclusive(folder: Path, what: str) -> Iterator[None]:
+    """Hold ``folder`` for one writer (``what`` it is, for the message) while the block runs: a second
+    writer is refused at once with an InputError (an advisory lock on ``folder/.ikbench.lock``, freed
+    by the system if the holder dies)."""
+    import fcntl
+
+    path = folder / LOCK_NAME
+    try:
+        handle = path.open("a+")
+    except OSError as exc:
+        raise InputError(f"cannot lock {folder} for {what} ({exc.strerror or exc})") from None
+    with handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            raise InputError(
+                f"{folder} is in use by {holder}; wait for it to finish or choose another --out (nothing was touched)"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{what} (process {os.getpid()})")
+        handle.flush()
+        try:
+            yield
+        finally:
+            handle.seek(0)
+            handle.truncate()
+            fcntl.flock(handle, fcntl.LOCK_UN)

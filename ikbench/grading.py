@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, overload
 
 from ikbench import __version__
 from ikbench.arm import Arm
@@ -72,19 +74,44 @@ def optimum_record(arm: Arm, opt: Optimum) -> dict:
     }
 
 
+@overload
 def reference_optimum(
-    arm: Arm, problem: Problem, starts: int = DEFAULT_STARTS, seed: int = 0, use_cache: bool = True
-) -> dict:
-    """The reference record of ``problem`` (:func:`optimum_record`), from the cache if there (``cached`` says)."""
+    arm: Arm, problem: Problem, starts: int = ..., seed: int = ..., use_cache: bool = ..., should_stop: None = None
+) -> dict: ...
+@overload
+def reference_optimum(
+    arm: Arm,
+    problem: Problem,
+    starts: int = ...,
+    seed: int = ...,
+    use_cache: bool = ...,
+    should_stop: Callable[[], bool] | None = ...,
+) -> dict | None: ...
+def reference_optimum(
+    arm: Arm,
+    problem: Problem,
+    starts: int = DEFAULT_STARTS,
+    seed: int = 0,
+    use_cache: bool = True,
+    should_stop: Callable[[], bool] | None = None,
+) -> dict | None:
+    """The reference record of ``problem`` (:func:`optimum_record`), from the cache if there (``cached`` says);
+    None when ``should_stop`` stopped its search (an unfinished search is neither returned nor cached)."""
     path = cache_dir() / f"{cache_key(problem, arm, starts, seed)}.json"
     if use_cache and path.is_file():
         try:
-            return {**json.loads(path.read_text()), "cached": True}
-        except (OSError, ValueError):
-            pass  # a damaged cache entry is recomputed
+            cached = json.loads(path.read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            cached = None
+        if _sound(cached, problem):
+            return {**cached, "cached": True}
+        # a damaged or foreign entry is never trusted: it is recomputed and replaced below
     from ikbench.optimize import optimize
 
-    record = optimum_record(arm, optimize(arm, problem, starts=starts, seed=seed))
+    found = optimize(arm, problem, starts=starts, seed=seed, should_stop=should_stop)
+    if found.interrupted:
+        return None
+    record = optimum_record(arm, found)
     if use_cache:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -94,6 +121,32 @@ def reference_optimum(
         except OSError:
             pass  # an unwritable cache only costs time
     return {**record, "cached": False}
+
+
+def _number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _sound(record: object, problem: Problem) -> bool:
+    """Whether a cache entry is a whole reference record of ``problem`` (it may have been edited,
+    truncated or written by something else: only a complete, finite record is used)."""
+    if not isinstance(record, dict) or record.get("problem") != json.loads(json.dumps(problem.to_dict())):
+        return False
+    baseline = record.get("baseline")
+    samples = record.get("samples")
+    return (
+        all(_number(record.get(k)) for k in _RECORD_NUMBERS)
+        and record["energy"] > 0
+        and isinstance(baseline, dict)
+        and all(_number(baseline.get(k)) for k in ("energy", "simple_energy", "torque_rms", "error"))
+        and isinstance(record.get("status"), str)
+        and isinstance(samples, list)
+        and len(samples) == problem.samples
+        and all(isinstance(row, list) and len(row) == 4 and all(map(_number, row)) for row in samples)
+    )
+
+
+_RECORD_NUMBERS = ("energy", "simple_energy", "torque_rms", "torque_rms_dense", "error", "distance_mm")
 
 
 def grade(energy: float, distance: float, reference: dict) -> dict:

@@ -20,7 +20,7 @@ from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
 from ikbench.problem import ENERGIES, REACHED_M, distance_mm
-from ikbench.runlog import TOPIC_FRONT, TOPIC_START, RunLog, read_run, sampled
+from ikbench.runlog import TOPIC_FRONT, TOPIC_START, RunLog, sampled
 from ikbench.trajectory import trajectory_from_dict
 
 JOINT_COLORS = ("tab:blue", "tab:green", "tab:red", "tab:purple")
@@ -228,14 +228,20 @@ def plot_front(run: RunLog, path: Path) -> Path:
 
 
 def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None) -> list[Path]:
-    """Draw ``joints.png``, ``arm.png`` and ``convergence.png`` from a run log (a path, or one already
-    read) into ``out_dir`` (default: beside the log); returns their paths."""
-    run = log if isinstance(log, RunLog) else read_run(log)
+    """Draw ``joints.png``, ``arm.png`` and ``convergence.png`` from a run log into ``out_dir`` (default:
+    beside the log); returns their paths. A path is read as a log from anywhere (checked,
+    :func:`ikbench.inputs.checked_run`); a log already read is trusted."""
+    if isinstance(log, RunLog):
+        run = log
+        try:
+            arm = Arm.from_xml(run.model_xml)
+        except ValueError as exc:
+            raise InputError(f"{run.path}: the attached model cannot be used ({exc})") from None
+    else:
+        from ikbench.inputs import checked_run
+
+        run, _, arm = checked_run(log)
     out = prepare_out_dir(out_dir if out_dir is not None else run.path.parent)
-    try:
-        arm = Arm.from_xml(run.model_xml)
-    except ValueError as exc:
-        raise InputError(f"{run.path}: the attached model cannot be used ({exc})") from None
     paths = [
         plot_joints(run, arm, out / "joints.png"),
         plot_arm(run, arm, out / "arm.png"),
@@ -299,7 +305,7 @@ def plot_cells(path: Path, name: str, axes: list[str], cells: list[dict]) -> Pat
                 c["reference_energy"], color="k", ls="--", lw=1, label="E* (reference optimum)" if first else None
             )
             ax.axvline(c["baseline_energy"], color="0.5", ls=":", lw=1, label="trivial baseline" if first else None)
-    for c in cells:
+    for c in (c for c in cells if c["runs"]):  # a cell with no completed run has nothing to draw
         label = ", ".join(f"{k}={v}" for k, v in c.items() if k in axes)
         ax.errorbar(
             c[f"{field}_mean"],
@@ -310,8 +316,11 @@ def plot_cells(path: Path, name: str, axes: list[str], cells: list[dict]) -> Pat
             capsize=2,
             label=label,
         )
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+    if any(c["runs"] for c in cells):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    else:
+        ax.text(0.5, 0.5, "no run completed", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel(f"{kind.label} (mean over seeds)")
     ax.set_ylabel("error e [m²] (mean over seeds)")
     ax.set_title(f"Sweep {name}: error vs energy per cell")

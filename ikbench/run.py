@@ -116,8 +116,9 @@ def _with_figures(summary: dict, log_path: Path, figures: bool) -> dict:
     """The summary, with the figures drawn from the closed log beside it when asked."""
     if figures:
         from ikbench.plot import plot_run
+        from ikbench.runlog import read_run
 
-        summary["figures"] = [str(p) for p in plot_run(log_path, log_path.parent)]
+        summary["figures"] = [str(p) for p in plot_run(read_run(log_path), log_path.parent)]
     return summary
 
 
@@ -166,11 +167,23 @@ def playback(log: McapLog, arm: Arm, trajectory: Trajectory, target: np.ndarray,
     log.playback(scene, t, q, qd, arm.torques(q, qd, qdd), target, start, path=arm.effector(q))
 
 
-def _close_with_result(log: McapLog, cfg: RunConfig, arm: Arm, best: Best, summary: dict, reference: bool) -> dict:
-    """Grade (if asked), write the result, the end event and the playback; the summary."""
+def _close_with_result(
+    log: McapLog,
+    cfg: RunConfig,
+    arm: Arm,
+    best: Best,
+    summary: dict,
+    reference: bool,
+    should_stop: Callable[[], bool] | None = None,
+) -> dict:
+    """Grade (if asked, and not stopped), write the result, the end event and the playback; the summary."""
     if reference:
-        ref = reference_optimum(arm, cfg.problem, starts=cfg.starts)
-        summary["reference"] = grade(best.energy, summary["distance_mm"], ref)
+        stopped = should_stop is not None and should_stop()
+        ref = None if stopped else reference_optimum(arm, cfg.problem, starts=cfg.starts, should_stop=should_stop)
+        if ref is None:
+            log.event("warning", "stopped before the reference optimum was found: the run is not graded")
+        else:
+            summary["reference"] = grade(best.energy, summary["distance_mm"], ref)
     log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg, arm)})
     log.event(
         "info" if summary["status"] == "completed" else "warning",
@@ -188,6 +201,7 @@ def _run_log(log_path: Path, arm: Arm, cfg: RunConfig, command_line: list[str] |
     try:
         log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict())
         log.event("info", f"{cfg.algorithm} run started: target {list(cfg.problem.target)} m, seed {cfg.seed}")
+        log.flush()
         yield log
     except Exception as exc:
         log.event("error", f"{type(exc).__name__}: {exc}")
@@ -258,7 +272,7 @@ def evolve(
             polish_evaluations=outcome.polish_evaluations,
             elapsed_s=outcome.elapsed_s,
         )
-        _close_with_result(log, cfg, arm, outcome.best, summary, reference)
+        _close_with_result(log, cfg, arm, outcome.best, summary, reference, should_stop)
     return _with_figures(summary, log_path, figures)
 
 

@@ -185,6 +185,13 @@ class McapLog:
             self.write_proto(TOPIC_TF, scene.transforms(q[k], ns), ns)
             self.write_proto(TOPIC_JOINT_STATES, scene.joint_states(q[k], qd[k], tau[k], ns), ns)
 
+    def flush(self) -> None:
+        """Finish the open chunk and put everything written so far on disk (a run's config and start,
+        before its search: a run killed at any moment after this leaves a log that says what it was)."""
+        self._writer.flush()
+        self._file.flush()
+        self._flushed = self._file.tell()
+
     def close(self) -> None:
         """Write the last chunk, the summary and the footer; the file is then complete."""
         if not self.closed:
@@ -281,7 +288,10 @@ def read_log(path: str | Path) -> LogContents:
     contents = LogContents(path, {}, {})
     try:
         with path.open("rb") as f:
-            if f.read(8) != b"\x89MCAP0\r\n":
+            head = f.read(8)
+            if len(head) < 8 and b"\x89MCAP0\r\n".startswith(head):
+                raise InputError(f"{path} is empty or was cut off before its header: nothing to read or recover")
+            if head != b"\x89MCAP0\r\n":
                 raise InputError(f"{path} is not an MCAP file (no MCAP magic at its start)")
             f.seek(0)
             try:
@@ -367,10 +377,14 @@ def read_run(path: str | Path) -> RunLog:
             f"{contents.path} is an MCAP file but not an ikbench run log "
             f"(no {TOPIC_CONFIG} channel or {MODEL_ATTACHMENT} attachment)"
         )
+    try:
+        model_xml = contents.attachments[MODEL_ATTACHMENT].decode()
+    except UnicodeDecodeError:
+        raise InputError(f"{contents.path}: the attachment {MODEL_ATTACHMENT} is not UTF-8 text") from None
     return RunLog(
         path=contents.path,
         metadata=contents.metadata,
-        model_xml=contents.attachments[MODEL_ATTACHMENT].decode(),
+        model_xml=model_xml,
         config=config,
         generations=contents.messages.get(TOPIC_GENERATION, []),
         bests=contents.messages.get(TOPIC_BEST, []),

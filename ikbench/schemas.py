@@ -244,7 +244,10 @@ _CHANNELS: dict[str, Schema] = {
     "ikbench.ValidationSummary": obj(
         "MuJoCo's check of a run's trajectory",
         {
-            "passed": flag("MuJoCo's torque RMS matches the logged one within the tolerance"),
+            "passed": flag(
+                "MuJoCo's torque RMS matches the logged one within the tolerance, and the simulation stayed stable"
+            ),
+            "failure": text("why the check failed (absent when it passed)"),
             "tolerance": num("relative tolerance"),
             "run_status": text("status of the run validated", ("completed", "interrupted", "incomplete", "truncated")),
             "validated": text("which trajectory was validated"),
@@ -273,7 +276,7 @@ _CHANNELS: dict[str, Schema] = {
             "log": text("this validation log"),
             "recovered": text("for a truncated run log: what was recovered"),
         },
-        optional=("recovered",),
+        optional=("recovered", "failure"),
     ),
     "ikbench.TorqueSample": obj(
         "Analytic and MuJoCo torques at one sample",

@@ -27,8 +27,9 @@ import numpy as np
 from ikbench.arm import Arm, integral_rms, torque_rms_of
 from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
+from ikbench.inputs import checked_run
 from ikbench.model import inverse_dynamics
-from ikbench.runlog import PLAYBACK_RATE_HZ, WHOLE_FILE_CHUNK_SIZE, McapLog, RunLog, read_run, sampled
+from ikbench.runlog import PLAYBACK_RATE_HZ, WHOLE_FILE_CHUNK_SIZE, McapLog, RunLog, sampled
 from ikbench.scene import ArmScene
 from ikbench.trajectory import Trajectory, evaluation_nodes, trajectory_from_dict
 
@@ -36,6 +37,7 @@ VALIDATION_LOG_NAME = "validation.mcap"
 SIMULATED_PREFIX = "simulated/"  # frame prefix of the simulated arm in validation.mcap
 DEFAULT_KP = 400.0  # N m / rad
 DEFAULT_KD = 40.0  # N m s / rad
+MAX_SPEED = 1e4  # rad/s: a joint faster than this has left any motion the plan asks for (the PD diverged)
 
 
 def rigid_body_model(xml: str) -> mujoco.MjModel:
@@ -55,6 +57,7 @@ class Simulation:
     feedforward: np.ndarray  # (K-1, 4) N m applied on each step
     feedback: np.ndarray  # (K-1, 4) N m
     effector: np.ndarray  # (3,) m at the end
+    unstable_at: float | None = None  # s: where MuJoCo found the motion diverging (then held there)
 
 
 def simulate(
@@ -79,14 +82,23 @@ def simulate(
     q, qd = np.empty((n, 4)), np.empty((n, 4))
     q[0], qd[0] = data.qpos, data.qvel
     fb = np.zeros((n - 1, 4))
+    unstable_at = None
+    diverged = int(mujoco.mjtWarning.mjWARN_BADQACC)
     for k in range(n - 1):
         fb[k] = kp * (q_ref[k] - data.qpos) + kd * (qd_ref[k] - data.qvel)
-        data.ctrl[:] = feedforward[k] + fb[k]
+        data.ctrl[:] = np.nan_to_num(feedforward[k] + fb[k], posinf=1e300, neginf=-1e300)
         mujoco.mj_step(model, data)
+        state_finite = np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()
+        if data.warning[diverged].number or not state_finite or np.abs(data.qvel).max() > MAX_SPEED:
+            # MuJoCo resets a diverged simulation: hold the last sound state, and say where it went
+            unstable_at = float(t[k + 1])
+            q[k + 1 :], qd[k + 1 :], fb[k:] = q[k], qd[k], 0.0
+            data.qpos[:], data.qvel[:] = q[k], qd[k]
+            break
         q[k + 1], qd[k + 1] = data.qpos, data.qvel
     mujoco.mj_kinematics(model, data)
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "effector")
-    return Simulation(t, q, qd, feedforward.copy(), fb, data.site_xpos[site].copy())
+    return Simulation(t, q, qd, feedforward.copy(), fb, data.site_xpos[site].copy(), unstable_at)
 
 
 def validate(
@@ -108,22 +120,18 @@ def validate(
         from ikbench.render import check_render_path
 
         check_render_path(render)
-    run = read_run(log)
+    run, cfg, arm = checked_run(log)
     out = prepare_out_dir(out_dir if out_dir is not None else run.path.parent)
     plan, run_status = run.latest_trajectory(), run.status
     try:
         traj: Trajectory = trajectory_from_dict(plan["representation"])
-        ts, qs, qds, qdds = sampled(plan, int(run.config["samples"]))
+        ts, qs, qds, qdds = sampled(plan, cfg.problem.samples)
         logged_rms = float(plan["torque_rms"])
-        target = np.asarray(run.config["target"], dtype=float)
-        quadrature = int(run.config.get("quadrature", 0))
+        target = np.asarray(cfg.problem.target, dtype=float)
+        quadrature = cfg.problem.quadrature
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{run.path}: the logged trajectory is malformed ({exc})") from None
-    try:
-        model = rigid_body_model(run.model_xml)
-        arm = Arm.from_xml(run.model_xml)
-    except ValueError as exc:
-        raise InputError(f"{run.path}: the attached model cannot be used ({exc})") from None
+    model = rigid_body_model(run.model_xml)
 
     # 1. inverse dynamics at the points the run evaluated: the samples (as logged), or the
     # quadrature nodes (the representation evaluated there), with the run's weights.
@@ -154,7 +162,7 @@ def validate(
     applied = closed.feedforward + closed.feedback
     feedback_share = float(np.linalg.norm(closed.feedback) / max(float(np.linalg.norm(applied)), 1e-300))
 
-    passed = bool(relative <= tolerance)
+    passed = bool(relative <= tolerance) and closed.unstable_at is None
     summary = {
         "passed": passed,
         "tolerance": tolerance,
@@ -184,6 +192,13 @@ def validate(
         "run_log": str(run.path),
         "log": str(out / VALIDATION_LOG_NAME),
     }
+    if closed.unstable_at is not None:
+        summary["failure"] = (
+            f"the forward simulation with kp = {kp:g}, kd = {kd:g} diverged at t = {closed.unstable_at:.4g} s "
+            f"(MuJoCo's timestep {dt:g} s is too long for these gains); lower --kp/--kd"
+        )
+    elif not passed:
+        summary["failure"] = "MuJoCo's torque RMS differs beyond the tolerance"
     if run.recovery:
         summary["recovered"] = run.recovery
     _write_log(out / VALIDATION_LOG_NAME, run, arm, summary, ts, tau_an, tau_mj, closed, target)

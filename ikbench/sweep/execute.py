@@ -18,7 +18,7 @@ from ikbench import __version__
 from ikbench.arm import Arm
 from ikbench.config import RunConfig, make_config
 from ikbench.errors import InputError
-from ikbench.files import prepare_out_dir
+from ikbench.files import exclusive, prepare_out_dir
 from ikbench.run import RUN_LOG_NAME, evolve
 from ikbench.runlog import read_run
 from ikbench.sweep.grid import Grid, run_dir
@@ -154,7 +154,20 @@ def sweep(
     the per-cell means and the sweep's wall time.
     """
     workers = worker_count(workers)
-    out = prepare_out_dir(out_dir if out_dir is not None else default_sweep_dir(grid))
+    # resolved: a Dask worker's working folder is not ours
+    out = prepare_out_dir(out_dir if out_dir is not None else default_sweep_dir(grid)).resolve()
+    with exclusive(out, f"ikbench sweep {grid.name}"):
+        return _sweep(grid, out, workers, scheduler, progress, should_stop)
+
+
+def _sweep(
+    grid: Grid,
+    out: Path,
+    workers: int,
+    scheduler: str | None,
+    progress: Callable[[int, int], None] | None,
+    should_stop: Callable[[], bool] | None,
+) -> dict:
     arm = Arm.load()
     runs = grid.runs
     rows: list[dict | None] = [None] * len(runs)

@@ -10,6 +10,7 @@ the GAs against the reference optimum.
 from __future__ import annotations
 
 import itertools
+import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -19,6 +20,8 @@ from ikbench.arm import Arm
 from ikbench.config import SETTING_NAMES, make_config
 from ikbench.errors import InputError
 from ikbench.report import report_tables
+
+_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")  # a variant's name: safe as part of a folder name
 
 
 @dataclass(frozen=True)
@@ -82,6 +85,11 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
     if "variant" in axes:
         raise InputError(f"grid {name_or_path}: 'variant' is not a setting; name variants as [variants.<name>]")
     for vname, vsettings in variants.items():
+        if not _NAME.fullmatch(vname):
+            raise InputError(
+                f"grid {name_or_path}: variant name {vname!r} is not allowed; a name is 1-64 letters, digits, "
+                "'-', '_' or '.', not starting with '.' (it names the variant's run folders)"
+            )
         bad = sorted(set(vsettings) - set(SETTING_NAMES))
         if bad:
             raise InputError(f"grid {name_or_path}: unknown setting(s) in [variants.{vname}]: {', '.join(bad)}")
@@ -125,6 +133,14 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
     if variants:
         axes = {"variant": list(variants), **axes}
     grid = Grid(name, base, axes, seeds, table, variants)
+    folders: dict[str, dict] = {}
+    for cell in grid.cells():  # two cells in one folder would overwrite each other's runs
+        other = folders.setdefault(cell_key(cell), cell)
+        if other is not cell:
+            raise InputError(
+                f"grid {name_or_path}: cells {other} and {cell} would share the run folder {cell_key(cell)!r}; "
+                "make the axis values differ in their first 6 significant digits"
+            )
     arm = arm or Arm.load()
     for cell, seed in grid.runs:
         try:
