@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import math
 import os
@@ -447,15 +448,31 @@ def _interrupted_import(exc: BaseException) -> bool:
     return False
 
 
+def _system_error(exc: OSError) -> str:
+    """An OSError as one line naming the path: "no space left on the device for runs/x/run.mcap"."""
+    where = exc.filename if exc.filename is not None else "the output (stdout)"
+    if exc.errno == errno.ENOSPC:
+        return f"no space left on the device for {where} (the files already complete are intact)"
+    return f"{exc.strerror or exc} for {where}"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         args = build_parser().parse_args(argv)
         try:
-            return int(args.func(args))
+            code = int(args.func(args))
+            sys.stdout.flush()  # a full or closed stdout is met here, not at the interpreter's exit
+            return code
         except InputError as exc:
             print(f"ikbench {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+        except BrokenPipeError:
+            raise
+        except OSError as exc:  # the system refused a read or a write: a full disk, an occupied path, ...
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            print(f"ikbench {args.command}: error: {_system_error(exc)}", file=sys.stderr)
             return 2
     except KeyboardInterrupt:  # Ctrl-C before the work's own handler is in place (imports, checks)
         print("\nikbench: interrupted", file=sys.stderr)

@@ -41,6 +41,10 @@ SIGMA_RULES = ("fixed", "silverman")
 MAX_QUADRATURE = 16  # Gauss-Legendre nodes per segment; more adds cost, not accuracy, for cubics
 MAX_SEED = 2**64 - 1
 MAX_SIGMA = 1e100
+MIN_SIGMA = 1e-100  # its square stays a normal number
+MAX_SAMPLES = 1000  # N_s: the spline matrices are N_s x N_s, the optimiser's Hessian (4 N_s)^2
+DURATION_RANGE = (0.01, 60.0)  # s: the 1 ms dense check, the playback at 100 Hz and MuJoCo's replay
+MAX_STARTS = 10_000  # the reference search's first-phase starts (each a SLSQP refinement)
 
 
 @dataclass(frozen=True)
@@ -72,6 +76,11 @@ class RunConfig:
     def generations(self) -> int:
         """Generations to run (0 for the optimiser)."""
         return self.params.generations if self.params is not None else 0
+
+    @property
+    def exact_reach(self) -> bool:
+        """Whether the run must put the effector on the target exactly (the optimiser, the exact encoding)."""
+        return self.reach == "exact" or self.algorithm == OPTIMIZE
 
     @property
     def reach(self) -> str:
@@ -242,7 +251,7 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
     )
     _check(cfg)
     if arm is not None:
-        check_problem(problem, arm)
+        check_problem(problem, arm, exact_reach=cfg.exact_reach)
     return cfg
 
 
@@ -283,8 +292,13 @@ def _check(cfg: RunConfig) -> None:
         raise InputError(f"lambda must be in (0, 1), got {f.lambda_}")
     if cfg.starts < 1:
         raise InputError(f"starts must be >= 1, got {cfg.starts}")
-    if p.samples < 4:
-        raise InputError(f"samples must be >= 4, got {p.samples}")
+    if not 4 <= p.samples <= MAX_SAMPLES:
+        raise InputError(f"samples must be in [4, {MAX_SAMPLES}], got {p.samples}")
+    low, high = DURATION_RANGE
+    if not low <= p.duration <= high:
+        raise InputError(f"duration must be in [{low:g}, {high:g}] s, got {p.duration:g}")
+    if cfg.starts > MAX_STARTS:
+        raise InputError(f"starts must be at most {MAX_STARTS}, got {cfg.starts}")
     if not 0 <= p.quadrature <= MAX_QUADRATURE:
         raise InputError(
             f"quadrature must be 0 (the samples) or 1..{MAX_QUADRATURE} nodes per segment, got {p.quadrature}"
@@ -295,9 +309,10 @@ def _check(cfg: RunConfig) -> None:
     if not 0 <= cfg.seed <= MAX_SEED:
         raise InputError(f"seed must be a whole number in [0, {MAX_SEED}] (2^64 - 1), got {cfg.seed}")
     for name, value in (("sigma_error", f.sigma_error), ("sigma_energy", f.sigma_energy)):
-        if value > MAX_SIGMA:
+        if not MIN_SIGMA <= value <= MAX_SIGMA:
             raise InputError(
-                f"{name} must be at most {MAX_SIGMA:g} (its square must be a finite number), got {value:g}"
+                f"{name} must be in [{MIN_SIGMA:g}, {MAX_SIGMA:g}] (its square must be a finite, nonzero number), "
+                f"got {value:g}"
             )
     need, have = memory_estimate(cfg), available_memory()
     if need > 0.8 * have:

@@ -37,7 +37,7 @@ def _check(message: object, schema: dict, where: str) -> None:
 def _finite(value: Any, where: str) -> None:
     """InputError if a number in ``value`` is NaN or infinite (JSON readers accept them; ikbench writes none)."""
     if isinstance(value, float) and not math.isfinite(value):
-        raise InputError(f"{where}: a number is {value}")
+        raise InputError(f"{where}: a number is {value} (NaN and infinity are not values a run logs)")
     if isinstance(value, dict):
         for k, v in value.items():
             _finite(v, f"{where}/{k}")

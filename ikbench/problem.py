@@ -66,9 +66,11 @@ class Problem:
         return Problem(**{**self.__dict__, "samples": samples})
 
 
-def check_problem(problem: Problem, arm: Arm) -> None:
+def check_problem(problem: Problem, arm: Arm, exact_reach: bool = False) -> None:
     """InputError unless the start is within the joint limits and the target within reach (at most
-    L2 + L3 + L4 from the shoulder, not below the foot of the base)."""
+    L2 + L3 + L4 from the shoulder, not below the foot of the base); with ``exact_reach`` (the
+    optimiser, the exact-reach encoding) also unless a configuration within the limits puts the
+    effector on the target."""
     lo, hi = np.degrees(arm.lower), np.degrees(arm.upper)
     start = np.degrees(np.asarray(problem.start, dtype=float))
     for i, (v, a, b) in enumerate(zip(start, lo, hi, strict=True)):
@@ -83,6 +85,14 @@ def check_problem(problem: Problem, arm: Arm) -> None:
         )
     if target[2] < -arm.lengths[0]:
         raise InputError(f"target z = {target[2]:g} m is below the foot of the base (z >= {-arm.lengths[0]:g} m)")
+    if exact_reach:
+        from ikbench.inverse import ik_set
+
+        if len(ik_set(arm, target, problem.start[0]).q) == 0:
+            raise InputError(
+                f"target {list(problem.target)} m cannot be reached exactly: no configuration within the joint "
+                "limits puts the effector there (reach penalty lets the GA approach it)"
+            )
 
 
 # The gradient of an energy's objective in q, qd and qdd at the grid points (qdd None: it does not enter).

@@ -258,7 +258,7 @@ def evolve(
     if cfg.algorithm not in NAMES or cfg.params is None:
         raise InputError(f"evolve runs an algorithm: one of {', '.join(NAMES)}, got {cfg.algorithm!r}")
     arm = arm or Arm.load()
-    check_problem(cfg.problem, arm)
+    check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach or reference)  # grading needs E*
     log_path = _claim(cfg, out_dir)
     with _run_log(log_path, arm, cfg, command_line) as log:
         watchers = [RunLogObserver(log, cfg, arm), *([Progress(progress)] if progress else []), *observers]
@@ -301,7 +301,7 @@ def optimize_run(
     from ikbench.optimize import LocalResult, optimize, reference_front, search_size
 
     arm = arm or Arm.load()
-    check_problem(cfg.problem, arm)
+    check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach)
     workers = worker_count(workers)
     log_path = _claim(cfg, out_dir)
     problem = cfg.problem

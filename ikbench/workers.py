@@ -35,12 +35,22 @@ def worker_init(setup: Callable[..., None] | None = None, *args: Any) -> None:
         setup(*args)
 
 
-def worker_count(workers: int | None) -> int:
-    """``workers``, or the machine's cores when None; refuses fewer than one."""
-    count = workers if workers is not None else (os.cpu_count() or 1)
+def worker_count(workers: int | None, tasks: int | None = None) -> int:
+    """``workers``, or the machine's cores when None, and never more than ``tasks`` (a process with nothing
+    to do only costs); refuses fewer than one or more than :data:`MAX_WORKERS_PER_CORE` per core."""
+    cores = os.cpu_count() or 1
+    count = workers if workers is not None else cores
     if count < 1:
         raise InputError(f"--workers must be >= 1, got {count}")
-    return count
+    if count > MAX_WORKERS_PER_CORE * cores:
+        raise InputError(
+            f"--workers must be at most {MAX_WORKERS_PER_CORE * cores} ({MAX_WORKERS_PER_CORE} per core on this "
+            f"machine's {cores}), got {count}"
+        )
+    return max(1, min(count, tasks)) if tasks is not None else count
+
+
+MAX_WORKERS_PER_CORE = 4  # more processes than this only share the cores
 
 
 def process_pool(workers: int, setup: Callable[..., None] | None = None, *args: Any) -> ProcessPoolExecutor:

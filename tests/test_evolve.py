@@ -160,7 +160,7 @@ def test_config_file_and_flags(tmp_path):
         (["--pmc", "-0.1"], None, "pmc"),
         (["--population", "1"], None, "population must be >= 2"),
         (["--generations", "0"], None, "generations must be >= 1"),
-        (["--samples", "3"], None, "samples must be >= 4"),
+        (["--samples", "3"], None, "samples must be in [4, 1000]"),
         (["--start", "0", "100", "0", "0"], None, "start angle 2 = 100"),
         (["--lambda", "nan"], None, "lambda must be finite"),
         (["--target", "inf", "0", "0"], None, "finite"),

@@ -89,9 +89,10 @@ def test_validate_and_plot_out_naming_a_file(tmp_path):
 @pytest.mark.parametrize(
     ("args", "words"),
     [
-        (["--population", "10000000"], ["GiB of memory", "population 10000000"]),
-        (["--duration", "1e6"], ["GiB of memory", "duration 1e+06 s"]),
-        (["--fitness", "correntropy", "--sigma-energy", "1e200"], ["sigma_energy must be at most"]),
+        (["--population", "10000000"], ["population must be <= 100000"]),
+        (["--duration", "1e6"], ["duration must be in [0.01, 60] s"]),
+        (["--population", "100000", "--samples", "1000", "--quadrature", "16"], ["GiB of memory", "population 100000"]),
+        (["--fitness", "correntropy", "--sigma-energy", "1e200"], ["sigma_energy must be in"]),
         (["--seed", "12345678901234567890123"], ["seed must be a whole number in [0, 18446744073709551615]"]),
         (["--start", "90", "-inf", "0", "0"], ["start[1] must be finite"]),
         (["--quadrature", "99"], ["quadrature must be 0"]),
@@ -108,7 +109,7 @@ def test_a_grid_with_a_huge_population_is_refused(tmp_path):
     grid = tmp_path / "g.toml"
     text = GRID.format(generations=2).replace("population = 16\n", "")
     grid.write_text(text.replace("lambda = [0.1, 0.01]", "population = [30, 1e10]"))
-    refused(cli("sweep", str(grid), "--out", str(tmp_path / "o")), "GiB of memory")
+    refused(cli("sweep", str(grid), "--out", str(tmp_path / "o")), "population must be <= 100000")
     assert not (tmp_path / "o").exists()
 
 

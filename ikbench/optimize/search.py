@@ -19,6 +19,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ikbench.arm import Arm
+from ikbench.errors import InputError
 from ikbench.inverse import ik_set
 from ikbench.optimize import DEFAULT_STARTS
 from ikbench.optimize.starts import Baseline, baseline, start_set
@@ -181,7 +182,7 @@ def optimize(
     tr = Transcription(arm, problem)
     ik = ik_set(arm, tr.target, tr.start[0])
     if len(ik.q) == 0:
-        raise ValueError(f"no configuration within the joint limits reaches the target {list(problem.target)}")
+        raise InputError(f"no configuration within the joint limits reaches the target {list(problem.target)}")
     base = baseline(tr, ik)
     plan = search_plan(problem, starts)
     jobs: list[Job] = []

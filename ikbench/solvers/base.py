@@ -46,6 +46,16 @@ def at_least(name: str, value: float, low: float, note: str = "") -> None:
         raise InputError(f"{name} must be >= {low:g}{note}, got {value}")
 
 
+def at_most(name: str, value: float, high: float, why: str) -> None:
+    """InputError unless ``value`` <= ``high`` (``why``: what the bound protects)."""
+    if value > high:
+        raise InputError(f"{name} must be <= {high:g} ({why}), got {value:g}")
+
+
+MAX_POPULATION = 100_000  # individuals: a population's trajectories are held in memory at once
+MAX_GENERATIONS = 100_000  # the log keeps a record and a best per generation
+
+
 @dataclass(frozen=True)
 class Params:
     """Every algorithm's parameters: the population (a batch per generation) and the generations."""
@@ -56,7 +66,9 @@ class Params:
     def check(self, problem: Problem) -> None:
         """InputError for a value out of range (subclasses add their own checks)."""
         at_least("population", self.population, 2)
+        at_most("population", self.population, MAX_POPULATION, "a generation is held in memory")
         at_least("generations", self.generations, 1)
+        at_most("generations", self.generations, MAX_GENERATIONS, "the log keeps every generation")
 
     def replace(self, **changes: Any) -> Params:
         """A copy with ``changes``."""

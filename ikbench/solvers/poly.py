@@ -18,10 +18,11 @@ from ikbench.errors import InputError
 from ikbench.fitness import Objective
 from ikbench.operators import gaussian_mutation, sbx_crossover
 from ikbench.problem import Problem
-from ikbench.solvers.base import Entry, at_least, setting
+from ikbench.solvers.base import Entry, at_least, at_most, setting
 from ikbench.solvers.ga import GAParams, GenerationalGA
 
 NAME = "poly"
+MAX_COEFFICIENTS = 40  # N_T: T^40 is finite for any duration the settings allow (at most 60 s)
 REFUSES = {
     "reach": "reach exact is for the CGA (and cmaes): the polynomial GA's regularisation (31)-(32) scales the "
     "coefficients, which moves the final configuration off the target",
@@ -41,6 +42,7 @@ class PolyParams(GAParams):
     def check(self, problem: Problem) -> None:
         super().check(problem)
         at_least("coefficients", self.coefficients, 1)
+        at_most("coefficients", self.coefficients, MAX_COEFFICIENTS, "t^N_T must stay a finite number")
         if problem.boundary == "rest" and self.coefficients < 3:
             raise InputError(
                 f"coefficients must be >= 3 with boundary rest (qd(0) = qd(T) = 0 leaves N_T - 2 free), "
@@ -49,6 +51,7 @@ class PolyParams(GAParams):
         for name in ("sigma_mut", "eta"):
             if getattr(self, name) <= 0:
                 raise InputError(f"{name} must be > 0, got {getattr(self, name)}")
+        at_most("sigma_mut", self.sigma_mut, 1e3, "a mutation wider than that only saturates at the limits")
 
 
 class PolyVariation:

@@ -193,7 +193,7 @@ def _sweep(
 
     if progress is not None:
         progress(finished[0], len(runs))
-    _execute(tasks, workers, scheduler, stop, on_row)
+    _execute(tasks, worker_count(workers, len(tasks)), scheduler, stop, on_row)
     from ikbench.plot import plot_cells
 
     complete = [r for r in rows if r is not None]

@@ -19,6 +19,7 @@ from pathlib import Path
 from ikbench.arm import Arm
 from ikbench.config import SETTING_NAMES, make_config
 from ikbench.errors import InputError
+from ikbench.problem import check_problem
 from ikbench.report import report_tables
 
 _NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")  # a variant's name: safe as part of a folder name
@@ -144,7 +145,8 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
     arm = arm or Arm.load()
     for cell, seed in grid.runs:
         try:
-            make_config(grid.settings(cell, seed), arm)
+            cfg = make_config(grid.settings(cell, seed), arm)
+            check_problem(cfg.problem, arm, exact_reach=True)  # every run is graded against E*
         except InputError as exc:
             raise InputError(f"grid {name_or_path}, cell {cell_key(cell)}: {exc}") from None
     return grid

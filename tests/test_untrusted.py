@@ -1,0 +1,237 @@
+"""Untrusted input, second round: crafted run logs, corrupt caches, grids that would collide or escape,
+two writers, sizes past their bounds, unreachable targets, a diverging replay, a full stdout.
+
+Every case asserts the clear refusal (InputError naming the file, record or value; exit code 2 and one
+line on stderr from the command line) and that nothing else was touched.
+"""
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+from commands import cli
+
+from ikbench.config import CONFIG_SCHEMA, make_config
+from ikbench.errors import InputError
+from ikbench.files import exclusive
+from ikbench.grading import cache_dir, cache_key, reference_optimum
+from ikbench.run import evolve
+from ikbench.runlog import McapLog, read_run
+from ikbench.sweep import load_grid, sweep
+from ikbench.validate import validate
+
+SMALL = {"population": 12, "generations": 2, "samples": 6}
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory, arm) -> Path:
+    out = tmp_path_factory.mktemp("run")
+    return Path(evolve(make_config(SMALL, arm), out / "r", arm, figures=False)["log"])
+
+
+def _crafted(src: Path, dst: Path, result=None, config=None, generation=None, model: bytes | None = None) -> Path:
+    """A copy of a run log with its result, config or first generation record replaced (by a function of
+    the original) and, optionally, another attached model."""
+    run = read_run(src)
+    log = McapLog(dst, "x" if model is not None else run.model_xml, schemas={"ikbench.RunConfig": CONFIG_SCHEMA})
+    if model is not None:  # the writer attached "x": write the bytes given as the model instead
+        log._writer.add_attachment(0, 0, "models/arm4dof.xml", "application/xml", model)
+    for topic, messages in run.contents.messages.items():
+        if run.contents.encodings[topic] != "json":
+            continue
+        schema = run.contents.schemas[topic]
+        for i, msg in enumerate(messages):
+            if topic == "/ikbench/result" and result is not None:
+                msg = result(msg)
+            elif topic == "/ikbench/config" and config is not None:
+                msg = config(msg)
+            elif topic == "/ikbench/generation" and generation is not None and i == 0:
+                msg = generation(msg)
+            channel = log._channel(  # the channel and its schema, as ikbench registers them
+                topic, schema, "json", lambda s=schema: log._writer.register_schema(s, "jsonschema", b"{}")
+            )
+            log._add(channel, None, json.dumps(msg).encode())  # any JSON, NaN included, as another writer might
+    log.close()
+    return dst
+
+
+def _rep(msg: dict, **changes) -> dict:
+    return {**msg, "representation": {**msg["representation"], **changes}}
+
+
+CRAFTED = {
+    "result is a list": ({"result": lambda m: [1, 2]}, "/ikbench/result"),
+    "result is a string": ({"result": lambda m: "x"}, "/ikbench/result"),
+    "result without status": ({"result": lambda m: {k: v for k, v in m.items() if k != "status"}}, "status"),
+    "result without representation": (
+        {"result": lambda m: {k: v for k, v in m.items() if k != "representation"}},
+        "representation",
+    ),
+    "bezier representation": ({"result": lambda m: _rep(m, kind="bezier")}, "kind"),
+    "negative duration": ({"result": lambda m: _rep(m, duration=-1.0)}, "duration"),
+    "a huge duration": ({"result": lambda m: _rep(m, duration=1e6)}, "duration"),
+    "ragged samples": ({"result": lambda m: {**m, "samples": m["samples"][:3]}}, "samples"),
+    "3-column samples": (
+        {"result": lambda m: {**m, "samples": [{**r, "q": r["q"][:3]} for r in m["samples"]]}},
+        "/ikbench/result",
+    ),
+    "NaN in a sample": (
+        {"result": lambda m: {**m, "samples": [{**r, "q": [math.nan, 0, 0, 0]} for r in m["samples"]]}},
+        "a number is nan",
+    ),
+    "q of 1e200": (
+        {"result": lambda m: {**m, "samples": [{**r, "q": [1e200, 0, 0, 0]} for r in m["samples"]]}},
+        "outside the joint limits",
+    ),
+    "samples = 1e9 in the config": ({"config": lambda c: {**c, "samples": 10**9}}, "samples must be in"),
+    "duration = 1e6 in the config": ({"config": lambda c: {**c, "duration": 1e6}}, "duration must be in"),
+    "a bad boundary in the config": ({"config": lambda c: {**c, "boundary": "sideways"}}, "boundary"),
+    "samples = 'six' in the config": ({"config": lambda c: {**c, "samples": "six"}}, "samples"),
+    "a generation without best_fitness": (
+        {"generation": lambda g: {k: v for k, v in g.items() if k != "best_fitness"}},
+        "best_fitness",
+    ),
+    "a model that is not UTF-8": ({"model": b"\xff\xfe<mujoco/>"}, "not UTF-8"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CRAFTED))
+def test_a_crafted_log_is_refused_naming_what_is_wrong(small_run, tmp_path, case):
+    changes, words = CRAFTED[case]
+    path = _crafted(small_run, tmp_path / "run.mcap", **changes)
+    with pytest.raises(InputError, match=None) as refused:
+        validate(path, tmp_path / "v", figures=False)
+    assert words in str(refused.value), str(refused.value)
+    assert str(path) in str(refused.value) or "UTF-8" in str(refused.value)
+    assert not (tmp_path / "v" / "validation.mcap").exists()
+
+
+@pytest.mark.slow
+def test_the_command_line_refuses_a_crafted_log_in_one_line(small_run, tmp_path):
+    path = _crafted(small_run, tmp_path / "run.mcap", result=lambda m: _rep(m, kind="bezier"))
+    for command in ("validate", "plot"):
+        out = cli(command, str(path))
+        assert out.returncode == 2, out.stderr
+        assert "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+BAD_ENTRIES = {
+    "a list": [1, 2],
+    "null": None,
+    "an empty object": {},
+    "an energy that is text": "abc",
+    "a NaN energy": math.nan,
+    "a zero energy": 0.0,
+    "no baseline": "drop-baseline",
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_ENTRIES))
+def test_a_corrupt_reference_cache_entry_is_recomputed_and_replaced(arm, case):
+    from ikbench.problem import Problem
+
+    problem = Problem(tuple(math.radians(a) for a in (90, -30, 30, -20)), (1.0, 1.0, 2.0), 6, 1.0, "rest", "torque-rms")
+    good = reference_optimum(arm, problem, starts=2)
+    path = cache_dir() / f"{cache_key(problem, arm, 2, 0)}.json"
+    entry = {k: v for k, v in good.items() if k != "cached"}
+    bad = BAD_ENTRIES[case]
+    if bad == "drop-baseline":
+        entry.pop("baseline")
+    elif isinstance(bad, float) or (isinstance(bad, str) and bad == "abc"):
+        entry["energy"] = bad
+    else:
+        entry = bad
+    path.write_text(json.dumps(entry))
+    again = reference_optimum(arm, problem, starts=2)
+    assert again["cached"] is False and again["energy"] == good["energy"]
+    assert reference_optimum(arm, problem, starts=2)["cached"] is True  # rewritten, whole
+
+
+def _grid(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "grid.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("name", ["x/../../victim", "a/b", "..", ".hidden", "a\\b", "x" * 65])
+def test_a_variant_name_that_is_not_a_name_is_refused(arm, tmp_path, name):
+    text = f'[variants."{name}"]\nalgorithm = "cga"\n[run]\nseeds = [1]\n'
+    with pytest.raises(InputError, match="variant name"):
+        load_grid(str(_grid(tmp_path, text.replace("\\", "\\\\"))), arm)
+
+
+def test_cells_that_would_share_a_folder_are_refused(arm, tmp_path):
+    text = "[axes]\ntarget = [[1, 1, 2], [1, 1, 2.0000001]]\n[run]\nseeds = [1]\n"
+    with pytest.raises(InputError, match="would share the run folder"):
+        load_grid(str(_grid(tmp_path, text)), arm)
+
+
+def test_a_second_sweep_into_a_folder_in_use_is_refused_and_touches_nothing(arm, tmp_path):
+    grid = load_grid(str(_grid(tmp_path, "[base]\npopulation = 8\ngenerations = 1\nsamples = 6\n[run]\nseeds = [1]\n")))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    with exclusive(out, "another sweep"), pytest.raises(InputError, match="in use by another sweep"):
+        sweep(grid, out, workers=1)
+    assert sorted(p.name for p in out.iterdir()) == [".ikbench.lock", "keep.txt"]
+    assert sweep(grid, out, workers=1)["runs"] == 1  # free again once the holder is done
+
+
+@pytest.mark.parametrize(
+    ("settings", "words"),
+    [
+        ({"duration": 1e-320}, "duration must be in"),
+        ({"duration": 1e4}, "duration must be in"),
+        ({"samples": 100_000}, "samples must be in"),
+        ({"population": 10**7}, "population must be <="),
+        ({"generations": 10**9}, "generations must be <="),
+        ({"algorithm": "poly", "coefficients": 400}, "coefficients must be <="),
+        ({"algorithm": "poly", "sigma_mut": 1e200}, "sigma_mut must be <="),
+        ({"sigma_error": 1e-200}, "sigma_error must be in"),
+        ({"starts": 10**8}, "starts must be at most"),
+        ({"reach": "exact", "target": [0.1, 0.1, 0.1]}, "cannot be reached exactly"),
+        ({"algorithm": "optimize", "target": [0.0, 0.0, 0.0]}, "cannot be reached exactly"),
+    ],
+)
+def test_sizes_past_their_bounds_and_unreachable_targets_are_refused_before_any_work(arm, settings, words):
+    with pytest.raises(InputError, match=words.replace("(", r"\(")):
+        make_config(settings, arm)
+
+
+def test_too_many_workers_are_refused(arm):
+    from ikbench.workers import worker_count
+
+    with pytest.raises(InputError, match="--workers must be at most"):
+        worker_count(10_000)
+    assert worker_count(2, tasks=1) == 1  # a sweep of one run forks one worker
+
+
+def test_a_replay_whose_simulation_diverges_fails(small_run, tmp_path):
+    summary = validate(small_run, tmp_path / "v", kp=1e6, figures=False)
+    assert summary["passed"] is False and "diverged" in summary["failure"]
+    assert math.isfinite(summary["tracking_rms_deg"])
+
+
+def test_json_output_is_strict_json():
+    from ikbench.cli import _json
+
+    assert json.loads(_json({"a": math.nan, "b": [math.inf, 1.0]})) == {"a": None, "b": [None, 1.0]}
+
+
+@pytest.mark.slow
+def test_a_full_stdout_is_one_line_and_exit_2(tmp_path):
+    with open("/dev/full", "w") as full:
+        import subprocess
+
+        from commands import COMMAND
+
+        options = [x for k, v in SMALL.items() for x in (f"--{k}", str(v))]
+        out = subprocess.run(
+            [*COMMAND, "evolve", *options, "--out", str(tmp_path), "--json"],
+            stdout=full,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    assert out.returncode == 2 and "no space left" in out.stderr and "Traceback" not in out.stderr
+    assert read_run(tmp_path / "run.mcap").status == "completed"  # the run's own files are complete
