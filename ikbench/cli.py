@@ -485,6 +485,16 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # stdout closed early (| head): nothing more to say
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except RuntimeError as exc:  # MuJoCo refuses its rendering backend when it is first imported
+        if "MUJOCO_GL" not in str(exc):
+            raise
+        value = os.environ.get("MUJOCO_GL", "")
+        print(
+            f"ikbench: error: MUJOCO_GL={value!r} is not a backend MuJoCo knows; use egl (headless), osmesa, "
+            "glx or glfw, or leave it unset",
+            file=sys.stderr,
+        )
+        return 2
 
 
 if __name__ == "__main__":

@@ -342,7 +342,16 @@ def memory_estimate(cfg: RunConfig) -> int:
 
 
 def available_memory() -> int:
-    """Bytes of memory available to a new process (MemAvailable, else the physical memory)."""
+    """Bytes of memory available to this process: the system's MemAvailable (else the physical memory),
+    or the process's own address-space limit (``ulimit -v``) when that is lower."""
+    import resource
+
+    limit = resource.getrlimit(resource.RLIMIT_AS)[0]
+    own = limit if limit != resource.RLIM_INFINITY and limit > 0 else 2**62
+    return min(own, _system_memory())
+
+
+def _system_memory() -> int:
     try:
         with open("/proc/meminfo") as f:
             for line in f:
@@ -357,18 +366,13 @@ def available_memory() -> int:
 
 
 def read_toml(path: str | Path) -> dict:
-    """The flat table of settings in a TOML file (InputError if missing or malformed)."""
-    path = Path(path)
+    """The flat table of settings in a TOML file (InputError if missing, too large, not text or malformed)."""
+    from ikbench.files import read_text
+
+    text = read_text(path, "config file")
     try:
-        with path.open("rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise InputError(f"config file not found: {path}") from None
-    except IsADirectoryError:
-        raise InputError(f"config file {path} is a folder, not a TOML file") from None
-    except OSError as exc:
-        raise InputError(f"config file {path} cannot be read ({exc.strerror or exc})") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
         raise InputError(f"config file {path} is not valid TOML: {exc}") from None
     nested = [k for k, v in data.items() if isinstance(v, dict)]
     if nested:

@@ -12,6 +12,7 @@ pullback, and the summary field that reports it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -77,7 +78,7 @@ def check_problem(problem: Problem, arm: Arm, exact_reach: bool = False) -> None
         if not a - 1e-9 <= v <= b + 1e-9:
             raise InputError(f"start angle {i + 1} = {v:.12g} deg is outside the joint limits [{a:g}, {b:g}] deg")
     target = np.asarray(problem.target, dtype=float)
-    distance = float(np.linalg.norm(target))
+    distance = math.hypot(*problem.target)  # no overflow warning for a huge target
     if distance > arm.reach + 1e-12:
         raise InputError(
             f"target {list(problem.target)} is {distance:.4g} m from the shoulder; "

@@ -283,8 +283,10 @@ def read_log(path: str | Path) -> LogContents:
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path} is a folder, not an MCAP log file")
-    if not path.is_file():
+    if not path.exists():
         raise InputError(f"log file not found: {path}")
+    if not path.is_file():
+        raise InputError(f"{path} is not a regular file, not an MCAP log file")
     contents = LogContents(path, {}, {})
     try:
         with path.open("rb") as f:

@@ -9,6 +9,7 @@ import signal
 import sys
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from threadpoolctl import threadpool_limits
@@ -109,7 +110,14 @@ def schedule(
                 break
             done, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
             for future in done:
-                finished(pending.pop(future), future.result())
+                try:
+                    result = future.result()
+                except BrokenProcessPool:
+                    raise InputError(
+                        "a worker process died (killed by the system: out of memory?); "
+                        "fewer --workers, or a smaller run, may fit"
+                    ) from None
+                finished(pending.pop(future), result)
             if not stopped and stopping():
                 stopped = True
                 waiting.clear()

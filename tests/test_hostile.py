@@ -53,7 +53,7 @@ def test_config_naming_a_folder_or_a_missing_file(tmp_path):
     refused(cli("evolve", "--config", str(tmp_path / "nope.toml")), "not found")
     bad = tmp_path / "bad.toml"
     bad.write_bytes(b"\xff\xfe not utf-8 \x00")
-    refused(cli("evolve", "--config", str(bad)), "not valid TOML")
+    refused(cli("evolve", "--config", str(bad)), "not UTF-8 text")
 
 
 @pytest.mark.parametrize("kind", ["file", "under-file", "dev-null", "empty", "read-only-fs"])

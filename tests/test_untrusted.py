@@ -235,3 +235,74 @@ def test_a_full_stdout_is_one_line_and_exit_2(tmp_path):
         )
     assert out.returncode == 2 and "no space left" in out.stderr and "Traceback" not in out.stderr
     assert read_run(tmp_path / "run.mcap").status == "completed"  # the run's own files are complete
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("base = [1, 2]\n", "[base] must be a table"),
+        ("base = 3\n", "[base] must be a table"),
+        ("run = 3\n", "[run] must be a table"),
+        ('axes = "lambda"\n', "[axes] must be a table"),
+    ],
+)
+def test_grid_tables_of_the_wrong_type_are_refused(arm, tmp_path, text, words):
+    with pytest.raises(InputError, match=words.replace("[", r"\[").replace("]", r"\]")):
+        load_grid(str(_grid(tmp_path, text)), arm)
+
+
+def test_a_grid_too_large_is_refused_before_its_cells_are_built(arm, tmp_path):
+    values = ", ".join(str(0.0001 * (i + 1)) for i in range(1000))
+    with pytest.raises(InputError, match="1000000 runs"):
+        load_grid(str(_grid(tmp_path, f"[axes]\nlambda = [{values}]\npmc = [{values}]\n")), arm)
+
+
+@pytest.mark.parametrize("path", ["/dev/zero", "/dev/null"])
+def test_a_device_is_not_a_settings_file_or_a_grid_or_a_log(arm, path):
+    from ikbench.config import read_toml
+
+    with pytest.raises(InputError, match="not a regular file"):
+        read_toml(path)
+    with pytest.raises(InputError, match="not a regular file"):
+        load_grid(path, arm)
+    with pytest.raises(InputError, match="not a regular file"):
+        validate(path)
+
+
+def test_a_binary_grid_is_refused(arm, tmp_path):
+    path = tmp_path / "g.toml"
+    path.write_bytes(b"\x00\xff\xfe binary")
+    with pytest.raises(InputError, match="not UTF-8"):
+        load_grid(str(path), arm)
+
+
+@pytest.mark.parametrize("address", ["foo", "", "[::1", "host:8786/extra", "tcp://"])
+def test_a_scheduler_address_that_is_not_one_is_refused(arm, tmp_path, address):
+    grid = load_grid(str(_grid(tmp_path, "[base]\npopulation = 8\ngenerations = 1\nsamples = 6\n")), arm)
+    with pytest.raises(InputError, match="not a Dask scheduler address"):
+        sweep(grid, tmp_path / "out", scheduler=address)
+
+
+def test_the_memory_check_honours_the_process_limit():
+    import resource
+
+    from ikbench.config import available_memory
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    resource.setrlimit(resource.RLIMIT_AS, (4 << 30, hard))
+    try:
+        assert available_memory() <= 4 << 30
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
+@pytest.mark.slow
+def test_a_bad_mujoco_gl_is_one_line(tmp_path):
+    import os
+    import subprocess
+
+    from commands import COMMAND
+
+    env = {**os.environ, "MUJOCO_GL": "bogus"}
+    out = subprocess.run([*COMMAND, "evolve", "--out", str(tmp_path)], capture_output=True, text=True, env=env)
+    assert out.returncode == 2 and "MUJOCO_GL='bogus'" in out.stderr and "Traceback" not in out.stderr

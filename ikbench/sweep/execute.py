@@ -8,6 +8,7 @@ so the numbers are the same whichever way the sweep runs.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import time
 from collections.abc import Callable
@@ -74,6 +75,9 @@ def run_one(settings: dict, out_dir: str, should_stop: Callable[[], bool] | None
     return _row(done, out / RUN_LOG_NAME, False)
 
 
+_ADDRESS = re.compile(r"(tcp|tls|ucx|ws|wss)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):[0-9]{1,5}")
+
+
 def _run_task(task: tuple[int, dict, str]) -> dict:
     """One run of a sweep in a worker process."""
     return run_one(task[1], task[2])
@@ -115,21 +119,36 @@ def _execute_dask(
         from distributed import as_completed as dask_completed
     except ImportError:
         raise InputError("--scheduler needs Dask: pip install 'ikbench[dask]'") from None
+    if not _ADDRESS.fullmatch(scheduler):
+        raise InputError(
+            f"--scheduler {scheduler!r} is not a Dask scheduler address; expected tcp://HOST:PORT "
+            "(e.g. tcp://127.0.0.1:8786)"
+        )
     try:
         client = Client(scheduler, timeout=10)
-    except OSError as exc:
-        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    except (OSError, ValueError, TypeError) as exc:
+        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {str(exc)[:300]}") from None
     with client:
         futures = [client.submit(run_one, s, d, pure=False) for _, s, d in tasks]
         index = {f.key: i for (i, _, _), f in zip(tasks, futures, strict=True)}
         done_keys = set()
-        for future in dask_completed(futures):
-            done_keys.add(future.key)
-            if future.status == "finished":
-                on_row(index[future.key], future.result())
-            if should_stop():
-                client.cancel([f for f in futures if f.key not in done_keys])
-                break
+        failed = []
+        try:
+            for future in dask_completed(futures):
+                done_keys.add(future.key)
+                if future.status == "finished":
+                    on_row(index[future.key], future.result())
+                else:
+                    failed.append(index[future.key])
+                if should_stop():
+                    client.cancel([f for f in futures if f.key not in done_keys])
+                    break
+        except OSError as exc:  # the scheduler went away: what completed is kept, the rest re-runs on a resume
+            raise InputError(f"lost the Dask scheduler at {scheduler} ({str(exc)[:200]}); re-run to resume") from None
+        if failed:
+            raise InputError(
+                f"{len(failed)} run(s) failed on the Dask cluster (the first: run {failed[0]}); re-run to resume"
+            )
 
 
 def default_sweep_dir(grid: Grid, root: str | Path = "runs") -> Path:

@@ -10,6 +10,7 @@ the GAs against the reference optimum.
 from __future__ import annotations
 
 import itertools
+import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -19,9 +20,11 @@ from pathlib import Path
 from ikbench.arm import Arm
 from ikbench.config import SETTING_NAMES, make_config
 from ikbench.errors import InputError
+from ikbench.files import read_text
 from ikbench.problem import check_problem
 from ikbench.report import report_tables
 
+MAX_RUNS = 100_000  # a grid's runs: each is a run folder and a row; counted before any is built
 _NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")  # a variant's name: safe as part of a folder name
 
 
@@ -62,9 +65,9 @@ def _grid_text(name_or_path: str) -> tuple[str, str]:
     if name_or_path in builtin_grids():
         return name_or_path, (resources.files("ikbench") / "grids" / f"{name_or_path}.toml").read_text()
     path = Path(name_or_path)
-    if not path.is_file():
+    if not path.exists():
         raise InputError(f"grid {name_or_path!r} is neither a file nor a built-in grid ({', '.join(builtin_grids())})")
-    return path.stem, path.read_text()
+    return path.stem, read_text(path, "grid")
 
 
 def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
@@ -81,6 +84,9 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
         )
     base, axes, run = data.get("base", {}), data.get("axes", {}), data.get("run", {})
     variants = data.get("variants", {})
+    for table, value in (("base", base), ("axes", axes), ("run", run), ("variants", variants)):
+        if not isinstance(value, dict):
+            raise InputError(f"grid {name_or_path}: [{table}] must be a table, got {type(value).__name__} {value!r}")
     if not isinstance(variants, dict) or not all(isinstance(v, dict) for v in variants.values()):
         raise InputError(f"grid {name_or_path}: [variants.<name>] must be tables of settings")
     if "variant" in axes:
@@ -133,6 +139,9 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
         )
     if variants:
         axes = {"variant": list(variants), **axes}
+    size = len(seeds) * math.prod(len(v) for v in axes.values())
+    if size > MAX_RUNS:
+        raise InputError(f"grid {name_or_path} has {size} runs (cells x seeds); at most {MAX_RUNS} are allowed")
     grid = Grid(name, base, axes, seeds, table, variants)
     folders: dict[str, dict] = {}
     for cell in grid.cells():  # two cells in one folder would overwrite each other's runs
