@@ -15,6 +15,7 @@ from ikbench.arm import Arm
 from ikbench.errors import InputError
 
 FPS = 25
+MAX_FRAMES = 300  # frames are held in memory (0.9 MB each): a longer motion plays real time at fewer frames
 SIZE = (480, 640)  # height, width in pixels
 FORMATS = (".gif", ".mp4")
 TRAIL_POINTS = 60  # effector positions drawn as the trail, at most
@@ -74,7 +75,9 @@ def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, pa
     camera = _camera(points, q)
     frames = []
     trail: list[np.ndarray] = []
-    times = np.arange(0.0, t[-1] + 1e-9, 1.0 / FPS)
+    count = min(round(float(t[-1]) * FPS) + 1, MAX_FRAMES)
+    times = np.linspace(0.0, float(t[-1]), max(count, 2))
+    step_s = float(times[1] - times[0])  # each frame shows this much of the motion: real time playback
     with mujoco.Renderer(model, *SIZE) as renderer:
         for tk in times:
             k = min(int(np.searchsorted(t, tk)), len(t) - 1)
@@ -88,10 +91,10 @@ def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, pa
             frames.append(renderer.render().copy())
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".gif":
-        iio.imwrite(path, np.stack(frames), duration=1000 / FPS, loop=0)
+        iio.imwrite(path, np.stack(frames), duration=1000 * step_s, loop=0)
         return path
     try:
-        iio.imwrite(path, np.stack(frames), fps=FPS, codec="libx264")
+        iio.imwrite(path, np.stack(frames), fps=1.0 / step_s, codec="libx264")
     except (ImportError, ValueError) as exc:  # imageio says "no backend" with a ValueError
         raise InputError(
             f"--render {path.name}: writing .mp4 needs imageio-ffmpeg (pip install 'ikbench[render]'): {exc}"

@@ -59,6 +59,7 @@ TOPIC_LOG = "/log"
 PLAYBACK_RATE_HZ = 100.0  # /tf and /joint_states messages per second of trajectory time
 CHUNK_SIZE = 8 * 1024  # bytes: about one generation's messages (a best trajectory is ~7 kB of JSON)
 WHOLE_FILE_CHUNK_SIZE = 1024 * 1024  # a log written in one go (validation.mcap): MCAP's default
+MAX_CHUNK_BYTES = 64 * 1024 * 1024  # a chunk's uncompressed size, read at most (a zstd bomb is refused)
 
 
 def foxglove_layout() -> Path:
@@ -232,10 +233,20 @@ class _JsonDecoderFactory(McapDecoderFactory):
         return json.loads if message_encoding == "json" else None
 
 
-def _records(f: IO[bytes]) -> Iterator[Any]:
+def _bounded(uncompressed_size: int, path: Path) -> None:
+    """InputError for a chunk larger than any ikbench writes (a small file that would expand past memory)."""
+    if uncompressed_size > MAX_CHUNK_BYTES:
+        raise InputError(
+            f"{path} holds a chunk of {uncompressed_size / 2**20:.0f} MiB uncompressed; ikbench writes at most "
+            f"{WHOLE_FILE_CHUNK_SIZE // 2**20} MiB a chunk, and reads at most {MAX_CHUNK_BYTES // 2**20}"
+        )
+
+
+def _records(f: IO[bytes], path: Path) -> Iterator[Any]:
     """Every record of an MCAP stream, chunks opened; stops (raising) at the first damaged one."""
     for record in StreamReader(f, skip_magic=False, emit_chunks=True).records:
         if isinstance(record, Chunk):
+            _bounded(record.uncompressed_size, path)
             yield from breakup_chunk(record, validate_crc=True)
         else:
             yield record
@@ -255,7 +266,7 @@ def _scan(contents: LogContents, f: IO[bytes]) -> None:
     channels: dict[int, Channel] = {}
     factories = [DecoderFactory(), _JsonDecoderFactory()]
     try:
-        for record in _records(f):
+        for record in _records(f, contents.path):
             if isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
@@ -270,6 +281,8 @@ def _scan(contents: LogContents, f: IO[bytes]) -> None:
                 contents.metadata.update({f"{record.name}.{k}": v for k, v in record.metadata.items()})
             elif isinstance(record, Attachment):
                 contents.attachments[record.name] = bytes(record.data)
+    except InputError:
+        raise
     except Exception as exc:  # the cut: whatever the reader raises on a partial record
         contents.damage = f"{type(exc).__name__}: {exc}"
 
@@ -298,12 +311,17 @@ def read_log(path: str | Path) -> LogContents:
             f.seek(0)
             try:
                 reader = make_reader(f, decoder_factories=[DecoderFactory(), _JsonDecoderFactory()])
+                summary = reader.get_summary()
+                for index in summary.chunk_indexes if summary is not None else ():
+                    _bounded(index.uncompressed_size, path)
                 for record in reader.iter_metadata():
                     contents.metadata.update({f"{record.name}.{k}": v for k, v in record.metadata.items()})
                 for attachment in reader.iter_attachments():
                     contents.attachments[attachment.name] = bytes(attachment.data)
                 for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
                     _add_message(contents, schema, channel, message, decoded)
+            except InputError:
+                raise
             except Exception:  # no summary, a damaged index, a cut file: scan what is there
                 contents = LogContents(path, {}, {}, truncated=True)
                 f.seek(0)

@@ -5,12 +5,15 @@ Every case asserts the clear refusal (InputError naming the file, record or valu
 line on stderr from the command line) and that nothing else was touched.
 """
 
+import contextlib
 import json
 import math
 from pathlib import Path
 
 import pytest
 from commands import cli
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from ikbench.config import CONFIG_SCHEMA, make_config
 from ikbench.errors import InputError
@@ -306,3 +309,80 @@ def test_a_bad_mujoco_gl_is_one_line(tmp_path):
     env = {**os.environ, "MUJOCO_GL": "bogus"}
     out = subprocess.run([*COMMAND, "evolve", "--out", str(tmp_path)], capture_output=True, text=True, env=env)
     assert out.returncode == 2 and "MUJOCO_GL='bogus'" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_a_chunk_that_would_expand_past_memory_is_refused_unread(tmp_path):
+    from mcap.writer import CompressionType, Writer
+
+    path = tmp_path / "bomb.mcap"
+    with path.open("wb") as f:
+        writer = Writer(f, chunk_size=200 * 2**20, compression=CompressionType.ZSTD)
+        writer.start()
+        schema = writer.register_schema("x", "jsonschema", b"{}")
+        channel = writer.register_channel("/ikbench/config", "json", schema)
+        writer.add_message(channel, 0, b" " * (100 * 2**20), 0)  # 100 MiB of blanks: a few kB compressed
+        writer.finish()
+    assert path.stat().st_size < 2**20
+    with pytest.raises(InputError, match="chunk of 100 MiB"):
+        read_run(path)
+    with pytest.raises(InputError, match="chunk of 100 MiB"):  # cut off too: the record-by-record scan
+        cut = tmp_path / "cut.mcap"
+        cut.write_bytes(path.read_bytes()[:-64])
+        read_run(cut)
+
+
+JUNK = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**12), 10**12),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8),
+    st.lists(st.integers(0, 3), max_size=3),
+    st.just({}),
+)
+
+
+def _paths(value, prefix=()):
+    """Every place in a JSON value: key paths to its objects' fields and its lists' items."""
+    yield prefix
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from _paths(v, (*prefix, k))
+    elif isinstance(value, list):
+        for i, v in enumerate(value[:3]):
+            yield from _paths(v, (*prefix, i))
+
+
+def _put(value, path, new):
+    if not path:
+        return new
+    head, rest = path[0], path[1:]
+    if isinstance(value, dict):
+        return {**value, head: _put(value[head], rest, new)}
+    copy = list(value)
+    copy[head] = _put(copy[head], rest, new)
+    return copy
+
+
+@pytest.mark.slow
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_fuzzed_results_and_configs_are_validated_or_refused_never_a_crash(small_run, tmp_path_factory, data):
+    """A fuzzer over the logged messages: any field of the result or the config replaced by any JSON value
+    (or removed); validate either checks the file or refuses it with an InputError, nothing else."""
+    run = read_run(small_run)
+    topic = data.draw(st.sampled_from(["result", "config"]))
+    original = run.result if topic == "result" else run.config
+    where = data.draw(st.sampled_from([p for p in _paths(original) if p]))
+    if data.draw(st.booleans()) and isinstance(where[-1], str):
+        parent = where[:-1]
+        inner = original
+        for step in parent:
+            inner = inner[step]
+        crafted = _put(original, parent, {k: v for k, v in inner.items() if k != where[-1]})
+    else:
+        crafted = _put(original, where, data.draw(JUNK))
+    out = tmp_path_factory.mktemp("fuzz")
+    path = _crafted(small_run, out / "run.mcap", **{topic: lambda _: crafted})
+    with contextlib.suppress(InputError):  # refused in one clear line is an answer too
+        validate(path, out / "v", figures=False)
