@@ -450,10 +450,10 @@ def _interrupted_import(exc: BaseException) -> bool:
 
 def _system_error(exc: OSError) -> str:
     """An OSError as one line naming the path: "no space left on the device for runs/x/run.mcap"."""
-    where = exc.filename if exc.filename is not None else "the output (stdout)"
+    where = f" for {exc.filename}" if exc.filename is not None else ""
     if exc.errno == errno.ENOSPC:
-        return f"no space left on the device for {where} (the files already complete are intact)"
-    return f"{exc.strerror or exc} for {where}"
+        return f"no space left on the device{where} (the files already complete are intact)"
+    return f"{exc.strerror or exc}{where}"
 
 
 def main(argv: list[str] | None = None) -> int:

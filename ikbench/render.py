@@ -6,6 +6,7 @@ there is no display, before MuJoCo is imported.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import mujoco
@@ -28,6 +29,11 @@ def check_render_path(path: str | Path) -> Path:
         raise InputError(f"--render: file must end in {' or '.join(FORMATS)}, got {path.name!r}")
     if path.is_dir():
         raise InputError(f"--render: {path} is a folder, not a file")
+    folder = next((p for p in path.resolve().parents if p.exists()), None)
+    if folder is None or not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"--render: {path} cannot be written (its folder {folder} is not a writable folder)")
+    if str(path.resolve()).startswith("/proc/") or str(path.resolve()).startswith("/sys/"):
+        raise InputError(f"--render: {path} is in a system folder, not one for files")
     return path
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -198,16 +198,23 @@ def _run_log(log_path: Path, arm: Arm, cfg: RunConfig, command_line: list[str] |
     """A new run log with its config and start event; an error is logged on ``/log``, and the log
     is closed (complete) whatever happens."""
     log = McapLog(log_path, arm.xml, command_line, schemas={"ikbench.RunConfig": CONFIG_SCHEMA})
+    done = False
     try:
         log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict())
         log.event("info", f"{cfg.algorithm} run started: target {list(cfg.problem.target)} m, seed {cfg.seed}")
         log.flush()
         yield log
+        done = True
     except Exception as exc:
-        log.event("error", f"{type(exc).__name__}: {exc}")
+        with suppress(OSError):  # the log may be what failed (a full disk): the first error is the one raised
+            log.event("error", f"{type(exc).__name__}: {exc}")
         raise
     finally:
-        log.close()
+        if done:
+            log.close()
+        else:
+            with suppress(OSError):
+                log.close()
 
 
 def _polish(cfg: RunConfig, algorithm: Any, arm: Arm) -> Any:

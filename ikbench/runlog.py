@@ -22,6 +22,7 @@ import platform
 import sys
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import metadata as importlib_metadata
@@ -145,21 +146,33 @@ class McapLog:
             self._file.flush()
             self._flushed = self._file.tell()
 
+    @contextmanager
+    def _naming_the_file(self) -> Iterator[None]:
+        """A failed write (a full disk) says which file: the chunks already on disk stay readable."""
+        try:
+            yield
+        except OSError as exc:
+            if exc.filename is not None:
+                raise
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
+
     def write(self, topic: str, schema: str, message: dict, ns: int | None = None) -> None:
         """Write one JSON message on ``topic`` (``schema`` a name of the log's JSON Schemas) at ``ns``."""
-        channel = self._channel(
-            topic,
-            schema,
-            "json",
-            lambda: self._writer.register_schema(schema, "jsonschema", to_json(self._json_schemas[schema])),
-        )
-        self._add(channel, ns, to_json(message))
+        with self._naming_the_file():
+            channel = self._channel(
+                topic,
+                schema,
+                "json",
+                lambda: self._writer.register_schema(schema, "jsonschema", to_json(self._json_schemas[schema])),
+            )
+            self._add(channel, ns, to_json(message))
 
     def write_proto(self, topic: str, message: Any, ns: int | None = None) -> None:
         """Write one Foxglove protobuf message on ``topic`` at ``ns``."""
         name = type(message).DESCRIPTOR.full_name
-        channel = self._channel(topic, name, "protobuf", lambda: register_schema(self._writer, type(message)))
-        self._add(channel, ns, message.SerializeToString())
+        with self._naming_the_file():
+            channel = self._channel(topic, name, "protobuf", lambda: register_schema(self._writer, type(message)))
+            self._add(channel, ns, message.SerializeToString())
 
     def event(self, level: str, text: str, ns: int | None = None) -> None:
         """A ``foxglove.Log`` event on ``/log`` (level info, warning or error)."""
@@ -189,16 +202,20 @@ class McapLog:
     def flush(self) -> None:
         """Finish the open chunk and put everything written so far on disk (a run's config and start,
         before its search: a run killed at any moment after this leaves a log that says what it was)."""
-        self._writer.flush()
-        self._file.flush()
-        self._flushed = self._file.tell()
+        with self._naming_the_file():
+            self._writer.flush()
+            self._file.flush()
+            self._flushed = self._file.tell()
 
     def close(self) -> None:
         """Write the last chunk, the summary and the footer; the file is then complete."""
         if not self.closed:
-            self._writer.finish()
-            self._file.close()
             self.closed = True
+            with self._naming_the_file():
+                try:
+                    self._writer.finish()
+                finally:
+                    self._file.close()
 
 
 @dataclass

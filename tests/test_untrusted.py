@@ -8,6 +8,7 @@ line on stderr from the command line) and that nothing else was touched.
 import contextlib
 import json
 import math
+import os
 from pathlib import Path
 
 import pytest
@@ -386,3 +387,37 @@ def test_fuzzed_results_and_configs_are_validated_or_refused_never_a_crash(small
     path = _crafted(small_run, out / "run.mcap", **{topic: lambda _: crafted})
     with contextlib.suppress(InputError):  # refused in one clear line is an answer too
         validate(path, out / "v", figures=False)
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 3 MB file system (tmpfs), where the machine lets us mount one; unmounted after."""
+    import subprocess
+
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mount)], capture_output=True)
+    if made.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root and the mount capability)")
+    yield mount
+    subprocess.run(["umount", str(mount)], check=False)
+
+
+@pytest.mark.slow
+def test_a_full_disk_is_one_line_and_keeps_what_is_complete(small_disk):
+    first = cli("evolve", *[x for k, v in SMALL.items() for x in (f"--{k}", str(v))], "--out", str(small_disk / "a"))
+    assert first.returncode == 0, first.stderr
+    kept = {p.name: p.read_bytes() for p in (small_disk / "a").iterdir()}
+    filler = small_disk / "filler"
+    with filler.open("wb") as f, contextlib.suppress(OSError):  # fill the disk, then free 150 kB of it
+        while True:
+            f.write(b"\0" * 65536)
+            f.flush()
+    os.truncate(filler, filler.stat().st_size - 150_000)
+    out = cli("evolve", "--generations", "400", "--out", str(small_disk / "b"))
+    assert out.returncode == 2, out.stderr
+    assert "no space left on the device" in out.stderr and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+    assert {p.name: p.read_bytes() for p in (small_disk / "a").iterdir()} == kept  # nothing complete was lost
+    partial = read_run(small_disk / "b" / "run.mcap")  # what did land is readable, and says so
+    assert partial.status in ("truncated", "completed", "interrupted")
