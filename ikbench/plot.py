@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,7 @@ from matplotlib.figure import Figure
 
 from ikbench.arm import Arm
 from ikbench.errors import InputError
-from ikbench.files import prepare_out_dir
+from ikbench.files import prepare_out_dir, write_atomic
 from ikbench.problem import ENERGIES, REACHED_M, distance_mm
 from ikbench.runlog import TOPIC_FRONT, TOPIC_START, RunLog, sampled
 from ikbench.trajectory import trajectory_from_dict
@@ -40,8 +41,10 @@ def _figure(
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI)
-    return path
+    """The figure as a PNG at ``path``, whole or not at all."""
+    image = io.BytesIO()
+    fig.savefig(image, dpi=DPI, format="png")
+    return write_atomic(path, image.getvalue())
 
 
 def _joint_panels() -> tuple[Figure, np.ndarray]:

@@ -14,6 +14,7 @@ import numpy as np
 
 from ikbench.arm import Arm
 from ikbench.errors import InputError
+from ikbench.files import write_atomic
 
 FPS = 25
 MAX_FRAMES = 300  # frames are held in memory (0.9 MB each): a longer motion plays real time at fewer frames
@@ -97,12 +98,12 @@ def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, pa
             frames.append(renderer.render().copy())
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".gif":
-        iio.imwrite(path, np.stack(frames), duration=1000 * step_s, loop=0)
-        return path
+        gif = iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=1000 * step_s, loop=0)
+        return write_atomic(path, gif)
     try:
-        iio.imwrite(path, np.stack(frames), fps=1.0 / step_s, codec="libx264")
+        movie = iio.imwrite("<bytes>", np.stack(frames), extension=".mp4", fps=1.0 / step_s, codec="libx264")
+        return write_atomic(path, movie)
     except (ImportError, ValueError) as exc:  # imageio says "no backend" with a ValueError
         raise InputError(
             f"--render {path.name}: writing .mp4 needs imageio-ffmpeg (pip install 'ikbench[render]'): {exc}"
         ) from None
-    return path

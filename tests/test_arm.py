@@ -255,4 +255,6 @@ def test_speed_pullback_and_effector_jacobian_against_complex_steps(u, qd):
     jac = arm.effector_jacobian(q)
     for j in range(4):
         probe = q + step * 1j * np.eye(4)[j]
-        np.testing.assert_allclose(jac[..., j], arm._effector(probe).imag / step, rtol=0, atol=1e-13)
+        # the complex step through tan(x / 2) (cos_sin) loses a few digits beside x = +-pi, a joint limit
+        # of theta_1: the reference there is good to ~1e-12, so the bound is the pullbacks' own, 1e-11
+        np.testing.assert_allclose(jac[..., j], arm._effector(probe).imag / step, rtol=0, atol=1e-11)

@@ -4,12 +4,14 @@
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 
 import numpy as np
 
 from ikbench.arm import Arm
 from ikbench.config import RunConfig, make_config
+from ikbench.files import write_atomic
 from ikbench.grading import grade, reference_optimum
 from ikbench.problem import ENERGIES, Problem
 from ikbench.report import report_tables
@@ -97,11 +99,11 @@ def _report_cell(table: str, cell: dict) -> dict | None:
 def write_csv(path: Path, grid: Grid, rows: list[dict]) -> Path:
     """summary.csv: every axis value, seed, the run's figures, status and log path."""
     fields = [*grid.axes, "seed", *ROW_FIELDS, *GRADE_FIELDS, "log"]
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-    return path
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=fields, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    return write_atomic(path, text.getvalue())
 
 
 def _pm(mean: float, std: float) -> str:
@@ -140,5 +142,4 @@ def write_table(path: Path, grid: Grid, cells: list[dict]) -> Path:
                 _pm(c["report_energy_mean"], c["report_energy_std"]) if "report_energy_mean" in c else "",
             ]
         lines.append("| " + " | ".join(row) + " |")
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    return write_atomic(path, "\n".join(lines) + "\n")
