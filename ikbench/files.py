@@ -72,9 +72,9 @@ def exclusive(folder: Path, what: str) -> Iterator[None]:
 MAX_TEXT_BYTES = 1 << 20  # a settings file or a grid: 1 MiB is thousands of lines
 
 
-def read_text(path: str | Path, what: str, max_bytes: int = MAX_TEXT_BYTES) -> str:
-    """The UTF-8 text of a small file people write (``what`` it is, for the messages); InputError for a
-    missing file, a folder, a device or a file larger than ``max_bytes``, or text that is not UTF-8."""
+def existing_file(path: str | Path, what: str) -> Path:
+    """``path`` if it is a regular file; InputError saying it is missing, a folder or a device (``what``
+    it should be, for the message: "config file", "log file")."""
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{what} {path} is a folder, not a file")
@@ -82,6 +82,13 @@ def read_text(path: str | Path, what: str, max_bytes: int = MAX_TEXT_BYTES) -> s
         raise InputError(f"{what} not found: {path}")
     if not path.is_file():
         raise InputError(f"{what} {path} is not a regular file")
+    return path
+
+
+def read_text(path: str | Path, what: str, max_bytes: int = MAX_TEXT_BYTES) -> str:
+    """The UTF-8 text of a small file people write (``what`` it is, for the messages); InputError for a
+    missing file, a folder, a device or a file larger than ``max_bytes``, or text that is not UTF-8."""
+    path = existing_file(path, what)
     try:
         with path.open("rb") as f:
             data = f.read(max_bytes + 1)

@@ -41,6 +41,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from mcap_protobuf.schema import register_schema
 
 from ikbench.errors import InputError
+from ikbench.files import existing_file
 from ikbench.scene import ArmScene, log_message
 from ikbench.schemas import SCHEMAS
 from ikbench.trajectory import time_grid, trajectory_from_dict
@@ -310,13 +311,7 @@ def read_log(path: str | Path) -> LogContents:
     A file without a readable summary (cut off by a crash) is scanned record by record:
     ``truncated`` is then set and every complete message is kept.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{path} is a folder, not an MCAP log file")
-    if not path.exists():
-        raise InputError(f"log file not found: {path}")
-    if not path.is_file():
-        raise InputError(f"{path} is not a regular file, not an MCAP log file")
+    path = existing_file(path, "MCAP log file")
     contents = LogContents(path, {}, {})
     try:
         with path.open("rb") as f:

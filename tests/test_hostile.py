@@ -79,7 +79,7 @@ def test_validate_and_plot_out_naming_a_file(tmp_path):
     target.write_text("x")
     refused(cli("validate", str(run / "run.mcap"), "--out", str(target)), "is a file, not a folder")
     refused(cli("plot", str(run / "run.mcap"), "--out", str(target)), "is a file, not a folder")
-    refused(cli("validate", str(run)), "is a folder, not an MCAP log file")
+    refused(cli("validate", str(run)), "MCAP log file " + str(run) + " is a folder, not a file")
     assert target.read_text() == "x"
 
 
