@@ -265,3 +265,27 @@ def load_ratios(idle: dict, loaded: dict) -> dict:
         elif isinstance(idle.get(key), float) and idle[key] > 0:
             out[key] = value / idle[key]
     return out
+
+
+def bench_all(quick: bool = False) -> dict:
+    """Every figure of ``ikbench bench`` (``quick``: the dynamics only, few repeats, a smoke test): the
+    speed and quality figures, the whole processes a user waits for, and every time figure again
+    beside another busy process, as ratios to the idle ones."""
+    arm = Arm.load()
+    figures: dict = {"dynamics": bench_dynamics(arm, repeats=3 if quick else 20)}
+    if quick:
+        return figures
+    figures["ga_loop_seconds"] = bench_ga_speed(arm)
+    figures["quality_seeds_1_4"] = bench_quality(arm)
+    figures["optimize"] = bench_optimize(arm)
+    figures["graded_rest_torque_rms_quadrature4"] = bench_graded(arm)
+    figures["process_seconds"] = bench_process()
+    with busy_core():
+        loaded = {
+            "dynamics": bench_dynamics(arm),
+            "ga_loop_seconds": bench_ga_speed(arm),
+            "optimize": bench_optimize(arm),
+            "process_seconds": bench_process(),
+        }
+    figures["under_load_ratio"] = load_ratios(figures, loaded)
+    return figures

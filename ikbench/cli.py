@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import errno
 import json
 import math
 import os
@@ -19,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
-from ikbench.errors import InputError  # noqa: E402
+from ikbench.errors import InputError, mujoco_gl_error, system_error  # noqa: E402
 from ikbench.solvers import NAMES as ALGORITHMS  # noqa: E402
 
 if TYPE_CHECKING:
@@ -319,34 +318,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from ikbench.arm import Arm
-    from ikbench.bench import (
-        bench_dynamics,
-        bench_ga_speed,
-        bench_graded,
-        bench_optimize,
-        bench_process,
-        bench_quality,
-        busy_core,
-        load_ratios,
-    )
+    from ikbench.bench import bench_all
 
-    arm = Arm.load()
-    figures: dict = {"dynamics": bench_dynamics(arm, repeats=3 if args.quick else 20)}
-    if not args.quick:
-        figures["ga_loop_seconds"] = bench_ga_speed(arm)
-        figures["quality_seeds_1_4"] = bench_quality(arm)
-        figures["optimize"] = bench_optimize(arm)
-        figures["graded_rest_torque_rms_quadrature4"] = bench_graded(arm)
-        figures["process_seconds"] = bench_process()
-        with busy_core():  # the same time figures with one other busy process on the machine
-            loaded = {
-                "dynamics": bench_dynamics(arm),
-                "ga_loop_seconds": bench_ga_speed(arm),
-                "optimize": bench_optimize(arm),
-                "process_seconds": bench_process(),
-            }
-        figures["under_load_ratio"] = load_ratios(figures, loaded)
+    figures = bench_all(quick=args.quick)
     if args.json:
         print(_json(figures))
     else:
@@ -448,14 +422,6 @@ def _interrupted_import(exc: BaseException) -> bool:
     return False
 
 
-def _system_error(exc: OSError) -> str:
-    """An OSError as one line naming the path: "no space left on the device for runs/x/run.mcap"."""
-    where = f" for {exc.filename}" if exc.filename is not None else ""
-    if exc.errno == errno.ENOSPC:
-        return f"no space left on the device{where} (the files already complete are intact)"
-    return f"{exc.strerror or exc}{where}"
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -472,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
             raise
         except OSError as exc:  # the system refused a read or a write: a full disk, an occupied path, ...
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-            print(f"ikbench {args.command}: error: {_system_error(exc)}", file=sys.stderr)
+            print(f"ikbench {args.command}: error: {system_error(exc)}", file=sys.stderr)
             return 2
     except KeyboardInterrupt:  # Ctrl-C before the work's own handler is in place (imports, checks)
         print("\nikbench: interrupted", file=sys.stderr)
@@ -488,12 +454,7 @@ def main(argv: list[str] | None = None) -> int:
     except RuntimeError as exc:  # MuJoCo refuses its rendering backend when it is first imported
         if "MUJOCO_GL" not in str(exc):
             raise
-        value = os.environ.get("MUJOCO_GL", "")
-        print(
-            f"ikbench: error: MUJOCO_GL={value!r} is not a backend MuJoCo knows; use egl (headless), osmesa, "
-            "glx or glfw, or leave it unset",
-            file=sys.stderr,
-        )
+        print(f"ikbench: error: {mujoco_gl_error()}", file=sys.stderr)
         return 2
 
 
