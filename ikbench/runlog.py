@@ -65,8 +65,9 @@ MAX_CHUNK_BYTES = 64 * 1024 * 1024  # a chunk's uncompressed size, read at most 
 
 
 def foxglove_layout() -> Path:
-    """The Foxglove layout shipped with ikbench: 3D panel following the effector, plots of fitness per
-    generation, error, energy, joint torques and angles, the run's events."""
+    """The Foxglove layout shipped with ikbench (valid in Foxglove and Lichtblick): the 3D panel in the
+    world frame from a steady oblique view, plots of fitness, error and energy per generation, of the
+    joint torques and angles, and the run's events (RosOut)."""
     return Path(str(resources.files("ikbench") / "layouts" / "foxglove-layout.json"))
 
 

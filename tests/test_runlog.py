@@ -177,8 +177,15 @@ def test_the_shipped_foxglove_layout_refers_to_channels_and_fields_a_run_has(log
             yield from leaves(node["second"])
 
     assert set(leaves(layout["layout"])) == panels
-    assert {p.split("!")[0] for p in panels} >= {"3D", "Plot"}
-    assert layout["configById"]["3D!ikbench"]["followTf"] == "effector"
+    # panel types both players know (Foxglove's and Lichtblick's names: foxglove.Log is drawn by RosOut)
+    assert {p.split("!")[0] for p in panels} <= {"3D", "Plot", "RosOut", "RawMessages", "Table", "StateTransitions"}
+    assert {p.split("!")[0] for p in panels} >= {"3D", "Plot", "RosOut"}
+    for panel, config in layout["configById"].items():  # the title keys each player reads, never "title"
+        assert config["foxglovePanelTitle"] == config["lichtblickPanelTitle"] and "title" not in config, panel
+    three = layout["configById"]["3D!ikbench"]
+    assert three["followTf"] == "world" and three["followMode"] == "follow-none"  # a steady, world-fixed view
+    assert three["scene"]["transforms"]["showLabel"] is False  # where both players read it
+    assert layout["configById"]["RosOut!events"]["topicToRender"] == "/log"
     run = read_log(logs["run"])
     for panel, config in layout["configById"].items():
         for path in config.get("paths", []):
