@@ -421,3 +421,31 @@ def test_a_full_disk_is_one_line_and_keeps_what_is_complete(small_disk):
     assert {p.name: p.read_bytes() for p in (small_disk / "a").iterdir()} == kept  # nothing complete was lost
     partial = read_run(small_disk / "b" / "run.mcap")  # what did land is readable, and says so
     assert partial.status in ("truncated", "completed", "interrupted")
+
+
+def test_the_config_and_start_are_on_disk_before_the_search(arm, tmp_path):
+    """A run killed as its search begins leaves a log that says what it was (the first chunk is flushed)."""
+    from ikbench.run import _run_log
+
+    cfg = make_config(SMALL, arm)
+    with _run_log(tmp_path / "run.mcap", arm, cfg, None):
+        as_a_crash_leaves_it = read_run(tmp_path / "run.mcap")
+        assert as_a_crash_leaves_it.contents.truncated
+        assert as_a_crash_leaves_it.config == json.loads(json.dumps(cfg.to_dict()))
+        assert "run started" in as_a_crash_leaves_it.contents.messages["/log"][0].message
+
+
+def test_a_stop_after_the_search_skips_the_grading(arm, tmp_path):
+    """Ctrl-C while the reference optimum is searched: the run closes ungraded, saying so, nothing cached."""
+    asked = []
+
+    def stop() -> bool:  # no during the search's generations, yes once it has ended
+        asked.append(1)
+        return len(asked) > SMALL["generations"] + 1
+
+    cfg = make_config({**SMALL, "target": [1.1, 0.9, 1.9]}, arm)  # a problem no other test grades
+    summary = evolve(cfg, tmp_path / "r", arm, figures=False, reference=True, should_stop=stop)
+    assert summary["status"] == "completed" and "reference" not in summary
+    events = [m.message for m in read_run(summary["log"]).contents.messages["/log"]]
+    assert any("not graded" in e for e in events)
+    assert not (cache_dir() / f"{cache_key(cfg.problem, arm, cfg.starts, 0)}.json").exists()  # nothing half-done kept
