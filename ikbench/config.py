@@ -216,9 +216,10 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
     """A checked :class:`RunConfig` from setting names to values (missing: defaults).
 
     Raises InputError naming the bad key or value and what is allowed: unknown keys, values of
-    the wrong type, non-finite numbers, out of range (lambda outside (0, 1), samples < 4, the
-    algorithm's own checks), a setting the algorithm refuses, a run past the memory available.
-    With ``arm``, also a start outside its joint limits or a target out of its reach.
+    the wrong type, non-finite numbers, values out of range (lambda outside (0, 1), the bounds of
+    this module, the algorithm's own checks), a setting the algorithm refuses, a run past the memory
+    available. With ``arm``, also a start outside its joint limits, a target out of its reach, and
+    (exact reach, the optimiser) a target no configuration within the limits reaches.
     """
     unknown = sorted(set(settings) - set(SETTING_NAMES))
     if unknown:
@@ -276,7 +277,7 @@ def _params(algorithm: str, given: dict[str, Any], problem: Problem) -> tuple[Pa
             continue
         if entry is not None and name in entry.refuses and value != PARAM_DEFAULTS[name]:
             raise InputError(entry.refuses[name])
-        if name not in ("population", "generations"):  # every algorithm's: checked by the chosen one
+        if name not in ("population", "generations"):  # every algorithm checks its own (the optimiser has none)
             _PARAM_OWNERS[name](**{name: value}).check(problem)
         unused.append((name, value))
     if entry is None:
