@@ -32,7 +32,9 @@ from ikbench.runlog import (
     TOPIC_FRONT,
     TOPIC_GENERATION,
     TOPIC_RESULT,
+    TOPIC_SCENE,
     TOPIC_START,
+    TOPIC_TF,
     McapLog,
     foxglove_layout,
 )
@@ -82,15 +84,30 @@ def trajectory_message(best: Best, cfg: RunConfig, arm: Arm, generation: int | N
     return msg
 
 
+def show_pose(log: McapLog, scene: ArmScene, q: np.ndarray, target: np.ndarray, path: np.ndarray | None) -> None:
+    """The arm at ``q`` ``(4,)`` rad with the target and, if given, an effector ``path`` ``(K, 3)`` m, on
+    ``/tf`` and ``/scene`` now: a 3D view of the search as it goes (and of a run cut off during it)."""
+    ns = max(time.time_ns(), log.last_ns + 1)
+    log.write_proto(TOPIC_SCENE, scene.scene(target, ns, path=path), ns)
+    log.write_proto(TOPIC_TF, scene.transforms(q, ns), ns)
+
+
 class RunLogObserver(Observer):
-    """Writes each generation's record, its best and a progress event every few generations to the log."""
+    """Writes each generation's record, its best and a progress event every few generations to the log,
+    and shows each new best in 3D: the arm at its end, with its effector's path."""
 
     def __init__(self, log: McapLog, cfg: RunConfig, arm: Arm) -> None:
         self.log, self.cfg, self.arm = log, cfg, arm
+        self.scene = ArmScene(arm.model)
+        self.target = np.asarray(cfg.problem.target, dtype=float)
+        self._shown: Best | None = None
 
     def generation(self, record: Generation, best: Best) -> None:
         self.log.write(TOPIC_GENERATION, "ikbench.Generation", record.to_dict())
         self.log.write(TOPIC_BEST, "ikbench.Trajectory", trajectory_message(best, self.cfg, self.arm, record.index))
+        if best is not self._shown:
+            show_pose(self.log, self.scene, best.q[-1], self.target, self.arm.effector(best.q))
+            self._shown = best
         if record.index % PROGRESS_EVERY == 0 and record.index:
             self.log.event(
                 "info",
@@ -202,6 +219,8 @@ def _run_log(log_path: Path, arm: Arm, cfg: RunConfig, command_line: list[str] |
     try:
         log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict())
         log.event("info", f"{cfg.algorithm} run started: target {list(cfg.problem.target)} m, seed {cfg.seed}")
+        target = np.asarray(cfg.problem.target, dtype=float)
+        show_pose(log, ArmScene(arm.model), np.asarray(cfg.problem.start), target, None)  # from the start
         log.flush()
         yield log
         done = True

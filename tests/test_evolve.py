@@ -81,8 +81,9 @@ def test_log_has_every_channel_and_the_result_matches_the_summary(arm, tmp_path,
     assert summary["torque_rms"] == pytest.approx(float(arm.torque_rms(q, qd, qdd)), rel=1e-9)
     assert summary["simple_energy"] == pytest.approx(float(arm.simple_energy(q, qd)), rel=1e-9)
     assert summary["distance_mm"] == pytest.approx(np.sqrt(summary["error"]) * 1000)
-    # playback: the last /tf puts the effector frame where the result says
-    tf = run.contents.messages["/tf"]
+    # playback (the /tf after the search): the last puts the effector frame where the result says
+    search_end = max(run.contents.log_times["/ikbench/result"])
+    tf = [m for m, t in zip(run.contents.messages["/tf"], run.contents.log_times["/tf"], strict=True) if t > search_end]
     assert len(tf) == 101
     assert {t.child_frame_id for t in tf[-1].transforms} == {"link1", "link2", "link3", "link4", "effector"}
     joints = run.contents.messages["/joint_states"]

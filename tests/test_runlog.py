@@ -88,7 +88,11 @@ def test_every_setting_has_a_schema():
 def test_one_timeline_playback_after_the_ga_and_validation_after_the_run(logs):
     run = read_log(logs["run"])
     ga_end = max(run.log_times["/ikbench/generation"] + run.log_times["/ikbench/result"])
-    assert min(run.log_times["/tf"]) > ga_end and min(run.log_times["/joint_states"]) > ga_end
+    # the playback (101 poses at 100 Hz, the joint states) after the search; during the search, /tf and
+    # /scene show the start, then each new best's end pose, so that the 3D view follows the search
+    assert len([t for t in run.log_times["/tf"] if t > ga_end]) == 101
+    assert min(run.log_times["/joint_states"]) > ga_end
+    assert min(run.log_times["/tf"]) < min(run.log_times["/ikbench/generation"])
     assert min(run.log_times["/ikbench/config"]) <= min(run.log_times["/ikbench/generation"])
     # the data section is in time order: the reader's file order is the time order
     with logs["run"].open("rb") as f:
@@ -128,11 +132,15 @@ def test_joint_states_carry_mujoco_joint_names_and_the_analytic_torques(logs):
 
 
 def test_scene_has_links_target_floor_and_path(logs):
-    scene = read_log(logs["run"]).messages["/scene"][0]
-    by_id = {e.id: e for e in scene.entities}
+    scenes = read_log(logs["run"]).messages["/scene"]
+    by_id = {e.id: e for e in scenes[-1].entities}  # the playback's
     assert {"link1", "link2", "link3", "link4", "target", "floor", "effector_path"} <= set(by_id)
     assert by_id["floor"].cubes[0].pose.position.z < -0.99  # at the foot of the base, not through the shoulder
     assert len(by_id["effector_path"].lines[0].points) == 101
+    # before the search: the arm at its start and the target; then each new best with its path (the samples)
+    assert "effector_path" not in {e.id for e in scenes[0].entities} and "target" in {e.id for e in scenes[0].entities}
+    searching = {e.id: e for e in scenes[1].entities}
+    assert len(searching["effector_path"].lines[0].points) == SMALL["samples"]
 
 
 def test_log_events_mark_start_progress_and_end(logs):
