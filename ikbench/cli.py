@@ -317,6 +317,18 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from ikbench.runlog import recover
+
+    out = args.output if args.output is not None else args.log.with_name(f"{args.log.stem}.recovered.mcap")
+    summary = recover(args.log, out)
+    if args.json:
+        print(_json(summary))
+    else:
+        _print_table(summary)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from ikbench.bench import bench_all
 
@@ -404,6 +416,11 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("log", type=_path, metavar="RUN.mcap")
     plot.add_argument("--out", type=_path, help="output folder (default: beside the log)")
     plot.set_defaults(func=_cmd_plot)
+    recover = _sub(sub, "recover", help="a complete, indexed copy of a log cut off by a crash (players open it)")
+    recover.add_argument("log", type=_path, metavar="RUN.mcap")
+    recover.add_argument("-o", "--output", type=_path, help="the copy (default: RUN.recovered.mcap beside it)")
+    recover.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    recover.set_defaults(func=_cmd_recover)
     bench = _sub(sub, "bench", help="speed benchmarks")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--quick", action="store_true", help="fewer repeats, no GA runs (a smoke test)")

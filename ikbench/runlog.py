@@ -18,11 +18,12 @@ without one (cut off by a crash or ``kill -9``), keeping every complete record.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import sys
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import metadata as importlib_metadata
@@ -304,6 +305,66 @@ def _scan(contents: LogContents, f: IO[bytes]) -> None:
         raise
     except Exception as exc:  # the cut: whatever the reader raises on a partial record
         contents.damage = f"{type(exc).__name__}: {exc}"
+
+
+def recover(path: str | Path, out: str | Path) -> dict:
+    """A complete, indexed MCAP file at ``out`` holding every complete record of ``path`` (a log cut off
+    by a crash, which players refuse): what ``mcap recover`` does. Returns what was recovered.
+
+    Schemas, channels, messages (with their times), attachments and metadata are copied as they
+    are; the copy has a summary, chunk and message indexes and CRCs. ``out`` is never overwritten.
+    """
+    path, out = existing_file(path, "MCAP log file"), Path(out)
+    if out.exists():
+        raise InputError(f"{out} already exists; choose another output (nothing was overwritten)")
+    schemas: dict[int, int] = {}
+    channels: dict[int, int] = {}
+    counts = {"messages": 0, "attachments": 0, "metadata": 0}
+    damage = ""
+    partial = out.with_name(f".{out.name}.partial")
+    try:
+        with path.open("rb") as source:
+            if source.read(8) != b"\x89MCAP0\r\n":
+                raise InputError(f"{path} is not an MCAP file (no MCAP magic at its start)")
+            source.seek(0)
+            with partial.open("wb") as sink:
+                writer = Writer(sink, chunk_size=WHOLE_FILE_CHUNK_SIZE, compression=CompressionType.ZSTD)
+                writer.start(profile="", library=f"ikbench {versions()['ikbench']} (recovered)")
+                try:
+                    for record in _records(source, path):
+                        if isinstance(record, Schema):
+                            schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+                        elif isinstance(record, Channel) and record.schema_id in schemas:
+                            channels[record.id] = writer.register_channel(
+                                record.topic, record.message_encoding, schemas[record.schema_id], record.metadata
+                            )
+                        elif isinstance(record, Message) and record.channel_id in channels:
+                            writer.add_message(
+                                channels[record.channel_id],
+                                record.log_time,
+                                record.data,
+                                record.publish_time,
+                                record.sequence,
+                            )
+                            counts["messages"] += 1
+                        elif isinstance(record, Attachment):
+                            writer.add_attachment(
+                                record.create_time, record.log_time, record.name, record.media_type, record.data
+                            )
+                            counts["attachments"] += 1
+                        elif isinstance(record, Metadata):
+                            writer.add_metadata(record.name, dict(record.metadata))
+                            counts["metadata"] += 1
+                except InputError:
+                    raise
+                except Exception as exc:  # the cut: whatever the reader raises on a partial record
+                    damage = f"{type(exc).__name__}: {exc}"
+                writer.finish()
+        os.link(partial, out)  # refuses an ``out`` that appeared meanwhile: never overwritten
+    finally:
+        with suppress(OSError):
+            partial.unlink()
+    return {"source": str(path), "recovered": str(out), **counts, "cut": damage or "none (the file was complete)"}
 
 
 def read_log(path: str | Path) -> LogContents:

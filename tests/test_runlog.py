@@ -212,3 +212,38 @@ def test_evolve_prints_the_layout_path(tmp_path):
     assert out.returncode == 0, out.stderr
     line = next(x for x in out.stdout.splitlines() if x.startswith("foxglove_layout"))
     assert Path(line.split()[-1]).is_file()
+
+
+@pytest.mark.parametrize("fraction", [0.35, 0.6, 0.95])
+def test_recover_makes_an_indexed_file_of_every_complete_record_of_a_cut_one(logs, tmp_path, fraction):
+    """What a player needs of a crashed run (they refuse a file without its summary): ikbench recover."""
+    from ikbench.runlog import recover
+
+    data = logs["run"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * fraction)])
+    scanned = read_log(cut)
+    assert scanned.truncated
+    summary = recover(cut, tmp_path / "fixed.mcap")
+    with (tmp_path / "fixed.mcap").open("rb") as f:
+        reader = make_reader(f)
+        index = reader.get_summary()  # indexed: the summary, chunk indexes and statistics are there
+        assert index is not None and index.chunk_indexes
+        assert index.statistics.message_count == summary["messages"] == scanned.count
+    fixed = read_log(tmp_path / "fixed.mcap")
+    assert not fixed.truncated and fixed.messages.keys() == scanned.messages.keys()
+    assert fixed.attachments == scanned.attachments and fixed.metadata == scanned.metadata
+    assert fixed.log_times == scanned.log_times
+    with pytest.raises(Exception, match="already exists"):
+        recover(cut, tmp_path / "fixed.mcap")  # never overwritten
+
+
+@pytest.mark.slow
+def test_recover_on_the_command_line(logs, tmp_path):
+    data = logs["run"].read_bytes()
+    cut = tmp_path / "run.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    out = cli("recover", str(cut), "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["recovered"] == str(tmp_path / "run.recovered.mcap")
+    assert cli("validate", str(tmp_path / "run.recovered.mcap"), "--out", str(tmp_path / "v")).returncode == 0
