@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
+from ikbench.console import Bar, Stop  # noqa: E402
 from ikbench.errors import InputError, mujoco_gl_error, system_error  # noqa: E402
 from ikbench.solvers import NAMES as ALGORITHMS  # noqa: E402
 
@@ -83,62 +84,6 @@ OPTIMIZE_OPTIONS = {
 OPTIMIZE_OPTIONS["--starts"] = ("starts", {"type": int, "help": "starts of the coarsest phase of the search"})
 
 
-class _Stop:
-    """SIGINT and SIGTERM ask the work to stop after the current generation (start, run): the log is
-    closed as interrupted and the exit code is 128 + the signal's number (130, 143). A second
-    Ctrl-C stops at once."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._previous: dict[int, object] = {}
-
-    @property
-    def stop(self) -> bool:
-        return self.signum is not None
-
-    def _handle(self, signum: int, frame: object) -> None:
-        self.signum = signum
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        print(f"\n{signal.Signals(signum).name}: finishing the current step and closing the log", file=sys.stderr)
-
-    def __enter__(self) -> _Stop:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            self._previous[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)  # type: ignore[arg-type]
-
-    def exit_code(self, interrupted: bool) -> int:
-        """0, or 128 + the signal that interrupted the work."""
-        return 128 + self.signum if interrupted and self.signum is not None else (130 if interrupted else 0)
-
-
-class _Bar:
-    """A tqdm progress bar on stderr when stderr is a terminal; silent otherwise (never on stdout)."""
-
-    def __init__(self, total: int | None, unit: str) -> None:
-        self._bar = None
-        if sys.stderr.isatty():
-            from tqdm import tqdm
-
-            self._bar = tqdm(total=total, unit=unit, file=sys.stderr, dynamic_ncols=True, leave=False)
-
-    def update(self, done: int, note: str = "", total: int | None = None) -> None:
-        if self._bar is not None:
-            if total is not None:
-                self._bar.total = total
-            self._bar.n = done
-            if note:
-                self._bar.set_postfix_str(note, refresh=False)
-            self._bar.refresh()
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
-
-
 def _finite(value: Any) -> Any:
     """``value`` with every non-finite number as None (JSON has no NaN or infinity)."""
     if isinstance(value, dict):
@@ -186,7 +131,7 @@ def _settings(args: argparse.Namespace, options: dict[str, tuple[str, dict]]) ->
     return settings
 
 
-def _report_run(args: argparse.Namespace, summary: dict, stop: _Stop) -> int:
+def _report_run(args: argparse.Namespace, summary: dict, stop: Stop) -> int:
     """After evolve or optimize: ``--validate`` in MuJoCo if asked, the summary printed; the exit code
     (128 + the signal for an interrupted run, 1 for a failed validation)."""
     code = stop.exit_code(summary["status"] == "interrupted" or stop.stop)  # a stop after the search counts too
@@ -225,8 +170,8 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     from ikbench.run import optimize_run
 
     arm = Arm.load()
-    bar = _Bar(None, "start")  # the total comes with the first refinement
-    with _Stop() as stop:
+    bar = Bar(None, "start")  # the total comes with the first refinement
+    with Stop() as stop:
         try:
             summary = optimize_run(
                 cfg,
@@ -252,12 +197,12 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
     from ikbench.run import evolve
 
     arm = Arm.load()
-    bar = _Bar(cfg.generations + 1, "gen")
+    bar = Bar(cfg.generations + 1, "gen")
 
     def progress(record: Generation) -> None:
         bar.update(record.index + 1, f"best {record.best_fitness:.5g}, e {record.best_error:.2e} m^2")
 
-    with _Stop() as stop:
+    with Stop() as stop:
         try:
             summary = evolve(
                 cfg,
@@ -289,8 +234,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from ikbench.sweep import load_grid, sweep
 
     grid = load_grid(args.grid)
-    bar = _Bar(len(grid.runs), "run")
-    with _Stop() as stop:
+    bar = Bar(len(grid.runs), "run")
+    with Stop() as stop:
         try:
             result = sweep(
                 grid, args.out, args.workers, args.scheduler, lambda done, _: bar.update(done), lambda: stop.stop

@@ -1,0 +1,62 @@
+"""The command line's process and its terminal: signals as requests to stop, progress bars on stderr."""
+
+from __future__ import annotations
+
+import signal
+import sys
+
+
+class Stop:
+    """SIGINT and SIGTERM ask the work to stop after the current generation (start, run): the log is
+    closed as interrupted and the exit code is 128 + the signal's number (130, 143). A second
+    Ctrl-C stops at once."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, object] = {}
+
+    @property
+    def stop(self) -> bool:
+        return self.signum is not None
+
+    def _handle(self, signum: int, frame: object) -> None:
+        self.signum = signum
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        print(f"\n{signal.Signals(signum).name}: finishing the current step and closing the log", file=sys.stderr)
+
+    def __enter__(self) -> Stop:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
+
+    def exit_code(self, interrupted: bool) -> int:
+        """0, or 128 + the signal that interrupted the work."""
+        return 128 + self.signum if interrupted and self.signum is not None else (130 if interrupted else 0)
+
+
+class Bar:
+    """A tqdm progress bar on stderr when stderr is a terminal; silent otherwise (never on stdout)."""
+
+    def __init__(self, total: int | None, unit: str) -> None:
+        self._bar = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, unit=unit, file=sys.stderr, dynamic_ncols=True, leave=False)
+
+    def update(self, done: int, note: str = "", total: int | None = None) -> None:
+        if self._bar is not None:
+            if total is not None:
+                self._bar.total = total
+            self._bar.n = done
+            if note:
+                self._bar.set_postfix_str(note, refresh=False)
+            self._bar.refresh()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
