@@ -1,0 +1,208 @@
+"""Writing MCAP run logs: the topics, the writer (chunked, zstd, indexed, flushed as chunks complete).
+
+Layout of ``run.mcap`` (SPEC "The run log"): metadata ``ikbench`` (versions, command
+line), attachment ``models/arm4dof.xml`` (the exact model text), ikbench's JSON channels
+(``/ikbench/config``, ``/ikbench/generation``, ``/ikbench/best``, ``/ikbench/result``,
+``/ikbench/start``; schemas in :mod:`ikbench.schemas`) and Foxglove's protobuf channels
+(``/tf``, ``/scene``, ``/joint_states``, ``/log``; :mod:`ikbench.scene`). Times are
+nanoseconds since the Unix epoch.
+
+Files are what MCAP's own writers make and Foxglove expects: chunked, zstd-compressed,
+with message indexes, a summary section and CRCs. Chunks are small
+(:data:`CHUNK_SIZE`, about one generation's messages), and the file is flushed as each
+chunk completes, so a crash loses at most the open chunk. Reading them back: :mod:`ikbench.runlog.read`.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from functools import lru_cache
+from importlib import metadata as importlib_metadata
+from importlib import resources
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import register_schema
+
+from ikbench.errors import InputError
+from ikbench.scene import ArmScene, log_message
+from ikbench.schemas import SCHEMAS
+
+MODEL_ATTACHMENT = "models/arm4dof.xml"
+METADATA_NAME = "ikbench"
+TOPIC_CONFIG = "/ikbench/config"
+TOPIC_GENERATION = "/ikbench/generation"
+TOPIC_BEST = "/ikbench/best"
+TOPIC_RESULT = "/ikbench/result"
+TOPIC_START = "/ikbench/start"
+TOPIC_FRONT = "/ikbench/front"
+TOPIC_TF = "/tf"
+TOPIC_SCENE = "/scene"
+TOPIC_JOINT_STATES = "/joint_states"
+TOPIC_LOG = "/log"
+PLAYBACK_RATE_HZ = 100.0  # /tf and /joint_states messages per second of trajectory time
+CHUNK_SIZE = 8 * 1024  # bytes: about one generation's messages (a best trajectory is ~7 kB of JSON)
+WHOLE_FILE_CHUNK_SIZE = 1024 * 1024  # a log written in one go (validation.mcap): MCAP's default
+
+
+def foxglove_layout() -> Path:
+    """The Foxglove layout shipped with ikbench (valid in Foxglove and Lichtblick): the 3D panel in the
+    world frame from a steady oblique view, plots of fitness, error and energy per generation, of the
+    joint torques and angles, and the run's events (RosOut)."""
+    return Path(str(resources.files("ikbench") / "layouts" / "foxglove-layout.json"))
+
+
+@lru_cache(maxsize=1)
+def versions() -> dict[str, str]:
+    """Versions of ikbench, its main dependencies and Python (read once: the package metadata is slow)."""
+    out = {}
+    for name in ("ikbench", "mujoco", "numpy", "deap", "scipy", "mcap"):
+        try:
+            out[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            out[name] = "unknown"
+    out["python"] = platform.python_version()
+    return out
+
+
+def _json_default(obj: object) -> object:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.floating | np.integer | np.bool_):
+        return obj.item()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def to_json(obj: object) -> bytes:
+    """Compact JSON bytes (numpy arrays as lists; NaN/inf refused)."""
+    return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":")).encode()
+
+
+class McapLog:
+    """An MCAP run log: JSON and Foxglove protobuf channels, the model attached; channels made on first use."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        model_xml: str,
+        command_line: list[str] | None = None,
+        chunk_size: int = CHUNK_SIZE,
+        schemas: dict[str, dict] | None = None,
+    ) -> None:
+        """``chunk_size``: small for a log written as a run goes (a crash loses one chunk), larger for
+        one written at once (better compression). ``schemas``: JSON Schemas by name beyond
+        :data:`ikbench.schemas.SCHEMAS` (the run's config)."""
+        self.path = Path(path)
+        try:
+            self._file: IO[bytes] = self.path.open("xb")  # exclusive creation: a log is never overwritten
+        except FileExistsError:
+            raise InputError(f"{self.path} already exists; choose another --out (nothing was overwritten)") from None
+        except OSError as exc:
+            raise InputError(f"cannot create the log {self.path}: {exc.strerror or exc}") from None
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True)
+        self._writer.start(profile="", library=f"ikbench {versions()['ikbench']}")
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._json_schemas = {**SCHEMAS, **(schemas or {})}
+        self.last_ns = 0
+        meta = dict(versions())
+        meta["command_line"] = json.dumps(command_line if command_line is not None else sys.argv)
+        self._writer.add_metadata(METADATA_NAME, meta)
+        now = time.time_ns()
+        self._writer.add_attachment(now, now, MODEL_ATTACHMENT, "application/xml", model_xml.encode())
+        self._flushed = self._file.tell()
+        self._file.flush()
+        self.closed = False
+
+    def _channel(self, topic: str, schema: str, encoding: str, register: Any) -> int:
+        if topic not in self._channels:
+            if schema not in self._schemas:
+                self._schemas[schema] = register()
+            self._channels[topic] = self._writer.register_channel(topic, encoding, self._schemas[schema])
+        return self._channels[topic]
+
+    def _add(self, channel: int, ns: int | None, data: bytes) -> None:
+        ns = time.time_ns() if ns is None else int(ns)
+        self._writer.add_message(channel, ns, data, ns)
+        self.last_ns = max(self.last_ns, ns)
+        if self._file.tell() != self._flushed:  # a chunk was completed: put it on disk
+            self._file.flush()
+            self._flushed = self._file.tell()
+
+    @contextmanager
+    def _naming_the_file(self) -> Iterator[None]:
+        """A failed write (a full disk) says which file: the chunks already on disk stay readable."""
+        try:
+            yield
+        except OSError as exc:
+            if exc.filename is not None:
+                raise
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
+
+    def write(self, topic: str, schema: str, message: dict, ns: int | None = None) -> None:
+        """Write one JSON message on ``topic`` (``schema`` a name of the log's JSON Schemas) at ``ns``."""
+        with self._naming_the_file():
+            channel = self._channel(
+                topic,
+                schema,
+                "json",
+                lambda: self._writer.register_schema(schema, "jsonschema", to_json(self._json_schemas[schema])),
+            )
+            self._add(channel, ns, to_json(message))
+
+    def write_proto(self, topic: str, message: Any, ns: int | None = None) -> None:
+        """Write one Foxglove protobuf message on ``topic`` at ``ns``."""
+        name = type(message).DESCRIPTOR.full_name
+        with self._naming_the_file():
+            channel = self._channel(topic, name, "protobuf", lambda: register_schema(self._writer, type(message)))
+            self._add(channel, ns, message.SerializeToString())
+
+    def event(self, level: str, text: str, ns: int | None = None) -> None:
+        """A ``foxglove.Log`` event on ``/log`` (level info, warning or error)."""
+        self.write_proto(TOPIC_LOG, log_message(time.time_ns() if ns is None else ns, level, text), ns)
+
+    def playback(
+        self,
+        scene: ArmScene,
+        t: np.ndarray,
+        q: np.ndarray,
+        qd: np.ndarray,
+        tau: np.ndarray,
+        target: np.ndarray,
+        start_ns: int,
+        path: np.ndarray | None = None,
+    ) -> None:
+        """/scene once, then /tf and /joint_states for ``q``, ``qd``, ``tau`` ``(K, 4)`` at times ``t`` (s).
+
+        ``path`` ``(K', 3)`` m, if given, is drawn as the effector's path.
+        """
+        self.write_proto(TOPIC_SCENE, scene.scene(target, start_ns, path=path), start_ns)
+        for k, tk in enumerate(t):
+            ns = start_ns + round(float(tk) * 1e9)
+            self.write_proto(TOPIC_TF, scene.transforms(q[k], ns), ns)
+            self.write_proto(TOPIC_JOINT_STATES, scene.joint_states(q[k], qd[k], tau[k], ns), ns)
+
+    def flush(self) -> None:
+        """Finish the open chunk and put everything written so far on disk (a run's config and start,
+        before its search: a run killed at any moment after this leaves a log that says what it was)."""
+        with self._naming_the_file():
+            self._writer.flush()
+            self._file.flush()
+            self._flushed = self._file.tell()
+
+    def close(self) -> None:
+        """Write the last chunk, the summary and the footer; the file is then complete."""
+        if not self.closed:
+            self.closed = True
+            with self._naming_the_file():
+                try:
+                    self._writer.finish()
+                finally:
+                    self._file.close()
