@@ -75,8 +75,8 @@ def schedule(
 
     ``on_result(j, result)`` sees each result as it comes (in this process) and returns jobs to
     add, numbered on from the last; they run before the jobs still waiting. Jobs are handed to
-    the workers as they free up (two each queued ahead), so added jobs can go first and a stop
-    leaves little queued. Once ``should_stop()`` is true no job starts any more. Returns the
+    the workers as they free up (none queued ahead), so added jobs go first and a stop starts no
+    other job. Once ``should_stop()`` is true no job starts any more. Returns the
     results by job number (None for a job not run) and whether ``should_stop`` stopped it.
     """
     out: list[Any] = [None] * len(jobs)
@@ -103,7 +103,7 @@ def schedule(
         pending: dict[Future, int] = {}
         stopped = False
         while waiting or pending:
-            while waiting and len(pending) < 2 * workers and not stopped:
+            while waiting and len(pending) < workers and not stopped:
                 j, job = waiting.pop(0)
                 pending[pool.submit(remote, job)] = j
             if not pending:
@@ -121,6 +121,9 @@ def schedule(
             if not stopped and stopping():
                 stopped = True
                 waiting.clear()
+                for future in list(pending):  # queued in the pool but not started: they never start
+                    if future.cancel():
+                        pending.pop(future)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     return out, stopped

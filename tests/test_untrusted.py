@@ -449,3 +449,19 @@ def test_a_stop_after_the_search_skips_the_grading(arm, tmp_path):
     events = [m.message for m in read_run(summary["log"]).contents.messages["/log"]]
     assert any("not graded" in e for e in events)
     assert not (cache_dir() / f"{cache_key(cfg.problem, arm, cfg.starts, 0)}.json").exists()  # nothing half-done kept
+
+
+def _nap(seconds: float) -> float:
+    import time
+
+    time.sleep(seconds)
+    return seconds
+
+
+def test_after_a_stop_no_queued_job_starts():
+    """Two workers, ten jobs: once a stop is asked, the jobs queued in the pool are cancelled, not run."""
+    from ikbench.workers import schedule
+
+    results, stopped = schedule([0.3] * 10, _nap, _nap, lambda j, r: [], should_stop=lambda: True, workers=2)
+    assert stopped
+    assert sum(r is not None for r in results) <= 2  # at most the two that had started
