@@ -175,10 +175,3 @@ class SimpleEnergy(Energy):
 
 
 ENERGIES: dict[str, Energy] = {e.name: e for e in (SimpleEnergy(), TorqueRMS())}
-
-
-def energy_named(name: str) -> Energy:
-    """The energy object of a setting's value (InputError naming the allowed ones)."""
-    if name not in ENERGIES:
-        raise InputError(f"energy must be one of {', '.join(ENERGIES)}; got {name!r}")
-    return ENERGIES[name]

@@ -40,6 +40,7 @@ from ikbench.runlog import (
 )
 from ikbench.scene import ArmScene
 from ikbench.solvers import NAMES, make_algorithm
+from ikbench.solvers.base import Params
 from ikbench.solvers.driver import Best, Generation, Observer, Outcome, drive
 from ikbench.trajectory import SplineTrajectory, Trajectory, spline_operators, time_grid
 from ikbench.workers import worker_count
@@ -246,6 +247,14 @@ def _polish(cfg: RunConfig, algorithm: Any, arm: Arm) -> Any:
     return MemeticPolish(algorithm.encoding, cfg.objective(), arm, every)
 
 
+def _algorithm_params(cfg: RunConfig) -> Params:
+    """The parameters of ``cfg``'s algorithm; InputError unless it names a registered one (the optimiser
+    runs by ``optimize_run``)."""
+    if cfg.algorithm not in NAMES or cfg.params is None:
+        raise InputError(f"evolve runs an algorithm: one of {', '.join(NAMES)}, got {cfg.algorithm!r}")
+    return cfg.params
+
+
 def search(
     cfg: RunConfig,
     arm: Arm,
@@ -253,10 +262,9 @@ def search(
     should_stop: Callable[[], bool] | None = None,
 ) -> Outcome:
     """The search of ``cfg``'s algorithm alone (no log, no figures): the driver's outcome."""
-    if cfg.algorithm not in NAMES or cfg.params is None:
-        raise InputError(f"evolve runs an algorithm: one of {', '.join(NAMES)}, got {cfg.algorithm!r}")
+    params = _algorithm_params(cfg)
     objective = cfg.objective()
-    algorithm = make_algorithm(cfg.algorithm, cfg.params, cfg.problem, arm, objective, cfg.seed)
+    algorithm = make_algorithm(cfg.algorithm, params, cfg.problem, arm, objective, cfg.seed)
     polish = _polish(cfg, algorithm, arm)
     return drive(algorithm, objective, arm, cfg.generations, cfg.seed, observers, polish, should_stop=should_stop)
 
@@ -281,8 +289,7 @@ def evolve(
     elapsed_s (search wall time) and log (path); with ``reference`` also the ``reference`` block.
     ``progress`` sees every generation's record; ``observers`` watch the run beside the log.
     """
-    if cfg.algorithm not in NAMES or cfg.params is None:
-        raise InputError(f"evolve runs an algorithm: one of {', '.join(NAMES)}, got {cfg.algorithm!r}")
+    _algorithm_params(cfg)  # refused before the log is made
     arm = arm or Arm.load()
     check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach or reference)  # grading needs E*
     log_path = _claim(cfg, out_dir)

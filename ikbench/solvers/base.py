@@ -13,7 +13,6 @@ values (``choices``); :meth:`Params.check` refuses values out of range with
 
 from __future__ import annotations
 
-import dataclasses
 import random
 import threading
 from collections.abc import Callable
@@ -69,10 +68,6 @@ class Params:
         at_most("population", self.population, MAX_POPULATION, "a generation is held in memory")
         at_least("generations", self.generations, 1)
         at_most("generations", self.generations, MAX_GENERATIONS, "the log keeps every generation")
-
-    def replace(self, **changes: Any) -> Params:
-        """A copy with ``changes``."""
-        return dataclasses.replace(self, **changes)
 
 
 @dataclass(frozen=True)
