@@ -274,6 +274,73 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_suite(args: argparse.Namespace) -> int:
+    from ikbench import suite
+
+    if args.action == "list":
+        rows = suite.listing()
+        if args.json:
+            print(_json({"suite": suite.SUITE, "instances": rows}))
+            return 0
+        print(f"suite {suite.SUITE}: {len(rows)} instances (rest, 4 nodes, torque RMS, T = 1 s, 20 samples)")
+        for r in rows:
+            e = "not shipped" if r["optimum"] is None else f"E* = {r['optimum']:.6g} N m"
+            target = ", ".join(f"{v:g}" for v in r["target"])
+            print(f"{r['id']}  {r['name']:10s}  target ({target})  {r['distance_m']:.3g} m  {e}")
+        return 0
+    if args.action == "run":
+        from ikbench.suite.experiment import DEFAULT_SEEDS, suite_run
+
+        seeds = args.seeds if args.seeds is not None else list(DEFAULT_SEEDS)
+        total = len(args.algorithms) * len(args.instances or suite.specs()) * len(seeds)
+        bar = Bar(total, "run")
+        with Stop() as stop:
+            try:
+                result = suite_run(
+                    args.algorithms,
+                    args.out,
+                    args.instances,
+                    seeds,
+                    args.budget if args.budget is not None else suite.DEFAULT_BUDGET,
+                    args.workers,
+                    args.scheduler,
+                    lambda done, _: bar.update(done),
+                    lambda: stop.stop,
+                )
+            finally:
+                bar.close()
+        if args.json:
+            print(_json(result))
+        else:
+            for r in result["new_best_known"]:
+                print(
+                    f"new best known: {r['instance']} {r['best_energy']:.6g} N m by {r['algorithm']} (seed {r['seed']})"
+                )
+            _print_table({k: v for k, v in result.items() if k != "new_best_known"})
+        return stop.exit_code(result["status"] == "interrupted")
+    if args.action == "verify":
+        from ikbench.suite.optima import verify
+
+        rows = verify(ids=[suite.spec(i).id for i in args.instances] if args.instances else None, workers=args.workers)
+        if args.json:
+            print(_json({"rows": rows}))
+        else:
+            for r in rows:
+                verdict = "new best known" if r["new_best"] else "agrees" if r["agrees"] else "DISAGREES"
+                print(f"{r['id']}  shipped {r['shipped']}  recomputed {r['recomputed']:.6g}  {verdict}")
+        return 0 if all(r["agrees"] or r["new_best"] for r in rows) else 1
+    from ikbench.suite.leaderboard import report
+    from ikbench.suite.peers import PEERS
+
+    summary = report(args.dir, list(PEERS))
+    if args.json:
+        print(_json({k: v for k, v in summary.items() if k != "table"}))
+    else:
+        print(summary["table"])
+        _print_table({k: v for k, v in summary.items() if k not in ("table", "rows", "new_best_known")})
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from ikbench.bench import bench_all
 
@@ -366,6 +433,29 @@ def build_parser() -> argparse.ArgumentParser:
     recover.add_argument("-o", "--output", type=_path, help="the copy (default: RUN.recovered.mcap beside it)")
     recover.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     recover.set_defaults(func=_cmd_recover)
+    suite = _sub(sub, "suite", help="the benchmark suite: instances with known optima, peers, ECDFs")
+    actions = suite.add_subparsers(dest="action", required=True)
+    listing = _sub(actions, "list", help="the suite's instances, targets and E*")
+    listing.add_argument("--json", action="store_true", help="print one JSON object")
+    run = _sub(actions, "run", help="instances x algorithms x seeds, resumable; IOHprofiler data in OUT/ioh")
+    run.add_argument(
+        "algorithms", nargs="+", metavar="ALGORITHM", help="peers and ikbench's own (a wrong name lists them)"
+    )
+    run.add_argument("--out", type=_path, required=True, help="output folder; re-running into it skips complete runs")
+    run.add_argument("--instances", nargs="+", metavar="ID", help="ids, numbers or names (default: all)")
+    run.add_argument("--seeds", nargs="+", type=int, help="seeds (default 0 1 2 3 4)")
+    run.add_argument("--budget", type=int, help="evaluations per run (default the report's 15300)")
+    run.add_argument("--workers", type=int, help="local worker processes (default: the machine's cores)")
+    run.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
+    run.add_argument("--json", action="store_true", help="print one JSON object")
+    verify = _sub(actions, "verify", help="recompute the shipped E* by the same wide searches and compare")
+    verify.add_argument("--instances", nargs="+", metavar="ID", help="ids, numbers or names (default: all)")
+    verify.add_argument("--workers", type=int, default=1, help="processes per search")
+    verify.add_argument("--json", action="store_true", help="print one JSON object")
+    rep = _sub(actions, "report", help="the ECDF, the fixed-budget table and the workspace map of a suite run")
+    rep.add_argument("dir", type=_path, metavar="DIR", help="the folder of ikbench suite run --out")
+    rep.add_argument("--json", action="store_true", help="print one JSON object")
+    suite.set_defaults(func=_cmd_suite)
     bench = _sub(sub, "bench", help="speed benchmarks")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--quick", action="store_true", help="fewer repeats, no GA runs (a smoke test)")

@@ -36,7 +36,8 @@ if TYPE_CHECKING:
     from ikbench.fitness import Objective
 
 OPTIMIZE = "optimize"  # the reference optimiser's runs (ikbench optimize)
-ALGORITHMS = (*NAMES, OPTIMIZE)
+EXTERNAL = "external"  # an optimiser outside ikbench, on a suite instance (ikbench.suite)
+ALGORITHMS = (*NAMES, OPTIMIZE, EXTERNAL)
 SIGMA_RULES = ("fixed", "silverman")
 MAX_QUADRATURE = 16  # Gauss-Legendre nodes per segment; more adds cost, not accuracy, for cubics
 MAX_SEED = 2**64 - 1

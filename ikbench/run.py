@@ -266,7 +266,17 @@ def search(
     objective = cfg.objective()
     algorithm = make_algorithm(cfg.algorithm, params, cfg.problem, arm, objective, cfg.seed)
     polish = _polish(cfg, algorithm, arm)
-    return drive(algorithm, objective, arm, cfg.generations, cfg.seed, observers, polish, should_stop=should_stop)
+    return drive(
+        algorithm,
+        objective,
+        arm,
+        params.run_generations(),
+        cfg.seed,
+        observers,
+        polish,
+        budget=params.budget(),
+        should_stop=should_stop,
+    )
 
 
 def evolve(
@@ -309,6 +319,48 @@ def evolve(
     return _with_figures(summary, log_path, figures)
 
 
+def best_of_samples(cfg: RunConfig, arm: Arm, samples: np.ndarray, fitness: float) -> Best:
+    """The :class:`Best` record of the spline through ``samples`` ``(N, 4)`` rad, scored on ``cfg``'s grid."""
+    from ikbench.encoding import SplineEncoding
+
+    encoding, objective = SplineEncoding(cfg.problem, arm), cfg.objective()
+    grid = encoding.trajectories(samples[None])
+    simple, rms = objective.energies(arm, *grid)
+    q, qd, qdd = encoding.samples(samples)
+    return Best(
+        trajectory=encoding.representation(samples),
+        q=q,
+        qd=qd,
+        qdd=qdd,
+        fitness=fitness,
+        error=float(objective.error_of(arm, samples[-1:])[0]),
+        energy=float(objective.energy_of(arm, *grid)[0]),
+        simple_energy=float(simple[0]),
+        torque_rms=float(rms[0]),
+    )
+
+
+def record_run(
+    cfg: RunConfig,
+    arm: Arm,
+    history: Sequence[tuple[Generation, Best]],
+    best: Best,
+    extra: dict,
+    out_dir: str | Path,
+    command_line: list[str] | None = None,
+) -> dict:
+    """A search made elsewhere (an external optimiser on a suite instance) as a run log like evolve's:
+    its config, ``history`` as the generations, the result with ``extra`` in it, the playback; the summary."""
+    log_path = _claim(cfg, out_dir)
+    with _run_log(log_path, arm, cfg, command_line) as log:
+        observer = RunLogObserver(log, cfg, arm)
+        for record, record_best in history:
+            observer.generation(record, record_best)
+        summary = {**_summary(cfg, arm, best, "completed", log_path), **extra}
+        _close_with_result(log, cfg, arm, best, summary, reference=False)
+    return summary
+
+
 def optimize_run(
     cfg: RunConfig,
     out_dir: str | Path | None = None,
@@ -319,6 +371,7 @@ def optimize_run(
     figures: bool = True,
     front: bool = False,
     workers: int | None = 1,
+    on_start: Callable[[int, Any], None] | None = None,
 ) -> dict:
     """The reference optimum of ``cfg``'s problem as a run: ``run.mcap`` like evolve's, figures, summary.
 
@@ -329,7 +382,8 @@ def optimize_run(
     Summary: evolve's keys (algorithm ``"optimize"``, fitness_value = E*, generations 0)
     plus solver_status, starts (refinements run), local_optima, iterations, constraint_violation
     (m) and baseline (the trivial baseline's energy, both energies and error). Each refinement
-    is logged on ``/ikbench/start``.
+    is logged on ``/ikbench/start`` (and seen by ``on_start(i, result)``, an
+    :class:`~ikbench.optimize.LocalResult`, if given).
     """
     from ikbench.optimize import LocalResult, optimize, reference_front, search_size
 
@@ -342,9 +396,9 @@ def optimize_run(
         best_energy = [np.inf]
         total = search_size(problem, cfg.starts)
 
-        def on_start(i: int, result: LocalResult) -> None:
+        def seen(i: int, result: LocalResult) -> None:
             feasible = result.violation <= FEASIBLE_M
-            if feasible:
+            if feasible and len(result.samples) == problem.samples:  # a coarse energy is another problem's
                 best_energy[0] = min(best_energy[0], result.energy)
             record = {
                 "index": i,
@@ -360,13 +414,15 @@ def optimize_run(
             log.write(TOPIC_START, "ikbench.OptimizeStart", record)
             if progress is not None:
                 progress(i + 1, total)
+            if on_start is not None:
+                on_start(i, result)
 
         opt = optimize(
             arm,
             problem,
             starts=cfg.starts,
             seed=cfg.seed,
-            on_start=on_start,
+            on_start=seen,
             should_stop=should_stop,
             workers=workers,
         )

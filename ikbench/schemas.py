@@ -136,7 +136,12 @@ REFERENCE = obj(
 
 SUMMARY_FIELDS: dict[str, Schema] = {
     "status": text("how the run ended", ("completed", "interrupted")),
-    "algorithm": text("solver", (*ALGORITHMS, "optimize")),
+    "algorithm": text("solver", (*ALGORITHMS, "optimize", "external")),
+    "optimizer": text("the external optimiser's name (a suite run: algorithm external)"),
+    "instance": text("the suite instance's id (a suite run)"),
+    "formulation": text("the suite instance's formulation", ("exact", "constrained", "report")),
+    "optimum": num("the instance's shipped E*, N m (a suite run)"),
+    "precision": num("torque RMS / E* - 1 (a suite run)"),
     "fitness": text("fitness form (21)-(24), or energy for the reference optimiser"),
     "energy": text("the optimised energy", ("simple", "torque-rms")),
     "boundary": text("end conditions", ("free", "rest")),
@@ -167,6 +172,7 @@ SUMMARY_FIELDS: dict[str, Schema] = {
         "the reference error-energy front (optimize --front)",
     ),
 }
+SUITE_ONLY = ("optimizer", "instance", "formulation", "optimum", "precision")
 OPTIMIZE_ONLY = (
     "front",
     "polish_evaluations",
@@ -210,7 +216,7 @@ _CHANNELS: dict[str, Schema] = {
     "ikbench.Result": obj(
         "The run's outcome and its best trajectory",
         {**SUMMARY_FIELDS, **TRAJECTORY_FIELDS},
-        optional=("reference", *OPTIMIZE_ONLY),
+        optional=("reference", *OPTIMIZE_ONLY, *SUITE_ONLY),
     ),
     "ikbench.Front": obj(
         "NSGA-II's first front of one generation",
@@ -237,7 +243,7 @@ _CHANNELS: dict[str, Schema] = {
             "feasible": flag("reaches the target within 1 micrometre"),
             "success": flag("SLSQP reported success"),
             "iterations": integer("SLSQP iterations"),
-            "best_energy": num("best feasible energy so far (absent until one is feasible)"),
+            "best_energy": num("best feasible energy of the full problem so far (absent until one is feasible)"),
         },
         optional=("best_energy",),
     ),

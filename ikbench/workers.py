@@ -1,10 +1,12 @@
 """Local worker processes: a pool whose workers die with the main process and leave Ctrl-C and
 SIGTERM to it (the main process decides what stopping means), and the one scheduler that hands them
-jobs (:func:`schedule`): the sweep's runs and the optimiser's refinements."""
+jobs (:func:`schedule`): the sweep's and the suite's runs and the optimiser's refinements; and the
+same runs on a Dask cluster (:func:`run_on_dask`)."""
 
 from __future__ import annotations
 
 import os
+import re
 import signal
 import sys
 from collections.abc import Callable
@@ -127,3 +129,56 @@ def schedule(
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     return out, stopped
+
+
+_ADDRESS = re.compile(r"(tcp|tls|ucx|ws|wss)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):[0-9]{1,5}")
+
+
+def run_on_dask(
+    tasks: list[tuple[int, tuple]],
+    function: Callable[..., Any],
+    scheduler: str,
+    should_stop: Callable[[], bool],
+    on_result: Callable[[int, Any], Any],
+) -> None:
+    """``function(*args)`` of each task ``(index, args)`` on the Dask cluster at ``scheduler`` (top level
+    and picklable, with picklable arguments); ``on_result(index, result)`` sees each as it completes.
+
+    Once ``should_stop()`` is true the futures not done are cancelled. InputError for an address that
+    is not one, a scheduler out of reach or lost, and failed tasks (a re-run resumes).
+    """
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise InputError("--scheduler needs Dask: pip install 'ikbench[dask]'") from None
+    if not _ADDRESS.fullmatch(scheduler):
+        raise InputError(
+            f"--scheduler {scheduler!r} is not a Dask scheduler address; expected tcp://HOST:PORT "
+            "(e.g. tcp://127.0.0.1:8786)"
+        )
+    try:
+        client = Client(scheduler, timeout=10)
+    except (OSError, ValueError, TypeError) as exc:
+        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {str(exc)[:300]}") from None
+    with client:
+        futures = [client.submit(function, *args, pure=False) for _, args in tasks]
+        index = {f.key: i for (i, _), f in zip(tasks, futures, strict=True)}
+        done_keys = set()
+        failed = []
+        try:
+            for future in dask_completed(futures):
+                done_keys.add(future.key)
+                if future.status == "finished":
+                    on_result(index[future.key], future.result())
+                else:
+                    failed.append(index[future.key])
+                if should_stop():
+                    client.cancel([f for f in futures if f.key not in done_keys])
+                    break
+        except OSError as exc:  # the scheduler went away: what completed is kept, the rest re-runs on a resume
+            raise InputError(f"lost the Dask scheduler at {scheduler} ({str(exc)[:200]}); re-run to resume") from None
+        if failed:
+            raise InputError(
+                f"{len(failed)} run(s) failed on the Dask cluster (the first: run {failed[0]}); re-run to resume"
+            )

@@ -80,9 +80,9 @@ class CountedPolish(MemeticPolish):
         super().__init__(*args)
         self.calls: list[tuple[int, int]] = []
 
-    def _polish(self, k, genomes, scores) -> int:
+    def _polish(self, k, genomes, scores, allowance=None) -> int:
         niche = int(self.encoding.niches(genomes[k : k + 1])[0]) if self.encoding.exact else -1
-        cost = super()._polish(k, genomes, scores)
+        cost = super()._polish(k, genomes, scores, allowance)
         self.calls.append((niche, cost))
         return cost
 
@@ -160,6 +160,31 @@ def test_cmaes_spends_the_ga_budget_and_reaches_exactly(tmp_path):
     assert summary["distance_mm"] <= 1e-6
     again = evolve(cfg, tmp_path / "c2", ARM, figures=False)
     assert again["torque_rms"] == summary["torque_rms"]  # seeded
+
+
+@pytest.mark.slow
+def test_cmaes_defaults_are_the_authors_and_spend_the_report_budget(tmp_path):
+    cfg = make_config(
+        {
+            **{k: v for k, v in SMALL.items() if k not in ("population", "generations")},
+            "algorithm": "cmaes",
+            "energy": "torque-rms",
+        },
+        ARM,
+    )
+    assert cfg.params.population == 0 and cfg.params.reach == "exact"  # cma's own population, exact reach
+    summary = evolve(cfg, tmp_path / "c", ARM, figures=False)
+    dimension = 4 * (SMALL["samples"] - 2) + 1
+    population = 4 + int(3 * np.log(dimension))
+    assert 15_300 - 2 * population < summary["evaluations"] <= 15_300
+    assert summary["distance_mm"] <= 1e-6
+
+
+def test_a_polish_stays_within_the_report_budget(tmp_path):
+    cfg = make_config({**SMALL, "reach": "exact", "polish": 1, "energy": "torque-rms"}, ARM)
+    summary = evolve(cfg, tmp_path / "p", ARM, figures=False)
+    assert summary["polish_evaluations"] > 0 and summary["evaluations"] <= cfg.params.budget()
+    assert summary["generations"] < cfg.generations  # the budget ended it before its last generation
 
 
 def test_silverman_width_equals_the_formula_on_a_known_sample(tmp_path):

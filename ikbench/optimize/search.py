@@ -4,8 +4,9 @@ The problem is multimodal, so the search is global and coarse-to-fine (:data:`SE
 Starts (:mod:`ikbench.optimize.starts`) are refined (:func:`~ikbench.optimize.transcription.refine`)
 on the same problem with fewer samples (6, and 8: a tenth of the cost per start, basins like the
 full problem's), and the best distinct coarse optima, re-sampled, are refined on the full
-problem; the best feasible result is E*, and the number of distinct local optima the search met
-is reported with it. The refinements can run on worker processes (``workers``), each one a core.
+problem, beside closed-form IK blends refined on the full problem directly (:data:`DIRECT_STARTS`);
+the best feasible result is E*, and the number of distinct local optima the search met is
+reported with it. The refinements can run on worker processes (``workers``), each one a core.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.inverse import ik_set
 from ikbench.optimize import DEFAULT_STARTS
-from ikbench.optimize.starts import Baseline, baseline, start_set
+from ikbench.optimize.starts import Baseline, baseline, ik_blends, start_set
 from ikbench.optimize.transcription import LocalResult, Transcription, refine
 from ikbench.problem import FEASIBLE_M, Problem
 from ikbench.trajectory import SplineTrajectory, time_grid
@@ -85,6 +86,10 @@ FULL_ITERATIONS = 500  # SLSQP iterations of a full-problem refinement
 # The coarse phases run unpreconditioned: preconditioned, SLSQP takes other paths and two of the ten
 # problems end in worse basins.
 COARSE_PRECONDITION = False
+# Closed-form IK blends (one per base branch and elbow) refined on the full problem directly as well:
+# where the coarse problems alias (at the samples, quadrature 0) their basins can all miss the one an
+# IK start leads to (rest, target (2, 0.5, 1), quadrature 0: 37.29 by the coarse phases, 35.08 direct).
+DIRECT_STARTS = 4
 
 
 @dataclass(frozen=True)
@@ -103,7 +108,7 @@ def search_plan(problem: Problem, starts: int) -> list[Phase]:
 
 def search_size(problem: Problem, starts: int) -> int:
     """The most refinements :func:`optimize` runs (coarse starts and full-resolution refinements)."""
-    return sum(p.count + p.top for p in search_plan(problem, starts))
+    return sum(p.count + p.top for p in search_plan(problem, starts)) + DIRECT_STARTS
 
 
 class Job(NamedTuple):
@@ -121,7 +126,8 @@ class Job(NamedTuple):
         result = refine(
             tr, self.samples, max_iterations=self.iterations, tolerance=self.tolerance, precondition=self.precondition
         )
-        return result, tr.evaluations - before
+        result.evaluations = tr.evaluations - before
+        return result, result.evaluations
 
 
 class _Transcriptions:
@@ -193,6 +199,8 @@ def optimize(
         for s0 in start_set(Transcription(arm, coarse), ik, plan[i].count, np.random.default_rng([seed, 1, i])):
             jobs.append(Job(coarse, s0, COARSE_ITERATIONS, COARSE_TOLERANCE, COARSE_PRECONDITION))
             phase_of.append(i)
+    n_coarse = len(jobs)
+    jobs += [Job(problem, s0, FULL_ITERATIONS, 1e-12, None) for s0 in ik_blends(tr, ik, DIRECT_STARTS)]
     by_phase: list[list[LocalResult]] = [[] for _ in plan]
     t = time_grid(problem.samples, problem.duration)
     counter = [0]
@@ -232,8 +240,8 @@ def optimize(
     finally:
         blas.restore_original_limits()
     coarse_optima = sum(distinct([r.energy for r in mine if r.violation <= FEASIBLE_M]) for mine in by_phase)
-    results = [r for r, _ in (o for o in every[len(jobs) :] if o is not None)]
-    coarse_results = [r for r, _ in (o for o in every[: len(jobs)] if o is not None)]
+    results = [r for r, _ in (o for o in every[n_coarse:] if o is not None)]
+    coarse_results = [r for r, _ in (o for o in every[:n_coarse] if o is not None)]
     if not results:  # stopped before any full-resolution refinement: the baseline, unrefined
         results = [LocalResult(base.samples, base.energy, float(np.sqrt(base.error)), False, 0, "search stopped early")]
     feasible = [r for r in results if r.violation <= FEASIBLE_M]

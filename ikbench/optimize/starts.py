@@ -31,11 +31,16 @@ def spread(ik: IKSet, count: int) -> np.ndarray:
     return np.unique(np.concatenate(picks))[:count] if count < sum(map(len, picks)) else np.concatenate(picks)
 
 
+def ik_blends(tr: Transcription, ik: IKSet, count: int) -> np.ndarray:
+    """Samples ``(K, N, 4)`` (K <= ``count``): the start blended to IK configurations spread over the redundancy."""
+    t = time_grid(tr.problem.samples, tr.problem.duration)
+    return blend(tr.start, ik.q[spread(ik, count)], t, tr.problem.boundary)
+
+
 def start_set(tr: Transcription, ik: IKSet, count: int, rng: np.random.Generator) -> np.ndarray:
     """Initial samples ``(K, N, 4)``: IK blends spread over the redundancy, then blends with random detours."""
     t = time_grid(tr.problem.samples, tr.problem.duration)
-    n_blend = max(1, count // 2)
-    blends = blend(tr.start, ik.q[spread(ik, n_blend)], t, tr.problem.boundary)
+    blends = ik_blends(tr, ik, max(1, count // 2))
     extra = count - len(blends)
     if extra <= 0:
         return blends[:count]

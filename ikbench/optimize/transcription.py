@@ -27,6 +27,10 @@ from ikbench.problem import Problem
 from ikbench.trajectory import EvaluationGrid, evaluation_grid
 
 
+class EvaluationLimit(Exception):
+    """The transcription's evaluation limit is reached (a refinement within a budget ends there)."""
+
+
 class Transcription:
     """The transcribed problem: x = samples q_1..q_{N-1} flattened ``(4 (N - 1),)``."""
 
@@ -41,6 +45,8 @@ class Transcription:
         self.lower = np.tile(arm.lower, problem.samples - 1)
         self.upper = np.tile(arm.upper, problem.samples - 1)
         self.evaluations = 0  # trajectories scored (a value with its gradient counts as one)
+        self.limit: int | None = None  # objective() refuses to score past this many (EvaluationLimit)
+        self.last_x: np.ndarray | None = None  # the point objective() scored last
 
     # -- layout -------------------------------------------------------------------
     def samples_of(self, x: np.ndarray) -> np.ndarray:
@@ -100,7 +106,10 @@ class Transcription:
 
     def objective(self, x: np.ndarray, width: float | None) -> tuple[float, np.ndarray]:
         """The energy's objective (:meth:`~ikbench.problem.Energy.objective`) and its gradient in x."""
+        if self.limit is not None and self.evaluations >= self.limit:
+            raise EvaluationLimit
         self.evaluations += 1
+        self.last_x = x
         q, qd, qdd = self.on_grid(self.samples_of(x))
         value, gradients = self.energy_kind.objective(self.arm, q, qd, qdd, self.grid.weights, width)
         return value, self._chain(*gradients)
@@ -126,6 +135,7 @@ class LocalResult:
     success: bool
     iterations: int
     message: str
+    evaluations: int = 0  # trajectories it evaluated (a value with its gradient counts as one)
 
 
 def _preconditioner(tr: Transcription, x0: np.ndarray, scale: float) -> np.ndarray:
@@ -199,15 +209,21 @@ def refine(
     for width in widths:
         # the limits: bounds in the samples; linear inequalities in preconditioned variables
         limits = LinearConstraint(p, tr.lower - x, tr.upper - x)
-        res = minimize(
-            partial(scaled, width=width),
-            np.zeros_like(x),
-            jac=True,
-            method="SLSQP",
-            bounds=None if precondition else list(zip(tr.lower - x, tr.upper - x, strict=True)),
-            constraints=[constraint, limits] if precondition else [constraint],
-            options={"maxiter": max_iterations, "ftol": tolerance},
-        )
+        try:
+            res = minimize(
+                partial(scaled, width=width),
+                np.zeros_like(x),
+                jac=True,
+                method="SLSQP",
+                bounds=None if precondition else list(zip(tr.lower - x, tr.upper - x, strict=True)),
+                constraints=[constraint, limits] if precondition else [constraint],
+                options={"maxiter": max_iterations, "ftol": tolerance},
+            )
+        except EvaluationLimit:  # the last point scored stands (a polish keeps it only if it is better)
+            assert tr.last_x is not None
+            x = np.clip(tr.last_x, tr.lower, tr.upper)
+            success, message = False, "evaluation limit reached"
+            break
         x = np.clip(of(res.x), tr.lower, tr.upper)
         iterations += int(res.nit)
         success, message = bool(res.success), str(res.message)

@@ -69,6 +69,15 @@ class Params:
         at_least("generations", self.generations, 1)
         at_most("generations", self.generations, MAX_GENERATIONS, "the log keeps every generation")
 
+    def budget(self) -> int:
+        """The evaluations a run may spend: the report's accounting, population x (generations + 1); a
+        memetic polish's evaluations are within it."""
+        return self.population * (self.generations + 1)
+
+    def run_generations(self) -> int:
+        """The most generations the driver runs (the budget may end the run first)."""
+        return self.generations
+
 
 @dataclass(frozen=True)
 class Step:

@@ -86,9 +86,11 @@ class Observer:
 class Polish(Protocol):
     """A memetic refinement hook: improves some of a scored batch in place, between scoring and telling."""
 
-    def apply(self, generation: int, generations: int, genomes: np.ndarray, scores: Scores) -> int:
-        """Polish the chosen individuals of ``genomes`` (and their ``scores``) in place; the trajectories
-        it evaluated."""
+    def apply(
+        self, generation: int, generations: int, genomes: np.ndarray, scores: Scores, allowance: int | None = None
+    ) -> int:
+        """Polish the chosen individuals of ``genomes`` (and their ``scores``) in place, within ``allowance``
+        evaluations if given; the trajectories it evaluated."""
         ...
 
 
@@ -152,7 +154,8 @@ def drive(
     Each generation: ``ask`` with the run's Generator (seeded by ``seed``), one batched
     evaluation of the genomes, the ``polish`` if given, ``tell``, the best so far and the record
     (every observer sees it). The run ends early as "interrupted" when ``should_stop()`` is true
-    after a generation, and as "completed" once ``budget`` evaluations are spent.
+    after a generation, and as "completed" once ``budget`` evaluations are spent or when the next
+    generation, costing as much as the dearest one so far (a polish included), would spend past it.
     """
     rng = np.random.default_rng(seed)
     encoding = algorithm.encoding
@@ -163,14 +166,19 @@ def drive(
     status = "completed"
     best: Best | None = None
     best_genome = np.empty(0)
+    dearest = 0  # the most evaluations a generation has cost
     for gen in range(generations + 1):
+        if budget is not None and gen and evaluations + dearest > budget:
+            break
+        spent = evaluations
         genomes = algorithm.ask(rng)
         scores = objective.evaluate(arm, encoding.final(genomes), *encoding.trajectories(genomes))
         evaluations += len(genomes)
         if polish is not None:
-            cost = polish.apply(gen, generations, genomes, scores)
+            cost = polish.apply(gen, generations, genomes, scores, None if budget is None else budget - evaluations)
             polished += cost
             evaluations += cost
+        dearest = max(dearest, evaluations - spent)
         step = algorithm.tell(genomes, scores)
         if _replaces(step, best, best_genome, objective, algorithm.elitist):
             best = best_of(encoding, objective, arm, step)

@@ -17,6 +17,7 @@ from ikbench.arm import Arm
 from ikbench.encoding import SplineEncoding
 from ikbench.fitness import Objective, Scores
 from ikbench.optimize import Transcription, refine
+from ikbench.optimize.transcription import EvaluationLimit
 
 POLISH_ITERATIONS = 100  # SLSQP iterations of one polish of the elite
 
@@ -40,15 +41,30 @@ class MemeticPolish:
             return [int(members[best_index(scores.fitness[members])]) for members in groups]
         return []
 
-    def apply(self, generation: int, generations: int, genomes: np.ndarray, scores: Scores) -> int:
+    def apply(
+        self, generation: int, generations: int, genomes: np.ndarray, scores: Scores, allowance: int | None = None
+    ) -> int:
         """Polish the chosen individuals in place (genome and scores, only where the fitness improves);
-        the trajectories evaluated."""
-        return sum(self._polish(k, genomes, scores) for k in self.chosen(generation, generations, genomes, scores))
+        the trajectories evaluated, at most ``allowance`` if given (what the budget leaves: a refinement
+        that reaches it ends there)."""
+        spent = 0
+        for k in self.chosen(generation, generations, genomes, scores):
+            left = None if allowance is None else allowance - spent
+            if left is not None and left < 3:  # its first value, one SLSQP step and the candidate's score
+                break
+            spent += self._polish(k, genomes, scores, left)
+        return spent
 
-    def _polish(self, k: int, genomes: np.ndarray, scores: Scores) -> int:
+    def _polish(self, k: int, genomes: np.ndarray, scores: Scores, allowance: int | None = None) -> int:
         e, objective, tr = self.encoding, self.objective, self.transcription
         before = tr.evaluations
-        result = refine(tr, e.samples(genomes[k])[0], max_iterations=POLISH_ITERATIONS)
+        tr.limit = None if allowance is None else before + allowance - 1  # one left for the candidate's score
+        try:
+            result = refine(tr, e.samples(genomes[k])[0], max_iterations=POLISH_ITERATIONS)
+        except EvaluationLimit:  # before its first step: nothing to write back
+            return tr.evaluations - before
+        finally:
+            tr.limit = None
         candidate = e.genome_of(result.samples)
         cost = tr.evaluations - before
         one = candidate[None]

@@ -8,7 +8,6 @@ so the numbers are the same whichever way the sweep runs.
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import time
 from collections.abc import Callable
@@ -24,7 +23,7 @@ from ikbench.run import RUN_LOG_NAME, evolve
 from ikbench.runlog import read_run
 from ikbench.sweep.grid import Grid, run_dir
 from ikbench.sweep.tables import ROW_FIELDS, cell_statistics, grade_rows, write_csv, write_table
-from ikbench.workers import schedule, worker_count
+from ikbench.workers import run_on_dask, schedule, worker_count
 
 
 def _row(result: dict, log: Path, skipped: bool) -> dict:
@@ -75,9 +74,6 @@ def run_one(settings: dict, out_dir: str, should_stop: Callable[[], bool] | None
     return _row(done, out / RUN_LOG_NAME, False)
 
 
-_ADDRESS = re.compile(r"(tcp|tls|ucx|ws|wss)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):[0-9]{1,5}")
-
-
 def _run_task(task: tuple[int, dict, str]) -> dict:
     """One run of a sweep in a worker process."""
     return run_one(task[1], task[2])
@@ -97,7 +93,7 @@ def _execute(
     cluster, its futures), running ones finish (in this process, they stop as interrupted).
     """
     if scheduler is not None:
-        _execute_dask(tasks, scheduler, should_stop, on_row)
+        run_on_dask([(i, (settings, folder)) for i, settings, folder in tasks], run_one, scheduler, should_stop, on_row)
         return
 
     def finished(j: int, row: dict) -> list:
@@ -106,49 +102,6 @@ def _execute(
         return []
 
     schedule(tasks, lambda task: run_one(task[1], task[2], should_stop), _run_task, finished, should_stop, workers)
-
-
-def _execute_dask(
-    tasks: list[tuple[int, dict, str]],
-    scheduler: str,
-    should_stop: Callable[[], bool],
-    on_row: Callable[[int, dict], None],
-) -> None:
-    try:
-        from distributed import Client
-        from distributed import as_completed as dask_completed
-    except ImportError:
-        raise InputError("--scheduler needs Dask: pip install 'ikbench[dask]'") from None
-    if not _ADDRESS.fullmatch(scheduler):
-        raise InputError(
-            f"--scheduler {scheduler!r} is not a Dask scheduler address; expected tcp://HOST:PORT "
-            "(e.g. tcp://127.0.0.1:8786)"
-        )
-    try:
-        client = Client(scheduler, timeout=10)
-    except (OSError, ValueError, TypeError) as exc:
-        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {str(exc)[:300]}") from None
-    with client:
-        futures = [client.submit(run_one, s, d, pure=False) for _, s, d in tasks]
-        index = {f.key: i for (i, _, _), f in zip(tasks, futures, strict=True)}
-        done_keys = set()
-        failed = []
-        try:
-            for future in dask_completed(futures):
-                done_keys.add(future.key)
-                if future.status == "finished":
-                    on_row(index[future.key], future.result())
-                else:
-                    failed.append(index[future.key])
-                if should_stop():
-                    client.cancel([f for f in futures if f.key not in done_keys])
-                    break
-        except OSError as exc:  # the scheduler went away: what completed is kept, the rest re-runs on a resume
-            raise InputError(f"lost the Dask scheduler at {scheduler} ({str(exc)[:200]}); re-run to resume") from None
-        if failed:
-            raise InputError(
-                f"{len(failed)} run(s) failed on the Dask cluster (the first: run {failed[0]}); re-run to resume"
-            )
 
 
 def default_sweep_dir(grid: Grid, root: str | Path = "runs") -> Path:

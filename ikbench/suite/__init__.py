@@ -1,0 +1,46 @@
+"""The benchmark suite: instances with known optima, the Python API an optimiser calls, the peers, the
+experiment runner and its report (``ikbench suite``).
+
+- :mod:`~ikbench.suite.instances`: which targets (a named, versioned suite), their problem, E*;
+- :mod:`~ikbench.suite.instance`: :class:`Instance`, one instance in one formulation as an optimiser sees it;
+- :mod:`~ikbench.suite.record`: an instance's run as a ``run.mcap`` like evolve's;
+- :mod:`~ikbench.suite.optima`: the wide searches behind the shipped E*, and their verification;
+- :mod:`~ikbench.suite.peers`: other libraries' optimisers at their authors' defaults;
+- :mod:`~ikbench.suite.experiment`: instances x algorithms x seeds, resumable, IOHprofiler data;
+- :mod:`~ikbench.suite.leaderboard`: the runtime ECDF, the fixed-budget table, the workspace map.
+
+A researcher's optimiser needs only this::
+
+    from ikbench.suite import instance
+
+    problem = instance("report", formulation="exact")   # d = 73, box bounds, budget 15,300
+    f = problem(X)                                       # X (P, 73) -> f (P,), torque RMS in N m
+    problem.precision()                                  # best so far / E* - 1
+"""
+
+from __future__ import annotations
+
+from ikbench.suite.instance import DEFAULT_BUDGET, FORMULATIONS, BudgetExhausted, Instance
+from ikbench.suite.instances import SUITE, optimum, spec, specs
+
+
+def instance(key: str | int = 0, formulation: str = "exact", budget: int = DEFAULT_BUDGET) -> Instance:
+    """Instance ``key`` (an id, a number or a name) of suite :data:`SUITE` in ``formulation``."""
+    return Instance(key, formulation, budget)
+
+
+def listing() -> list[dict]:
+    """Every instance: id, name, target (m), its distance from the shoulder (m) and E* (N m, None: not shipped)."""
+    return [
+        {
+            "id": s.id,
+            "name": s.name,
+            "target": list(s.target),
+            "distance_m": round(sum(v * v for v in s.target) ** 0.5, 4),
+            "optimum": optimum(s.id),
+        }
+        for s in specs()
+    ]
+
+
+__all__ = ["DEFAULT_BUDGET", "FORMULATIONS", "SUITE", "BudgetExhausted", "Instance", "instance", "listing", "spec"]

@@ -1,0 +1,308 @@
+"""A suite experiment (``ikbench suite run``): instances x algorithms x seeds, each run's log and its
+anytime trace, resumable, on local processes or a Dask cluster, and the IOHprofiler data of them all.
+
+The contenders are the peers (:data:`~ikbench.suite.peers.PEERS`, through the public instance API)
+and ikbench's own algorithms (:data:`NATIVE`), run as ``ikbench evolve`` and ``ikbench optimize``
+run them, on the instance's problem, with the same budget. Every run writes
+``<out>/runs/<algorithm>/<instance>-s<seed>/`` with its ``run.mcap`` and ``trace.json`` (the
+evaluations at which the best reaching torque RMS improved; written last, so a folder without it
+is a run cut off, and run again on a resume). ``<out>/ioh/`` holds the traces as IOHprofiler data,
+written by the ``ioh`` package's logger, one folder per algorithm.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ikbench.errors import InputError
+from ikbench.files import exclusive, prepare_out_dir, write_atomic
+from ikbench.solvers.driver import Best, Generation, Observer
+from ikbench.suite.instance import DEFAULT_BUDGET, REACH_TOLERANCE_M, Instance
+from ikbench.suite.instances import SUITE, InstanceSpec, optimum, spec, specs
+from ikbench.suite.peers import PEERS, missing_library
+from ikbench.workers import run_on_dask, schedule, worker_count
+
+TRACE_NAME = "trace.json"
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+
+
+@dataclass(frozen=True)
+class Native:
+    """One of ikbench's own algorithms as a contender: its settings and the formulation it solves."""
+
+    name: str
+    settings: dict | None  # evolve's settings over the instance's problem (None: ikbench optimize)
+    formulation: str  # which reach tolerance its results are held to
+    description: str
+
+
+NATIVE = {
+    n.name: n
+    for n in (
+        Native("ikbench-cga", {"algorithm": "cga"}, "report", "the report's CGA (penalty fitness, lambda 0.001)"),
+        Native("ikbench-exact", {"algorithm": "cga", "reach": "exact"}, "exact", "the CGA with exact reach"),
+        Native(
+            "ikbench-exact-polish",
+            {"algorithm": "cga", "reach": "exact", "polish": 10},
+            "exact",
+            "exact reach with the memetic polish every 10 generations",
+        ),
+        Native("ikbench-nsga2", {"algorithm": "nsga2"}, "report", "NSGA-II on (error, energy), its pick within 1 mm"),
+        Native("ikbench-optimize", None, "constrained", "ikbench optimize: multi-start SLSQP, coarse to fine"),
+    )
+}
+CONTENDERS = (*PEERS, *NATIVE)
+
+
+def contender_formulation(name: str) -> str:
+    """The formulation a contender's results are held to."""
+    return PEERS[name].formulation if name in PEERS else NATIVE[name].formulation
+
+
+def check_contenders(names: Sequence[str]) -> None:
+    """InputError for a name that is no contender, or a peer whose library is not installed."""
+    for name in names:
+        if name not in CONTENDERS:
+            raise InputError(f"no algorithm {name!r}; the suite's: {', '.join(CONTENDERS)}")
+        if name in PEERS and (missing := missing_library(PEERS[name])):
+            raise InputError(missing)
+
+
+class _Trace(Observer):
+    """The anytime trace of an evolve run: (evaluations, torque RMS) whenever its best that reaches improves."""
+
+    def __init__(self, tolerance_m: float) -> None:
+        self.tolerance2, self.points = tolerance_m**2, list[tuple[int, float]]()
+
+    def generation(self, record: Generation, best: Best) -> None:
+        if best.error <= self.tolerance2 and (not self.points or best.torque_rms < self.points[-1][1]):
+            self.points.append((record.evaluations, best.torque_rms))
+
+
+def _native(native: Native, s: InstanceSpec, seed: int, budget: int, out: Path) -> tuple[list, int, str]:
+    from ikbench.config import OPTIMIZE, make_config
+    from ikbench.run import evolve, optimize_run
+    from ikbench.suite.record import instance_settings
+
+    settings = instance_settings(s, seed)
+    if native.settings is None:
+        points: list[tuple[int, float]] = []
+        spent = [0]
+
+        def on_start(i: int, result: object) -> None:
+            spent[0] += result.evaluations  # type: ignore[attr-defined]
+            full = len(result.samples) == s.problem().samples  # type: ignore[attr-defined]
+            feasible = result.violation <= REACH_TOLERANCE_M["constrained"]  # type: ignore[attr-defined]
+            if full and feasible and (not points or result.energy < points[-1][1]):  # type: ignore[attr-defined]
+                points.append((spent[0], float(result.energy)))  # type: ignore[attr-defined]
+
+        summary = optimize_run(
+            make_config({**settings, "algorithm": OPTIMIZE}), out, figures=False, workers=1, on_start=on_start
+        )
+        return points, int(summary["evaluations"]), summary["log"]
+    population = int(native.settings.get("population", 300))
+    generations = max(1, budget // population - 1)
+    trace = _Trace(REACH_TOLERANCE_M[native.formulation])
+    cfg = make_config({**settings, **native.settings, "generations": generations})
+    summary = evolve(cfg, out, figures=False, observers=[trace])
+    return trace.points, int(summary["evaluations"]), summary["log"]
+
+
+def run_cell(name: str, instance_id: str, seed: int, budget: int, folder: str) -> dict:
+    """One run of ``name`` on an instance into ``folder`` (a leftover there is replaced): its trace record.
+
+    Top level and picklable: what the worker processes or Dask workers execute.
+    """
+    out = Path(folder)
+    if out.exists():
+        shutil.rmtree(out)
+    s = spec(instance_id)
+    t0 = time.perf_counter()
+    if name in PEERS:
+        peer = PEERS[name]
+        instance = Instance(s, peer.formulation, budget)
+        peer.run(instance, seed)
+        log = str(instance.write_log(out, name, seed)["log"]) if instance.improvements else None
+        points, spent = instance.trace(), instance.evaluations
+    else:
+        points, spent, log = _native(NATIVE[name], s, seed, budget, out)
+    within = [(e, v) for e, v in points if e <= budget]  # the anytime data stops at the budget
+    best = within[-1][1] if within else None
+    known = optimum(s.id)
+    record = {
+        "suite": SUITE,
+        "algorithm": name,
+        "instance": s.id,
+        "seed": seed,
+        "budget": budget,
+        "evaluations": spent,
+        "over_budget": spent > budget,
+        "trace": [[e, v] for e, v in within],
+        "best_energy": best,
+        "optimum": known,
+        "precision": (best / known - 1.0) if best is not None and known else None,
+        "new_best_known": bool(
+            best is not None and known and contender_formulation(name) != "report" and best < known * (1 - 1e-9)
+        ),
+        "wall_s": time.perf_counter() - t0,
+        "log": log,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / TRACE_NAME, json.dumps(record, indent=1) + "\n")
+    return record
+
+
+def _cell_task(task: tuple[int, tuple]) -> dict:
+    return run_cell(*task[1])
+
+
+def cell_dir(out: Path, name: str, instance_id: str, seed: int) -> Path:
+    """``<out>/runs/<algorithm>/<instance number>-s<seed>``."""
+    return out / "runs" / name / f"{instance_id.rsplit('/', 1)[1]}-s{seed}"
+
+
+def read_records(out: str | Path) -> list[dict]:
+    """Every complete run's trace record under ``out`` (sorted by algorithm, instance, seed)."""
+    records = []
+    for path in sorted(Path(out).glob(f"runs/*/*/{TRACE_NAME}")):
+        try:
+            records.append(json.loads(path.read_text()))
+        except (OSError, ValueError):
+            continue  # unreadable: that run is run again
+    return records
+
+
+def suite_run(
+    algorithms: Sequence[str],
+    out_dir: str | Path,
+    instances: Sequence[str] | None = None,
+    seeds: Sequence[int] = DEFAULT_SEEDS,
+    budget: int = DEFAULT_BUDGET,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> dict:
+    """Run every (algorithm, instance, seed) not already complete in ``out_dir``, then write the IOHprofiler
+    data of every complete run to ``out_dir/ioh``. Returns the counts, the paths and the wall time."""
+    check_contenders(algorithms)
+    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
+        raise InputError(f"budget must be a whole number of evaluations >= 1, got {budget!r}")
+    chosen = [spec(i).id for i in instances] if instances else [s.id for s in specs()]
+    out = prepare_out_dir(out_dir).resolve()
+    with exclusive(out, "ikbench suite run"):
+        t0 = time.perf_counter()
+        cells = [(a, i, s) for s in seeds for i in chosen for a in algorithms]  # a seed of each first
+        tasks, reused = [], 0
+        for k, (a, i, s) in enumerate(cells):
+            folder = cell_dir(out, a, i, s)
+            record = _complete(folder, budget)
+            if record is None:
+                tasks.append((k, (a, i, s, budget, str(folder))))
+            else:
+                reused += 1
+        done = [reused]
+        stop = should_stop or (lambda: False)
+
+        def finished(_: int, record: dict) -> list:
+            done[0] += 1
+            if progress is not None:
+                progress(done[0], len(cells))
+            return []
+
+        if progress is not None:
+            progress(done[0], len(cells))
+        if scheduler is not None:
+            run_on_dask(tasks, run_cell, scheduler, stop, finished)
+        else:
+            n = worker_count(workers, len(tasks))
+            schedule(tasks, lambda task: run_cell(*task[1]), _cell_task, finished, stop, n)
+        records = [r for r in read_records(out) if (r["algorithm"], r["instance"], r["seed"]) in set(cells)]
+        ioh = write_ioh(out / "ioh", records)
+        return {
+            "status": "completed" if len(records) == len(cells) else "interrupted",
+            "out": str(out),
+            "runs": len(records),
+            "reused": reused,
+            "ioh": str(ioh),
+            "wall_s": time.perf_counter() - t0,
+            "new_best_known": [r for r in records if r["new_best_known"]],
+        }
+
+
+def _complete(folder: Path, budget: int) -> dict | None:
+    """The trace record of a complete run in ``folder`` with this budget; None: run it (again)."""
+    path = folder / TRACE_NAME
+    if not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if record.get("budget") != budget:
+        raise InputError(
+            f"{path} was run with budget {record.get('budget')}, this run asks {budget}; "
+            "use another --out (nothing was overwritten)"
+        )
+    return record
+
+
+def anytime(record: dict) -> np.ndarray:
+    """Best-so-far torque RMS after each evaluation 1..budget ``(budget,)`` (inf before one reaches)."""
+    values = np.full(record["budget"], math.inf)
+    for e, v in record["trace"]:
+        values[e - 1 :] = v
+    return values
+
+
+def write_ioh(root: Path, records: Sequence[dict]) -> Path:
+    """The runs' anytime traces as IOHprofiler data under ``root`` (replaced whole), by ``ioh``'s logger.
+
+    Each algorithm is one logger folder, each instance one problem (``ikb_phys_1_07``, its dimension
+    the formulation's), each seed one run. The logged value of an evaluation is the best torque RMS
+    that reached the target by then (inf before any did): the logger's improvements are the trace's.
+    """
+    try:
+        import ioh
+    except ImportError:
+        raise InputError('IOHprofiler data needs the ioh package: pip install "ikbench[peers]"') from None
+    tmp = root.with_name(root.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    dimensions = {f: Instance(0, f).dimension for f in {contender_formulation(r["algorithm"]) for r in records}}
+    for name in sorted({r["algorithm"] for r in records}):
+        logger = ioh.logger.Analyzer(
+            root=str(tmp), folder_name=name, algorithm_name=name, algorithm_info=f"ikbench suite {SUITE}"
+        )
+        dimension = dimensions[contender_formulation(name)]
+        for instance_id in sorted({r["instance"] for r in records if r["algorithm"] == name}):
+            queue: list[float] = []
+            problem = ioh.wrap_problem(
+                lambda _x, q=queue: q.pop(),
+                name="ikb_" + instance_id.replace("-", "_").replace("/", "_"),
+                dimension=dimension,
+                lb=-math.pi,
+                ub=math.pi,
+            )
+            problem.attach_logger(logger)
+            x = [0.0] * dimension
+            for record in sorted(
+                (r for r in records if r["algorithm"] == name and r["instance"] == instance_id), key=lambda r: r["seed"]
+            ):
+                values = anytime(record)[: min(record["evaluations"], record["budget"])]
+                queue[:] = values[::-1].tolist()
+                for _ in range(len(values)):
+                    problem(x)
+                problem.reset()
+        logger.close()
+    shutil.rmtree(root, ignore_errors=True)
+    tmp.rename(root)
+    return root

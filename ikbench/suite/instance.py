@@ -1,0 +1,265 @@
+"""One instance of the suite as an optimiser sees it: a vectorised objective on a box, a budget, E*.
+
+Three formulations of the same instance (the same problem, the same E*):
+
+- ``exact``: box bounds only. x = the interior samples q_1..q_{N-2} (rad) and one gene u in [0, 1]
+  that places the final sample on the target's IK set (:class:`~ikbench.encoding.SplineEncoding`
+  with exact reach), so every x reaches the target and f(x) is the torque RMS (N m). Any
+  box-constrained black-box optimiser applies as it is. Outside the box, f is f of the nearest
+  point in it.
+- ``constrained``: x = the samples q_1..q_{N-1} (rad, within the joint limits), f(x) the torque RMS
+  and the reach an equality constraint c(x) = effector - target = 0 (m), with f's gradient
+  (:meth:`Instance.gradient`) and c's Jacobian (:meth:`Instance.constraint_jacobian`), for SLSQP,
+  IPOPT or a constrained evolutionary algorithm.
+- ``report``: the report's penalty fitness (21) with (22), lambda = 0.001, over the CGA's genome as
+  a box vector (the interior samples and theta_2..theta_4 of the final sample).
+
+Every call counts its rows against the budget (default the report's 15,300 evaluations; a call
+past it raises :class:`BudgetExhausted` and evaluates nothing). The instance keeps the best
+*reaching* point so far (within 1 micrometre of the target for ``exact`` and ``constrained``,
+1 mm for ``report``) and its precision f / E* - 1. A constraint or a gradient call is not an
+evaluation (each gradient is paid for by the value at the same point).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ikbench.arm import Arm
+from ikbench.encoding import SplineEncoding
+from ikbench.errors import InputError
+from ikbench.fitness import Objective
+from ikbench.problem import FEASIBLE_M, REACHED_M
+from ikbench.suite.instances import InstanceSpec, optimum, spec
+from ikbench.trajectory import blend, evaluation_nodes, time_grid
+
+FORMULATIONS = ("exact", "constrained", "report")
+DEFAULT_BUDGET = 15_300  # the report's: population 300 x (50 generations + 1)
+REPORT_LAMBDA = 0.001  # the report's default weight of the energy in (21)
+REACH_TOLERANCE_M = {"exact": FEASIBLE_M, "constrained": FEASIBLE_M, "report": REACHED_M}
+
+
+class BudgetExhausted(RuntimeError):
+    """An evaluation past the instance's budget."""
+
+
+@dataclass
+class Improvement:
+    """The best reaching point so far changed at this evaluation."""
+
+    evaluations: int  # evaluations spent when it was found (it is the last of them)
+    energy: float  # torque RMS, N m
+    value: float  # f of the formulation there
+    call: int  # the call (batch) it came in, from 1
+    batch_mean: float  # f's mean over that batch
+    batch_worst: float  # f's largest value in that batch
+    elapsed_s: float  # since the instance was made
+    x: np.ndarray = field(repr=False)
+
+
+class Instance:
+    """One suite instance in one formulation: call it on a batch ``X`` ``(P, d)`` for f ``(P,)``."""
+
+    def __init__(
+        self,
+        key: str | int | InstanceSpec = 0,
+        formulation: str = "exact",
+        budget: int = DEFAULT_BUDGET,
+        arm: Arm | None = None,
+    ) -> None:
+        if formulation not in FORMULATIONS:
+            raise InputError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {formulation!r}")
+        if isinstance(budget, bool) or not isinstance(budget, int | np.integer) or budget < 1:
+            raise InputError(f"budget must be a whole number of evaluations >= 1, got {budget!r}")
+        self.spec = key if isinstance(key, InstanceSpec) else spec(key)
+        self.formulation = formulation
+        self.budget = int(budget)
+        self.arm = arm or Arm.load()
+        self.problem = self.spec.problem()
+        self.optimum: float | None = optimum(self.spec.id)  # E*, N m (None: not shipped)
+        self.target = np.asarray(self.problem.target, dtype=float)
+        self.tolerance = REACH_TOLERANCE_M[formulation]
+        p = self.problem
+        self._weights = evaluation_nodes(p.samples, p.duration, p.quadrature)[1]
+        self._encoding = SplineEncoding(p, self.arm, "penalty" if formulation == "report" else "exact")
+        if formulation == "constrained":
+            from ikbench.optimize import Transcription
+
+            self._tr = Transcription(self.arm, p)
+            self.lower, self.upper = self._tr.lower.copy(), self._tr.upper.copy()
+            assert self._encoding.reach_map is not None  # the exact encoding's: the start ends on the IK set
+            mid = self._encoding.reach_map.final(np.array([0.5]))
+            samples = blend(self._tr.start, mid, time_grid(p.samples, p.duration), p.boundary)[0]
+            self.x0 = self._tr.x_of(samples)
+        else:
+            self.lower, self.upper = self._encoding.box()
+            self.x0 = np.clip(self._encoding.middle_vector(), self.lower, self.upper)
+        self._objective = Objective("mse", p.energy, REPORT_LAMBDA, self.target, grid_weights=self._weights)
+        self.evaluations = 0
+        self.improvements: list[Improvement] = []
+        self.calls = 0
+        self.started = time.perf_counter()
+
+    # -- what an optimiser reads ---------------------------------------------------------
+    @property
+    def id(self) -> str:
+        """The instance's id in its suite (``ikb-phys-1/00``)."""
+        return self.spec.id
+
+    @property
+    def dimension(self) -> int:
+        """d, the length of x."""
+        return len(self.lower)
+
+    @property
+    def remaining(self) -> int:
+        """Evaluations left in the budget."""
+        return self.budget - self.evaluations
+
+    @property
+    def best_energy(self) -> float:
+        """The least torque RMS (N m) of a reaching point so far (inf: none yet)."""
+        return self.improvements[-1].energy if self.improvements else math.inf
+
+    @property
+    def best_x(self) -> np.ndarray | None:
+        """The best reaching point so far, ``(d,)`` (None: none yet)."""
+        return self.improvements[-1].x.copy() if self.improvements else None
+
+    def precision(self, energy: float | None = None) -> float:
+        """f / E* - 1 of ``energy`` (default: the best so far); negative: better than the best known."""
+        if self.optimum is None:
+            raise InputError(f"instance {self.id} has no shipped optimum (run ikbench suite verify)")
+        e = self.best_energy if energy is None else energy
+        return e / self.optimum - 1.0
+
+    @property
+    def new_best_known(self) -> bool:
+        """Whether the best so far beats the shipped E* (reaching to 1 micrometre: E* is an upper bound)."""
+        return bool(
+            self.improvements
+            and self.optimum is not None
+            and self.tolerance <= FEASIBLE_M
+            and self.best_energy < self.optimum * (1.0 - 1e-9)
+        )
+
+    # -- evaluation ----------------------------------------------------------------------
+    def _batch(self, X: ArrayLike) -> np.ndarray:
+        x = np.asarray(X, dtype=float)
+        single = x.ndim == 1
+        x = np.atleast_2d(x)
+        if x.ndim != 2 or x.shape[1] != self.dimension:
+            raise ValueError(f"X must be (P, {self.dimension}) or ({self.dimension},), got shape {np.shape(X)}")
+        if not np.isfinite(x).all():
+            raise ValueError("X has NaN or infinite entries")
+        if len(x) > self.remaining:
+            raise BudgetExhausted(
+                f"{self.id}: {len(x)} evaluations asked, {self.remaining} left of the budget of {self.budget}"
+            )
+        return x[0:1] if single else x
+
+    def _energies(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """f, the torque RMS and the distance to the target (m) of a checked batch."""
+        if self.formulation == "constrained":
+            samples = self._tr.samples_of(x)
+            q, qd, qdd = self._tr.on_grid(samples)
+            energy = self._objective.energy_of(self.arm, q, qd, qdd)
+            distance = np.sqrt(self._tr.error(samples))
+            return energy, energy, distance
+        genomes = self._encoding.from_vectors(np.clip(x, self.lower, self.upper))
+        final = self._encoding.final(genomes)
+        scores = self._objective.evaluate(self.arm, final, *self._encoding.trajectories(genomes))
+        distance = np.sqrt(scores.error)
+        if self.formulation == "exact":
+            return scores.energy, scores.energy, distance
+        return scores.fitness, scores.energy, distance
+
+    def evaluate(self, X: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """f ``(P,)`` and the distance of each point's effector to the target ``(P,)`` (m), counted."""
+        x = self._batch(X)
+        f, energy, distance = self._energies(x)
+        self.evaluations += len(x)
+        self.calls += 1
+        ok = distance <= self.tolerance
+        if self.formulation == "constrained":
+            ok &= ((x >= self.lower - 1e-9) & (x <= self.upper + 1e-9)).all(axis=1)
+        if ok.any():
+            i = int(np.flatnonzero(ok)[np.argmin(energy[ok])])
+            if energy[i] < self.best_energy:
+                self.improvements.append(
+                    Improvement(
+                        self.evaluations - len(x) + i + 1,
+                        float(energy[i]),
+                        float(f[i]),
+                        self.calls,
+                        float(f.mean()),
+                        float(f.max()),
+                        time.perf_counter() - self.started,
+                        x[i].copy(),
+                    )
+                )
+        return f, distance
+
+    def __call__(self, X: ArrayLike) -> np.ndarray | float:
+        """f of a batch ``(P, d)`` -> ``(P,)``, or of one point ``(d,)`` -> a float."""
+        f, _ = self.evaluate(X)
+        return float(f[0]) if np.ndim(X) == 1 else f
+
+    # -- the constrained formulation's derivatives ---------------------------------------
+    def _constrained(self, what: str) -> None:
+        if self.formulation != "constrained":
+            raise InputError(f"{what} is the constrained formulation's; this instance is {self.formulation!r}")
+
+    def gradient(self, x: ArrayLike) -> np.ndarray:
+        """df/dx ``(d,)`` of the torque RMS at one point (not an evaluation)."""
+        self._constrained("gradient")
+        square, grad = self._tr.objective(np.asarray(x, dtype=float), None)  # of tau_RMS^2
+        return grad / (2.0 * math.sqrt(max(square, 1e-300)))
+
+    def constraint(self, x: ArrayLike) -> np.ndarray:
+        """c(x) = effector - target ``(3,)`` m at the final sample (0 when reached)."""
+        self._constrained("constraint")
+        return self._tr.reach(np.asarray(x, dtype=float))
+
+    def constraint_jacobian(self, x: ArrayLike) -> np.ndarray:
+        """dc/dx ``(3, d)``."""
+        self._constrained("constraint_jacobian")
+        return self._tr.reach_jacobian(np.asarray(x, dtype=float))
+
+    # -- the result ----------------------------------------------------------------------
+    def samples_of(self, x: np.ndarray) -> np.ndarray:
+        """The trajectory's samples ``(N, 4)`` rad of one point."""
+        x = np.asarray(x, dtype=float)[None]
+        if self.formulation == "constrained":
+            return self._tr.samples_of(x)[0]
+        return self._encoding.sample_rows(self._encoding.from_vectors(np.clip(x, self.lower, self.upper)))[0]
+
+    def trace(self) -> list[tuple[int, float]]:
+        """The anytime record: (evaluations, best torque RMS) at each improvement."""
+        return [(m.evaluations, m.energy) for m in self.improvements]
+
+    def write_log(self, out_dir: str | Path, optimizer: str, seed: int = 0) -> dict:
+        """The run's ``run.mcap`` in ``out_dir`` (as evolve writes it: config, history, result, playback),
+        so ``ikbench validate`` checks the best point in MuJoCo; the summary."""
+        from ikbench.suite.record import write_instance_log
+
+        return write_instance_log(self, out_dir, optimizer, seed)
+
+    def summary(self) -> dict:
+        """The instance's figures: id, formulation, evaluations, budget, best energy, E*, precision."""
+        return {
+            "instance": self.id,
+            "formulation": self.formulation,
+            "evaluations": self.evaluations,
+            "budget": self.budget,
+            "best_energy": self.best_energy if self.improvements else None,
+            "optimum": self.optimum,
+            "precision": self.precision() if self.improvements and self.optimum else None,
+            "new_best_known": self.new_best_known,
+        }

@@ -1,0 +1,76 @@
+"""A suite instance's run as a run log: what an external optimiser did, in evolve's ``run.mcap`` layout."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ikbench.config import EXTERNAL, RunConfig, make_config
+from ikbench.errors import InputError
+from ikbench.run import best_of_samples, record_run
+from ikbench.solvers.driver import Generation
+from ikbench.suite.instances import START_DEG, InstanceSpec
+
+if TYPE_CHECKING:
+    from ikbench.suite.instance import Instance
+
+
+def instance_settings(spec: InstanceSpec, seed: int = 0) -> dict:
+    """The run settings of a suite instance's problem (the report's fitness settings)."""
+    p = spec.problem()
+    return {
+        "target": list(p.target),
+        "start": list(START_DEG),
+        "samples": p.samples,
+        "duration": p.duration,
+        "boundary": p.boundary,
+        "energy": p.energy,
+        "quadrature": p.quadrature,
+        "seed": seed,
+    }
+
+
+def instance_config(instance: Instance, seed: int = 0) -> RunConfig:
+    """The run config of an external optimiser's run on a suite instance (algorithm ``external``)."""
+    return make_config({**instance_settings(instance.spec, seed), "algorithm": EXTERNAL})
+
+
+def write_instance_log(instance: Instance, out_dir: str | Path, optimizer: str, seed: int = 0) -> dict:
+    """``out_dir/run.mcap`` of what ``instance`` saw: one generation per improvement, the best as the result."""
+    if not instance.improvements:
+        raise InputError(f"{instance.id}: no evaluation reached the target yet; there is no result to log")
+    cfg = instance_config(instance, seed)
+    arm = instance.arm
+    history = []
+    for k, m in enumerate(instance.improvements):
+        best = best_of_samples(cfg, arm, instance.samples_of(m.x), m.value)
+        record = Generation(
+            index=k,
+            evaluations=m.evaluations,
+            best_fitness=m.value,
+            mean_fitness=m.batch_mean,
+            worst_fitness=m.batch_worst,
+            best_error=best.error,
+            best_energy=best.energy,
+            best_simple_energy=best.simple_energy,
+            best_torque_rms=best.torque_rms,
+            elapsed_s=m.elapsed_s,
+            sigma_error=cfg.fitness.sigma_error,
+            sigma_energy=cfg.fitness.sigma_energy,
+        )
+        history.append((record, best))
+    final = history[-1][1]
+    extra = {
+        "optimizer": optimizer,
+        "instance": instance.id,
+        "formulation": instance.formulation,
+        "generations": len(history) - 1,
+        "evaluations": instance.evaluations,
+        "elapsed_s": instance.improvements[-1].elapsed_s,
+        "fitness_value": instance.improvements[-1].value,
+    }
+    if instance.optimum is not None:
+        extra.update(optimum=instance.optimum, precision=float(np.float64(final.torque_rms) / instance.optimum - 1.0))
+    return record_run(cfg, arm, history, final, extra, out_dir)
