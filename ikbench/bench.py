@@ -267,12 +267,39 @@ def load_ratios(idle: dict, loaded: dict) -> dict:
     return out
 
 
+def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
+    """The suite's instance API against the bare energy it wraps, on batches of ``population`` (exact
+    formulation, the default instance): each per evaluation (us) and the API's overhead above it."""
+    from ikbench.suite import Instance
+
+    inst = Instance(0, "exact", budget=10**12, arm=arm)
+    X = np.random.default_rng(0).uniform(inst.lower, inst.upper, (population, inst.dimension))
+    encoding, objective = inst._encoding, inst._objective
+
+    def bare() -> None:
+        genomes = encoding.from_vectors(X)
+        objective.energy_of(arm, *encoding.trajectories(genomes))
+
+    api, alone = [], []
+    for _ in range(3):  # interleaved, so that a slow spell of the machine falls on both
+        api.append(_best_time(lambda: inst(X), repeats))
+        alone.append(_best_time(bare, repeats))
+    per_api, per_bare = 1e6 * min(api) / population, 1e6 * min(alone) / population
+    return {
+        "batch": population,
+        "api_us_per_evaluation": per_api,
+        "bare_us_per_evaluation": per_bare,
+        "overhead_us_per_evaluation": per_api - per_bare,
+    }
+
+
 def bench_all(quick: bool = False) -> dict:
     """Every figure of ``ikbench bench`` (``quick``: the dynamics only, few repeats, a smoke test): the
     speed and quality figures, the whole processes a user waits for, and every time figure again
     beside another busy process, as ratios to the idle ones."""
     arm = Arm.load()
     figures: dict = {"dynamics": bench_dynamics(arm, repeats=3 if quick else 20)}
+    figures["suite_api"] = bench_suite_api(arm, repeats=3 if quick else 30)
     if quick:
         return figures
     figures["ga_loop_seconds"] = bench_ga_speed(arm)

@@ -263,6 +263,16 @@ def anytime(record: dict) -> np.ndarray:
     return values
 
 
+class _Replay:
+    """The value ioh's problem returns: the next of a run's best-so-far values (a stack, last first)."""
+
+    def __init__(self) -> None:
+        self.values: list[float] = []
+
+    def __call__(self, _x: np.ndarray) -> float:
+        return self.values.pop()
+
+
 def write_ioh(root: Path, records: Sequence[dict]) -> Path:
     """The runs' anytime traces as IOHprofiler data under ``root`` (replaced whole), by ``ioh``'s logger.
 
@@ -284,23 +294,24 @@ def write_ioh(root: Path, records: Sequence[dict]) -> Path:
         )
         dimension = dimensions[contender_formulation(name)]
         for instance_id in sorted({r["instance"] for r in records if r["algorithm"] == name}):
-            queue: list[float] = []
+            queue = _Replay()
             problem = ioh.wrap_problem(
-                lambda _x, q=queue: q.pop(),
+                queue,
                 name="ikb_" + instance_id.replace("-", "_").replace("/", "_"),
+                problem_class=ioh.ProblemClass.REAL,
                 dimension=dimension,
                 lb=-math.pi,
                 ub=math.pi,
             )
             problem.attach_logger(logger)
-            x = [0.0] * dimension
+            x = np.zeros(dimension)
             for record in sorted(
                 (r for r in records if r["algorithm"] == name and r["instance"] == instance_id), key=lambda r: r["seed"]
             ):
                 values = anytime(record)[: min(record["evaluations"], record["budget"])]
-                queue[:] = values[::-1].tolist()
+                queue.values = values[::-1].tolist()
                 for _ in range(len(values)):
-                    problem(x)
+                    problem(x)  # type: ignore[arg-type]
                 problem.reset()
         logger.close()
     shutil.rmtree(root, ignore_errors=True)

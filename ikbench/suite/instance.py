@@ -164,29 +164,30 @@ class Instance:
             )
         return x[0:1] if single else x
 
-    def _energies(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """f, the torque RMS and the distance to the target (m) of a checked batch."""
+    def _energies(self, x: np.ndarray, distances: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """f, the torque RMS and (if ``distances``, or where reaching is not by construction) the distance to
+        the target (m) of a checked batch. The encodings' repair clips to the box."""
         if self.formulation == "constrained":
             samples = self._tr.samples_of(x)
             q, qd, qdd = self._tr.on_grid(samples)
             energy = self._objective.energy_of(self.arm, q, qd, qdd)
-            distance = np.sqrt(self._tr.error(samples))
-            return energy, energy, distance
-        genomes = self._encoding.from_vectors(np.clip(x, self.lower, self.upper))
+            return energy, energy, np.sqrt(self._tr.error(samples))
+        genomes = self._encoding.from_vectors(x)
         final = self._encoding.final(genomes)
-        scores = self._objective.evaluate(self.arm, final, *self._encoding.trajectories(genomes))
-        distance = np.sqrt(scores.error)
         if self.formulation == "exact":
-            return scores.energy, scores.energy, distance
-        return scores.fitness, scores.energy, distance
+            energy = self._objective.energy_of(self.arm, *self._encoding.trajectories(genomes))
+            distance = np.sqrt(self._objective.error_of(self.arm, final)) if distances else None
+            return energy, energy, distance
+        scores = self._objective.evaluate(self.arm, final, *self._encoding.trajectories(genomes))
+        return scores.fitness, scores.energy, np.sqrt(scores.error)
 
-    def evaluate(self, X: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """f ``(P,)`` and the distance of each point's effector to the target ``(P,)`` (m), counted."""
+    def _score(self, X: ArrayLike, distances: bool) -> tuple[np.ndarray, np.ndarray | None]:
         x = self._batch(X)
-        f, energy, distance = self._energies(x)
+        f, energy, distance = self._energies(x, distances)
         self.evaluations += len(x)
         self.calls += 1
-        ok = distance <= self.tolerance
+        # exact: every point reaches by construction (to round-off)
+        ok = np.ones(len(x), dtype=bool) if distance is None else distance <= self.tolerance
         if self.formulation == "constrained":
             ok &= ((x >= self.lower - 1e-9) & (x <= self.upper + 1e-9)).all(axis=1)
         if ok.any():
@@ -206,9 +207,15 @@ class Instance:
                 )
         return f, distance
 
+    def evaluate(self, X: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """f ``(P,)`` and the distance of each point's effector to the target ``(P,)`` (m), counted."""
+        f, distance = self._score(X, distances=True)
+        assert distance is not None
+        return f, distance
+
     def __call__(self, X: ArrayLike) -> np.ndarray | float:
         """f of a batch ``(P, d)`` -> ``(P,)``, or of one point ``(d,)`` -> a float."""
-        f, _ = self.evaluate(X)
+        f, _ = self._score(X, distances=False)
         return float(f[0]) if np.ndim(X) == 1 else f
 
     # -- the constrained formulation's derivatives ---------------------------------------
@@ -238,7 +245,7 @@ class Instance:
         x = np.asarray(x, dtype=float)[None]
         if self.formulation == "constrained":
             return self._tr.samples_of(x)[0]
-        return self._encoding.sample_rows(self._encoding.from_vectors(np.clip(x, self.lower, self.upper)))[0]
+        return self._encoding.sample_rows(self._encoding.from_vectors(x))[0]
 
     def trace(self) -> list[tuple[int, float]]:
         """The anytime record: (evaluations, best torque RMS) at each improvement."""

@@ -71,7 +71,6 @@ def fixed_budget_rows(records: Sequence[dict]) -> list[dict]:
                 "within_1pct": float(np.mean(final <= WITHIN)),
                 "max_evaluations": max(r["evaluations"] for r in mine),
                 "budget": mine[0]["budget"],
-                "new_best_known": sum(bool(r.get("new_best_known")) for r in mine),
             }
         )
     last = FIXED_BUDGETS[-1]
@@ -170,6 +169,20 @@ def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: 
     return path
 
 
+def new_bests(records: Sequence[dict]) -> list[dict]:
+    """The runs below the shipped E* of their instance, reaching to 1 micrometre (not the report
+    formulation's 1 mm): each a new best known, as E* is only an upper bound."""
+    from ikbench.suite.experiment import contender_formulation
+
+    out = []
+    for r in records:
+        known, best = optimum(r["instance"]), r["best_energy"]
+        exact = contender_formulation(r["algorithm"]) != "report"
+        if known and best is not None and exact and best < known * (1 - 1e-9):
+            out.append({k: r[k] for k in ("algorithm", "instance", "seed", "best_energy", "log")} | {"optimum": known})
+    return out
+
+
 def report(out: str | Path, peers: Sequence[str]) -> dict:
     """The ECDF figure, the map, the fixed-budget table (Markdown and JSON) of the runs under ``out``."""
     import json
@@ -195,9 +208,5 @@ def report(out: str | Path, peers: Sequence[str]) -> dict:
         "table_md": str(out / "fixed_budget.md"),
         "table": table,
         "rows": rows,
-        "new_best_known": [
-            {k: r[k] for k in ("algorithm", "instance", "seed", "best_energy")}
-            for r in records
-            if r.get("new_best_known")
-        ],
+        "new_best_known": new_bests(records),
     }
