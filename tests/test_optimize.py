@@ -279,3 +279,13 @@ def test_reference_front_by_epsilon_constraint(arm, rest_optimum, tmp_path):
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
     assert len(summary["front"]) >= 5 and any(p.endswith("front.png") for p in summary["figures"])
+
+
+@pytest.mark.slow
+def test_the_default_search_finds_the_basin_a_closed_form_ik_start_leads_to(arm):
+    # At the samples (quadrature 0) the coarse problems alias: on this problem every coarse basin led to
+    # 37.286 N m, while SLSQP from a closed-form IK blend reaches 35.080 (34.919 is known elsewhere).
+    problem = Problem(START, (2.0, 0.5, 1.0), 20, 1.0, "rest", "torque-rms", 0)
+    opt = optimize(arm, problem, workers=2)
+    assert opt.constraint_violation <= 1e-6
+    assert opt.energy <= 35.081

@@ -52,13 +52,13 @@ def test_every_instance_ships_an_optimum_whose_samples_reproduce_it(arm):
         samples = np.array(record["samples"])
         assert np.sqrt(tr.error(samples)) <= FEASIBLE_M  # it reaches the target
         assert float(tr.energy(samples)) == pytest.approx(record["energy"], rel=1e-9)
-        assert record["energy"] <= min(r["energy"] for r in record["searches"]) + 1e-12
+        assert record["energy"] <= min(r["energy"] for r in record["searches"]) + 1e-9 * record["energy"]
 
 
 def test_a_small_search_never_beats_a_shipped_optimum(arm):
     from ikbench.suite.optima import verify
 
-    rows = verify(arm, ids=[spec(k).id for k in ("report", "floor")], searches=((8, 5),))
+    rows = verify(arm, ids=[spec(k).id for k in ("report", "floor")], searches=(("optimize", 8, 5),))
     for row in rows:
         assert row["ratio"] >= 1.0 - 1e-6, row  # E* is the best known: a small search cannot go below it
 

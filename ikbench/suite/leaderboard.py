@@ -123,45 +123,67 @@ def plot_ecdf(path: Path, records: Sequence[dict]) -> Path:
     return path
 
 
+def final_results(records: Sequence[dict]) -> dict[str, list[tuple[float, float]]]:
+    """Per instance, each run's final (torque RMS / E*, distance to the target in mm), from its log's
+    result: what a run ends with, whether it reaches the target or not."""
+    from ikbench.runlog import read_run
+
+    out: dict[str, list[tuple[float, float]]] = {}
+    for r in records:
+        known = optimum(r["instance"])
+        if not r.get("log") or not known:
+            continue
+        result = read_run(r["log"]).result or {}
+        if "torque_rms" in result:
+            out.setdefault(r["instance"], []).append((result["torque_rms"] / known, result["distance_mm"]))
+    return out
+
+
 def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: str = "ikbench-cga") -> Path:
     """The workspace map: each instance's target from above (x, y) and from the side (x, z), coloured by
-    the best peer's and the report GA's median E / E* (grey: not reached)."""
+    the best peer's median E / E* (grey: no run reached the target) and by the report GA's median final
+    E / E* (circled in red where its median run ends more than 1 mm from the target)."""
     from matplotlib.colors import LogNorm
     from matplotlib.figure import Figure
 
-    ratios: dict[str, dict[str, float]] = {}
+    ratios: dict[str, dict[str, list[float]]] = {}
     for r in records:
         p = precision_curve(r, [r["budget"]])[0]
-        ratios.setdefault(r["algorithm"], {}).setdefault(r["instance"], [])  # type: ignore[arg-type]
-        ratios[r["algorithm"]][r["instance"]].append(1.0 + p)  # type: ignore[attr-defined]
+        ratios.setdefault(r["algorithm"], {}).setdefault(r["instance"], []).append(1.0 + p)
     median = {a: {i: float(np.median(v)) for i, v in d.items()} for a, d in ratios.items()}
     instances = sorted({r["instance"] for r in records})
     best_peer = {
         i: min((median[a].get(i, math.inf) for a in peers if a in median), default=math.inf) for i in instances
     }
-    panels = [("best peer", best_peer), (report, median.get(report, {}))]
-    fig = Figure(figsize=(9, 7.5))
+    finals = final_results([r for r in records if r["algorithm"] == report])
+    report_ratio = {i: float(np.median([f[0] for f in v])) for i, v in finals.items()}
+    report_miss = {i: float(np.median([f[1] for f in v])) for i, v in finals.items()}
+    panels = [("best peer", best_peer, {}), (f"{report} (final)", report_ratio, report_miss)]
+    fig = Figure(figsize=(9.5, 8))
     norm = LogNorm(1.0, 10.0)
-    for row, (label, values) in enumerate(panels):
-        for col, (a, b, names) in enumerate(((0, 1, "x, y (from above)"), (0, 2, "x, z (from the side)"))):
+    pts = np.array([spec(i).target for i in instances])
+    for row, (label, values, miss) in enumerate(panels):
+        v = np.array([values.get(i, math.inf) for i in instances])
+        missed = np.array([miss.get(i, 0.0) > 1.0 for i in instances])
+        ok = np.isfinite(v)
+        for col, (a, b, names) in enumerate(((0, 1, "from above (x, y m)"), (0, 2, "from the side (x, z m)"))):
             ax = fig.add_subplot(2, 2, 2 * row + col + 1)
-            pts = np.array([spec(i).target for i in instances])
-            v = np.array([values.get(i, math.inf) for i in instances])
-            ok = np.isfinite(v)
             ax.scatter(pts[~ok, a], pts[~ok, b], c="lightgrey", s=40, edgecolors="k", linewidths=0.4)
+            edge = np.where(missed[ok], "red", "black")
             sc = ax.scatter(
                 pts[ok, a],
                 pts[ok, b],
                 c=np.clip(v[ok], 1.0, 10.0),
                 norm=norm,
                 cmap="viridis_r",
-                s=50,
-                edgecolors="k",
-                linewidths=0.4,
+                s=55,
+                edgecolors=edge.tolist(),
+                linewidths=np.where(missed[ok], 1.6, 0.4).tolist(),
             )
             ax.plot([0], [0], "r+", ms=10)
             ax.set_aspect("equal")
-            ax.set_title(f"{label}: {names}", fontsize=9)
+            extra = f"\nred ring: ends > 1 mm off ({int(missed.sum())} of {len(instances)})" if miss else ""
+            ax.set_title(f"{label}, {names}{extra}", fontsize=8)
             fig.colorbar(sc, ax=ax, label="median E / E*")
     fig.tight_layout()
     fig.savefig(path.with_suffix(".tmp.png"), dpi=100)

@@ -20,51 +20,84 @@ import numpy as np
 from ikbench import __version__
 from ikbench.arm import Arm
 from ikbench.files import write_atomic
+from ikbench.problem import FEASIBLE_M
 from ikbench.suite.instances import SUITE, InstanceSpec, shipped_optima, specs
 
-WIDE: tuple[tuple[int, int], ...] = ((192, 0), (192, 1), (48, 2), (48, 3))  # (starts, seed) of each search
+# The searches of a wide search: ("optimize", starts, seed) is ikbench optimize; ("memetic", population,
+# seed) the CGA with exact reach and the memetic polish every 10 generations on the report's budget
+# (it found lower optima than multi-start SLSQP on some instances, e.g. 06: 45.67 against 46.04).
+Search = tuple[str, int, int]
+WIDE: tuple[Search, ...] = (
+    ("optimize", 192, 0),
+    ("optimize", 192, 1),
+    ("optimize", 48, 2),
+    ("optimize", 48, 3),
+    ("memetic", 300, 0),
+    ("memetic", 300, 1),
+    ("memetic", 300, 2),
+)
 VERIFY_RTOL = 1e-3  # a recomputed E* within 0.1% of the shipped one agrees
 
 
-def wide_search(arm: Arm, spec: InstanceSpec, searches: Sequence[tuple[int, int]] = WIDE, workers: int = 1) -> dict:
-    """E* of an instance by the searches ``(starts, seed)``, with its provenance (the samples too)."""
-    from ikbench.optimize import optimize
+def one_search(arm: Arm, spec: InstanceSpec, search: Search, workers: int = 1) -> tuple[dict, np.ndarray | None]:
+    """One search of an instance: its record (method, size, seed, energy, ...) and the samples of its optimum
+    (None: it found no feasible one)."""
+    method, size, seed = search
+    record: dict[str, Any] = {"method": method, "size": size, "seed": seed}
+    if method == "optimize":
+        from ikbench.optimize import optimize
 
+        opt = optimize(arm, spec.problem(), starts=size, seed=seed, workers=workers)
+        record.update(energy=opt.energy, status=opt.status, local_optima=opt.local_optima)
+        return record, None if opt.status == "infeasible" else np.asarray(opt.samples)
+    if method == "memetic":
+        from ikbench.config import make_config
+        from ikbench.run import search as run_search
+        from ikbench.suite.record import instance_settings
+
+        settings = {**instance_settings(spec, seed), "algorithm": "cga", "reach": "exact", "polish": 10}
+        outcome = run_search(make_config({**settings, "population": size}, arm), arm)
+        record.update(energy=outcome.best.torque_rms, evaluations=outcome.evaluations)
+        return record, np.asarray(outcome.best.q)
+    raise ValueError(f"unknown search method {method!r}")
+
+
+def wide_search(
+    arm: Arm, spec: InstanceSpec, searches: Sequence[Search] = WIDE, workers: int = 1, record: dict | None = None
+) -> dict:
+    """E* of an instance by ``searches``, with its provenance (the samples too); with ``record`` (an earlier
+    wide search's), only the searches it lacks are run and its best stands unless beaten."""
+    from ikbench.optimize import Transcription
+
+    tr = Transcription(arm, spec.problem())
+    out: dict[str, Any] = (
+        dict(record) if record else {"id": spec.id, "name": spec.name, "target": list(spec.target), "searches": []}
+    )
+    done = {(r["method"], r["size"], r["seed"]) for r in out["searches"]}
     t0 = time.perf_counter()
-    runs = []
-    best = None
-    for starts, seed in searches:
-        opt = optimize(arm, spec.problem(), starts=starts, seed=seed, workers=workers)
-        runs.append(
-            {
-                "starts": starts,
-                "seed": seed,
-                "energy": opt.energy,
-                "status": opt.status,
-                "local_optima": opt.local_optima,
-            }
-        )
-        if opt.status != "infeasible" and (best is None or opt.energy < best.energy):
-            best = opt
-    if best is None:
+    for search in searches:
+        if search in done:
+            continue
+        result, samples = one_search(arm, spec, search, workers)
+        out["searches"] = [*out["searches"], result]
+        if samples is None:
+            continue
+        violation = float(np.sqrt(tr.error(samples)))
+        energy = float(tr.energy(samples))
+        if violation <= FEASIBLE_M and ("energy" not in out or energy < out["energy"]):
+            simple = float(tr.energies(samples)[0])
+            out.update(energy=energy, simple_energy=simple, constraint_violation=violation, samples=samples.tolist())
+            out["found_by"] = dict(result)
+    if "energy" not in out:
         raise RuntimeError(f"{spec.id}: no search found a feasible trajectory")
-    return {
-        "id": spec.id,
-        "name": spec.name,
-        "target": list(spec.target),
-        "energy": best.energy,
-        "simple_energy": best.simple_energy,
-        "constraint_violation": best.constraint_violation,
-        "searches": runs,
-        "elapsed_s": time.perf_counter() - t0,
-        "samples": np.asarray(best.samples).tolist(),
-    }
+    out["elapsed_s"] = out.get("elapsed_s", 0.0) + time.perf_counter() - t0
+    return out
 
 
-def provenance(arm: Arm, searches: Sequence[tuple[int, int]] = WIDE) -> dict:
+def provenance(arm: Arm, searches: Sequence[Search] = WIDE) -> dict:
     """How the shipped optima were found: the searches, the problem's settings, ikbench's version, the model."""
     return {
-        "searches": [{"starts": s, "seed": k} for s, k in searches],
+        "searches": [{"method": m, "size": n, "seed": k} for m, n, k in searches],
         "problem": {k: v for k, v in specs()[0].problem().to_dict().items() if k != "target"},
         "ikbench": __version__,
         "model_sha256": hashlib.sha256(arm.xml.encode()).hexdigest(),
@@ -80,15 +113,15 @@ def compute_optima(
     progress: Callable[[dict], None] | None = None,
 ) -> dict:
     """Wide searches of the suite's instances (``ids``: all), written to ``path`` as they finish
-    (a file already there is resumed: its instances are kept)."""
+    (a file already there is resumed: each instance's searches done are kept, the others run)."""
     arm = arm or Arm.load()
     path = Path(path)
     data: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {"suite": SUITE, "instances": {}}
     data["provenance"] = provenance(arm)
     for spec in specs():
-        if (ids is not None and spec.id not in ids) or spec.id in data["instances"]:
+        if ids is not None and spec.id not in ids:
             continue
-        record = wide_search(arm, spec, workers=workers)
+        record = wide_search(arm, spec, workers=workers, record=data["instances"].get(spec.id))
         data["instances"][spec.id] = record
         write_atomic(path, json.dumps(data, indent=1) + "\n")
         if progress is not None:
@@ -99,7 +132,7 @@ def compute_optima(
 def verify(
     arm: Arm | None = None,
     ids: Sequence[str] | None = None,
-    searches: Sequence[tuple[int, int]] = WIDE,
+    searches: Sequence[Search] = WIDE,
     workers: int = 1,
     progress: Callable[[dict], None] | None = None,
 ) -> list[dict]:
