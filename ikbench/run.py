@@ -173,6 +173,25 @@ def _summary(cfg: RunConfig, arm: Arm, best: Best, status: str, log_path: Path) 
     }
 
 
+RUN_METADATA = "ikbench.run"  # the MCAP metadata record of how a run ended (players list it)
+
+
+def run_metadata(summary: dict) -> dict[str, object]:
+    """What a player's file information shows of a run: algorithm, seed, target, status, distance, energies."""
+    keys = ("algorithm", "optimizer", "instance", "seed", "status", "energy", "boundary", "quadrature")
+    out: dict[str, object] = {k: summary[k] for k in keys if k in summary}
+    out["target_m"] = ", ".join(f"{v:g}" for v in summary["target"])
+    out["distance_mm"] = f"{summary['distance_mm']:.6g}"
+    out["torque_rms_Nm"] = f"{summary['torque_rms']:.6g}"
+    out["simple_energy"] = f"{summary['simple_energy']:.6g}"
+    if "reference" in summary:
+        out["optimality_ratio"] = f"{summary['reference']['optimality_ratio']:.6g}"
+    from ikbench.runlog.write import versions
+
+    out["ikbench"] = versions()["ikbench"]
+    return out
+
+
 def playback(log: McapLog, arm: Arm, trajectory: Trajectory, target: np.ndarray, scene: ArmScene) -> None:
     """The motion at :data:`PLAYBACK_RATE_HZ` of trajectory time, on one timeline after what the log holds.
 
@@ -203,6 +222,7 @@ def _close_with_result(
         else:
             summary["reference"] = grade(best.energy, summary["distance_mm"], ref)
     log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg, arm)})
+    log.add_metadata(RUN_METADATA, run_metadata(summary))
     log.event(
         "info" if summary["status"] == "completed" else "warning",
         f"run {summary['status']}: distance {summary['distance_mm']:.3g} mm, {cfg.problem.energy} {best.energy:.6g}",

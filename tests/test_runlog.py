@@ -150,6 +150,17 @@ def test_log_events_mark_start_progress_and_end(logs):
     assert events[-1].startswith("run completed")
 
 
+@pytest.mark.parametrize("which", ["run", "optimize"])
+def test_the_run_metadata_at_close_says_what_ran_and_how_it_ended(logs, which):
+    run = read_run(logs[which])
+    meta = {k.removeprefix("ikbench.run."): v for k, v in run.metadata.items() if k.startswith("ikbench.run.")}
+    assert meta["algorithm"] == run.result["algorithm"] and meta["seed"] == str(run.result["seed"])
+    assert meta["status"] == "completed"
+    assert float(meta["distance_mm"]) == pytest.approx(run.result["distance_mm"], rel=1e-5)
+    assert float(meta["torque_rms_Nm"]) == pytest.approx(run.result["torque_rms"], rel=1e-5)
+    assert meta["target_m"] == ", ".join(f"{v:g}" for v in run.result["target"]) and meta["ikbench"]
+
+
 def test_chunks_are_small_and_compressed(logs):
     with logs["run"].open("rb") as f:
         summary = make_reader(f).get_summary()

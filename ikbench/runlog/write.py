@@ -1,7 +1,8 @@
 """Writing MCAP run logs: the topics, the writer (chunked, zstd, indexed, flushed as chunks complete).
 
 Layout of ``run.mcap`` (SPEC "The run log"): metadata ``ikbench`` (versions, command
-line), attachment ``models/arm4dof.xml`` (the exact model text), ikbench's JSON channels
+line) and, at close, ``ikbench.run`` (what the run was and how it ended), attachment
+``models/arm4dof.xml`` (the exact model text), ikbench's JSON channels
 (``/ikbench/config``, ``/ikbench/generation``, ``/ikbench/best``, ``/ikbench/result``,
 ``/ikbench/start``; schemas in :mod:`ikbench.schemas`) and Foxglove's protobuf channels
 (``/tf``, ``/scene``, ``/joint_states``, ``/log``; :mod:`ikbench.scene`). Times are
@@ -188,6 +189,11 @@ class McapLog:
             ns = start_ns + round(float(tk) * 1e9)
             self.write_proto(TOPIC_TF, scene.transforms(q[k], ns), ns)
             self.write_proto(TOPIC_JOINT_STATES, scene.joint_states(q[k], qd[k], tau[k], ns), ns)
+
+    def add_metadata(self, name: str, values: dict[str, object]) -> None:
+        """A metadata record ``name`` (values as text; MCAP metadata is string to string)."""
+        with self._naming_the_file():
+            self._writer.add_metadata(name, {k: str(v) for k, v in values.items()})
 
     def flush(self) -> None:
         """Finish the open chunk and put everything written so far on disk (a run's config and start,
