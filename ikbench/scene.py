@@ -33,6 +33,7 @@ from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
+from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.duration_pb2 import Duration
 from google.protobuf.timestamp_pb2 import Timestamp
@@ -75,6 +76,9 @@ def _color(rgba: tuple[float, float, float, float]) -> Color:
 def log_message(ns: int, level: str, text: str, name: str = "ikbench") -> Log:
     """A ``foxglove.Log`` event; ``level`` one of info, warning, error."""
     return Log(timestamp=stamp(ns), level=LOG_LEVELS[level], message=text, name=name)
+
+
+MISS_SHOWN_M = 5e-4  # the effector's miss is drawn (a line and its length) when it is farther than this
 
 
 class ArmScene:
@@ -164,7 +168,8 @@ class ArmScene:
         path: np.ndarray | None = None,
     ) -> SceneUpdate:
         """``foxglove.SceneUpdate``: the links in their frames, the target, a floor at the foot of the
-        base and, if given, the effector ``path`` ``(K, 3)`` m as a line in the root frame."""
+        base and, if given, the effector ``path`` ``(K, 3)`` m as a line in the root frame, with the miss
+        (the path's end to the target, if farther than :data:`MISS_SHOWN_M`) as a line labelled in mm."""
         entities = []
         for frame, name, body in zip(self.frames, LINK_BODIES, self.bodies, strict=True):
             e = self._entity(ns, frame, name, "link")
@@ -212,4 +217,33 @@ class ArmScene:
                 )
             )
             entities.append(trail)
+            miss = float(np.linalg.norm(path[-1] - target))
+            if miss > MISS_SHOWN_M:
+                entities.append(self._miss(ns, path[-1], target, miss))
         return SceneUpdate(entities=entities)
+
+    def _miss(self, ns: int, end: np.ndarray, target: np.ndarray, miss: float) -> SceneEntity:
+        """The line from where the effector ends to the target, with its length in mm beside it."""
+        e = self._entity(ns, self.root, "miss", f"the effector ends {miss * 1000:.3g} mm from the target", False)
+        red = _color((0.85, 0.1, 0.1, 1.0))
+        e.lines.append(
+            LinePrimitive(
+                type=LinePrimitive.Type.LINE_STRIP,
+                pose=_pose(np.zeros(3)),
+                thickness=3.0,
+                scale_invariant=True,
+                points=[_point(end), _point(target)],
+                color=red,
+            )
+        )
+        e.texts.append(
+            TextPrimitive(
+                pose=_pose(0.5 * (end + target) + np.array([0.0, 0.0, 0.08])),
+                billboard=True,
+                font_size=14.0,
+                scale_invariant=True,
+                color=red,
+                text=f"miss {miss * 1000:.3g} mm",
+            )
+        )
+        return e

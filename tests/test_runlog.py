@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 
 import jsonschema
+import numpy as np
 import pytest
 from commands import cli
 from mcap.reader import make_reader
@@ -141,6 +142,19 @@ def test_scene_has_links_target_floor_and_path(logs):
     assert "effector_path" not in {e.id for e in scenes[0].entities} and "target" in {e.id for e in scenes[0].entities}
     searching = {e.id: e for e in scenes[1].entities}
     assert len(searching["effector_path"].lines[0].points) == SMALL["samples"]
+
+
+def test_the_miss_is_a_line_to_the_target_labelled_with_its_length(logs):
+    run = read_run(logs["run"])
+    miss = run.result["distance_mm"]
+    assert miss > 0.5  # a small penalty run misses the target
+    by_id = {e.id: e for e in read_log(logs["run"]).messages["/scene"][-1].entities}
+    line, text = by_id["miss"].lines[0], by_id["miss"].texts[0]
+    end, target = (np.array([p.x, p.y, p.z]) for p in line.points)
+    assert np.linalg.norm(end - target) * 1000 == pytest.approx(miss, rel=1e-6)
+    assert np.allclose(target, run.result["target"]) and text.text == f"miss {miss:.3g} mm"
+    exact = {e.id for e in read_log(logs["optimize"]).messages["/scene"][-1].entities}
+    assert "miss" not in exact and "effector_path" in exact  # an optimum on the target shows none
 
 
 def test_log_events_mark_start_progress_and_end(logs):
