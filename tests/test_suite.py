@@ -249,3 +249,23 @@ def test_the_readme_example_runs_as_written(tmp_path, monkeypatch):
 def test_instance_shortcut_is_the_class():
     inst = instance("edge", "report", budget=5)
     assert isinstance(inst, Instance) and inst.formulation == "report" and inst.budget == 5
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"seeds": [-1]}, r"a seed must be a whole number in \[0, 4294967294\]"),
+        ({"seeds": [0, 0]}, "seed given twice: 0"),
+        ({"budget": 0}, r"budget must be a whole number of evaluations in \[1, 10,000,000\]"),
+        ({"budget": 10**11}, "budget must be a whole number"),
+        ({"instances": ["99"]}, "no instance '99'"),
+        ({"algorithms": ["random", "random"]}, "algorithm given twice: random"),
+        ({"algorithms": []}, "at least one algorithm"),
+        ({"scheduler": "nonsense"}, "is not a Dask scheduler address"),
+    ],
+)
+def test_bad_suite_runs_are_refused_before_any_work(tmp_path, kwargs, message):
+    settings = {"algorithms": ["random"], "instances": ["0"], "seeds": [0], "budget": 10, **kwargs}
+    with pytest.raises(Exception, match=message):
+        suite_run(settings.pop("algorithms"), tmp_path / "out", **settings)
+    assert not list((tmp_path / "out").glob("runs/*/*"))

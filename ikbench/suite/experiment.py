@@ -25,12 +25,13 @@ import numpy as np
 from ikbench.errors import InputError
 from ikbench.files import exclusive, prepare_out_dir, write_atomic
 from ikbench.solvers.driver import Best, Generation, Observer
-from ikbench.suite.instance import DEFAULT_BUDGET, REACH_TOLERANCE_M, Instance
+from ikbench.suite.instance import DEFAULT_BUDGET, REACH_TOLERANCE_M, Instance, check_budget
 from ikbench.suite.instances import SUITE, InstanceSpec, optimum, spec, specs
 from ikbench.suite.peers import PEERS, missing_library
 from ikbench.workers import run_on_dask, schedule, worker_count
 
 TRACE_NAME = "trace.json"
+MAX_SEED = 2**32 - 2  # nevergrad's and cma's seeds are 32-bit (cma's is the seed + 1)
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)
 
 
@@ -194,9 +195,19 @@ def suite_run(
     """Run every (algorithm, instance, seed) not already complete in ``out_dir``, then write the IOHprofiler
     data of every complete run to ``out_dir/ioh``. Returns the counts, the paths and the wall time."""
     check_contenders(algorithms)
-    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
-        raise InputError(f"budget must be a whole number of evaluations >= 1, got {budget!r}")
+    check_budget(budget)
+    for seed in seeds:
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+            raise InputError(
+                f"a seed must be a whole number in [0, {MAX_SEED}] (every peer's library takes it), got {seed!r}"
+            )
     chosen = [spec(i).id for i in instances] if instances else [s.id for s in specs()]
+    for what, values in (("algorithm", algorithms), ("instance", chosen), ("seed", seeds)):
+        repeated = sorted({str(v) for v in values if list(values).count(v) > 1})
+        if repeated:
+            raise InputError(f"{what} given twice: {', '.join(repeated)}")
+    if not algorithms or not seeds:
+        raise InputError("a suite run needs at least one algorithm and one seed")
     out = prepare_out_dir(out_dir).resolve()
     with exclusive(out, "ikbench suite run"):
         t0 = time.perf_counter()

@@ -41,8 +41,18 @@ from ikbench.trajectory import blend, evaluation_nodes, time_grid
 
 FORMULATIONS = ("exact", "constrained", "report")
 DEFAULT_BUDGET = 15_300  # the report's: population 300 x (50 generations + 1)
+MAX_BUDGET = 10_000_000
 REPORT_LAMBDA = 0.001  # the report's default weight of the energy in (21)
 REACH_TOLERANCE_M = {"exact": FEASIBLE_M, "constrained": FEASIBLE_M, "report": REACHED_M}
+
+
+def check_budget(budget: object) -> None:
+    """InputError unless ``budget`` is a whole number of evaluations in [1, :data:`MAX_BUDGET`]."""
+    if isinstance(budget, bool) or not isinstance(budget, int | np.integer) or not 1 <= budget <= MAX_BUDGET:
+        raise InputError(
+            f"budget must be a whole number of evaluations in [1, {MAX_BUDGET:,}] (a run's anytime record is held "
+            f"in memory), got {budget!r}"
+        )
 
 
 class BudgetExhausted(RuntimeError):
@@ -75,8 +85,7 @@ class Instance:
     ) -> None:
         if formulation not in FORMULATIONS:
             raise InputError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {formulation!r}")
-        if isinstance(budget, bool) or not isinstance(budget, int | np.integer) or budget < 1:
-            raise InputError(f"budget must be a whole number of evaluations >= 1, got {budget!r}")
+        check_budget(budget)
         self.spec = key if isinstance(key, InstanceSpec) else spec(key)
         self.formulation = formulation
         self.budget = int(budget)
