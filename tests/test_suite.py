@@ -198,7 +198,8 @@ def test_a_small_suite_run_end_to_end_with_ioh_data_and_resume(tmp_path):
         runs = sorted(set(rows["run_id"].to_list()))
         mine = rows.filter(rows["run_id"] == runs[r["seed"]])
         logged = [(int(e), float(y)) for e, y in zip(mine["evaluations"], mine["raw_y"], strict=True)]
-        assert logged[: len(r["trace"])] == [(e, pytest.approx(v, rel=1e-9)) for e, v in r["trace"]]
+        known = listing()[int(r["instance"][-2:])]["optimum"]
+        assert logged[: len(r["trace"])] == [(e, pytest.approx(v / known - 1.0, rel=1e-9)) for e, v in r["trace"]]
     # a re-run reuses every complete run; a run cut off (no trace.json) is run again
     cut = Path(records[0]["log"]).parent
     (cut / TRACE_NAME).unlink()

@@ -288,8 +288,9 @@ def write_ioh(root: Path, records: Sequence[dict]) -> Path:
     """The runs' anytime traces as IOHprofiler data under ``root`` (replaced whole), by ``ioh``'s logger.
 
     Each algorithm is one logger folder, each instance one problem (``ikb_phys_1_07``, its dimension
-    the formulation's), each seed one run. The logged value of an evaluation is the best torque RMS
-    that reached the target by then (inf before any did): the logger's improvements are the trace's.
+    the formulation's), each seed one run. The logged value of an evaluation is the precision
+    f / E* - 1 of the best torque RMS that reached the target by then (inf before any did; E* the
+    shipped optimum): the logger's improvements are the trace's.
     """
     try:
         import ioh
@@ -319,7 +320,10 @@ def write_ioh(root: Path, records: Sequence[dict]) -> Path:
             for record in sorted(
                 (r for r in records if r["algorithm"] == name and r["instance"] == instance_id), key=lambda r: r["seed"]
             ):
-                values = anytime(record)[: min(record["evaluations"], record["budget"])]
+                known = optimum(record["instance"])
+                if not known:
+                    raise InputError(f"{record['instance']} has no shipped optimum: its precision is not defined")
+                values = anytime(record)[: min(record["evaluations"], record["budget"])] / known - 1.0
                 queue.values = values[::-1].tolist()
                 for _ in range(len(values)):
                     problem(x)  # type: ignore[arg-type]
