@@ -139,7 +139,7 @@ def plot_starts(run: RunLog, path: Path) -> Path:
     ax.plot(i[feasible], energy[feasible], "o", label="local optimum of the start")
     if (~feasible).any():
         ax.plot(i[~feasible], energy[~feasible], "x", color="tab:red", label="start that missed the target")
-    best = [s["best_energy"] if s["best_energy"] is not None else np.nan for s in starts]
+    best = [s.get("best_energy", np.nan) for s in starts]  # absent until a full-resolution one is feasible
     ax.step(i, best, where="post", color="k", label="best so far")
     baseline = (run.result or {}).get("baseline")
     if baseline:

@@ -16,6 +16,7 @@ import pytest
 from commands import cli, start
 
 from ikbench.config import CONFIG_SCHEMA
+from ikbench.errors import InputError
 from ikbench.runlog import McapLog, read_run
 
 pytestmark = pytest.mark.slow  # the command line under hostile use: a subprocess a case
@@ -160,12 +161,23 @@ def _wait_for(path: Path, timeout: float = 60.0) -> None:
         time.sleep(0.02)
 
 
+def _generations_so_far(path: Path) -> list:
+    """The generation records a running run has flushed (none while its header is still being written)."""
+    try:
+        return read_run(path).generations
+    except InputError:
+        return []
+
+
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signal_finishes_the_generation_and_closes_the_log_as_interrupted(tmp_path, sig, code):
     out = tmp_path / "r"
     proc = start("evolve", "--population", "200", "--generations", "100000", "--samples", "10", "--out", str(out))
     _wait_for(out / "run.mcap")
-    time.sleep(1.0)
+    deadline = time.monotonic() + 60.0
+    while len(_generations_so_far(out / "run.mcap")) < 3:  # some generations on disk (a loaded machine is slow)
+        assert time.monotonic() < deadline, "no generation was logged"
+        time.sleep(0.1)
     proc.send_signal(sig)
     assert proc.wait(timeout=120) == code
     assert "Traceback" not in proc.stderr.read()
