@@ -271,8 +271,9 @@ def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
     """The suite's instance API against the bare energy it wraps, on batches of ``population`` (exact
     formulation, the default instance): each per evaluation (us) and the API's overhead above it."""
     from ikbench.suite import Instance
+    from ikbench.suite.instance import MAX_BUDGET
 
-    inst = Instance(0, "exact", budget=10**12, arm=arm)
+    inst = Instance(0, "exact", budget=MAX_BUDGET, arm=arm)
     X = np.random.default_rng(0).uniform(inst.lower, inst.upper, (population, inst.dimension))
     encoding, objective = inst._encoding, inst._objective
 

@@ -173,11 +173,15 @@ def _generations_so_far(path: Path) -> list:
 def test_a_signal_finishes_the_generation_and_closes_the_log_as_interrupted(tmp_path, sig, code):
     out = tmp_path / "r"
     proc = start("evolve", "--population", "200", "--generations", "100000", "--samples", "10", "--out", str(out))
-    _wait_for(out / "run.mcap")
-    deadline = time.monotonic() + 60.0
-    while len(_generations_so_far(out / "run.mcap")) < 3:  # some generations on disk (a loaded machine is slow)
-        assert time.monotonic() < deadline, "no generation was logged"
-        time.sleep(0.1)
+    try:
+        _wait_for(out / "run.mcap")
+        deadline = time.monotonic() + 60.0
+        while len(_generations_so_far(out / "run.mcap")) < 3:  # some generations on disk (a loaded machine is slow)
+            assert time.monotonic() < deadline, "no generation was logged"
+            time.sleep(0.1)
+    except BaseException:
+        proc.kill()  # a run of 100,000 generations is not left behind
+        raise
     proc.send_signal(sig)
     assert proc.wait(timeout=120) == code
     assert "Traceback" not in proc.stderr.read()
