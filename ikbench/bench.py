@@ -269,7 +269,8 @@ def load_ratios(idle: dict, loaded: dict) -> dict:
 
 def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
     """The suite's instance API against the bare energy it wraps, on batches of ``population`` (exact
-    formulation, the default instance): each per evaluation (us) and the API's overhead above it."""
+    formulation, the default instance): each per evaluation (us), the difference (within the machine's
+    noise of a few us) and the API's own checks of a batch, timed alone."""
     from ikbench.suite import Instance
     from ikbench.suite.instance import MAX_BUDGET
 
@@ -282,15 +283,17 @@ def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
         objective.energy_of(arm, *encoding.trajectories(genomes))
 
     api, alone = [], []
-    for _ in range(3):  # interleaved, so that a slow spell of the machine falls on both
+    for _ in range(3):  # alternated rounds, so that a slow spell of the machine falls on both
         api.append(_best_time(lambda: inst(X), repeats))
         alone.append(_best_time(bare, repeats))
     per_api, per_bare = 1e6 * min(api) / population, 1e6 * min(alone) / population
+    checks = _best_time(lambda: inst._batch(X), repeats)  # the API's own work: shape, finiteness, budget
     return {
         "batch": population,
         "api_us_per_evaluation": per_api,
         "bare_us_per_evaluation": per_bare,
         "overhead_us_per_evaluation": per_api - per_bare,
+        "checks_us_per_evaluation": 1e6 * checks / population,
     }
 
 
