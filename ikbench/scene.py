@@ -73,6 +73,19 @@ def _color(rgba: tuple[float, float, float, float]) -> Color:
     return Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
 
 
+def _line(points: np.ndarray, thickness: float, scale_invariant: bool, color: Color) -> LinePrimitive:
+    """A line strip through ``points`` ``(K, 3)`` m in its entity's frame (thickness in m, or in pixels
+    if ``scale_invariant``)."""
+    return LinePrimitive(
+        type=LinePrimitive.Type.LINE_STRIP,
+        pose=_pose(np.zeros(3)),
+        thickness=thickness,
+        scale_invariant=scale_invariant,
+        points=[_point(p) for p in points],
+        color=color,
+    )
+
+
 def log_message(ns: int, level: str, text: str, name: str = "ikbench") -> Log:
     """A ``foxglove.Log`` event; ``level`` one of info, warning, error."""
     return Log(timestamp=stamp(ns), level=LOG_LEVELS[level], message=text, name=name)
@@ -206,16 +219,7 @@ class ArmScene:
         entities.append(floor)
         if path is not None:
             trail = self._entity(ns, self.root, "effector_path", "effector path", frame_locked=False)
-            trail.lines.append(
-                LinePrimitive(
-                    type=LinePrimitive.Type.LINE_STRIP,
-                    pose=_pose(np.zeros(3)),
-                    thickness=0.01,
-                    scale_invariant=False,
-                    points=[_point(p) for p in path],
-                    color=_color((0.2, 0.5, 0.9, 1.0)),
-                )
-            )
+            trail.lines.append(_line(path, 0.01, False, _color((0.2, 0.5, 0.9, 1.0))))
             entities.append(trail)
             miss = float(np.linalg.norm(path[-1] - target))
             if miss > MISS_SHOWN_M:
@@ -226,16 +230,7 @@ class ArmScene:
         """The line from where the effector ends to the target, with its length in mm beside it."""
         e = self._entity(ns, self.root, "miss", f"the effector ends {miss * 1000:.3g} mm from the target", False)
         red = _color((0.85, 0.1, 0.1, 1.0))
-        e.lines.append(
-            LinePrimitive(
-                type=LinePrimitive.Type.LINE_STRIP,
-                pose=_pose(np.zeros(3)),
-                thickness=3.0,
-                scale_invariant=True,
-                points=[_point(end), _point(target)],
-                color=red,
-            )
-        )
+        e.lines.append(_line(np.array([end, target]), 3.0, True, red))
         e.texts.append(
             TextPrimitive(
                 pose=_pose(0.5 * (end + target) + np.array([0.0, 0.0, 0.08])),

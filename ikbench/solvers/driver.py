@@ -59,6 +59,33 @@ class Generation:
     def to_dict(self) -> dict:
         return dict(self.__dict__)
 
+    @classmethod
+    def of_best(
+        cls,
+        index: int,
+        evaluations: int,
+        best: Best,
+        mean_fitness: float,
+        worst_fitness: float,
+        elapsed_s: float,
+        sigmas: tuple[float, float],
+    ) -> Generation:
+        """The record of a generation whose best so far is ``best`` (sigmas: sigma_1, sigma_2 of (24))."""
+        return cls(
+            index=index,
+            evaluations=evaluations,
+            best_fitness=best.fitness,
+            mean_fitness=mean_fitness,
+            worst_fitness=worst_fitness,
+            best_error=best.error,
+            best_energy=best.energy,
+            best_simple_energy=best.simple_energy,
+            best_torque_rms=best.torque_rms,
+            elapsed_s=elapsed_s,
+            sigma_error=sigmas[0],
+            sigma_energy=sigmas[1],
+        )
+
 
 @dataclass
 class Outcome:
@@ -113,19 +140,10 @@ def best_of(encoding: Encoding, objective: Objective, arm: Arm, step: Step) -> B
 
 def _record(index: int, evaluations: int, best: Best, step: Step, objective: Objective, started: float) -> Generation:
     fitness = step.population_fitness
-    return Generation(
-        index=index,
-        evaluations=evaluations,
-        best_fitness=best.fitness,
-        mean_fitness=float(fitness.mean()),
-        worst_fitness=float(fitness.min() if objective.maximise else fitness.max()),
-        best_error=best.error,
-        best_energy=best.energy,
-        best_simple_energy=best.simple_energy,
-        best_torque_rms=best.torque_rms,
-        elapsed_s=time.perf_counter() - started,
-        sigma_error=step.sigma_error,
-        sigma_energy=step.sigma_energy,
+    worst = float(fitness.min() if objective.maximise else fitness.max())
+    elapsed = time.perf_counter() - started
+    return Generation.of_best(
+        index, evaluations, best, float(fitness.mean()), worst, elapsed, (step.sigma_error, step.sigma_energy)
     )
 
 

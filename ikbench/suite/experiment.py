@@ -25,7 +25,7 @@ import numpy as np
 from ikbench.errors import InputError
 from ikbench.files import exclusive, prepare_out_dir, write_atomic
 from ikbench.solvers.driver import Best, Generation, Observer
-from ikbench.suite.instance import DEFAULT_BUDGET, REACH_TOLERANCE_M, Instance, check_budget
+from ikbench.suite.instance import DEFAULT_BUDGET, REACH_TOLERANCE_M, Instance, beats_optimum, check_budget
 from ikbench.suite.instances import SUITE, InstanceSpec, optimum, spec, specs
 from ikbench.suite.peers import PEERS, missing_library
 from ikbench.workers import run_on_dask, schedule, worker_count
@@ -150,9 +150,7 @@ def run_cell(name: str, instance_id: str, seed: int, budget: int, folder: str) -
         "best_energy": best,
         "optimum": known,
         "precision": (best / known - 1.0) if best is not None and known else None,
-        "new_best_known": bool(
-            best is not None and known and contender_formulation(name) != "report" and best < known * (1 - 1e-9)
-        ),
+        "new_best_known": beats_optimum(best, known, contender_formulation(name)),
         "wall_s": time.perf_counter() - t0,
         "log": log,
     }

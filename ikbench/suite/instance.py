@@ -55,6 +55,15 @@ def check_budget(budget: object) -> None:
         )
 
 
+def beats_optimum(energy: float | None, known: float | None, formulation: str) -> bool:
+    """Whether ``energy`` (N m), reached in ``formulation``, is a new best known below the shipped E*
+    ``known``: only where reaching is held to 1 micrometre (E* is an upper bound on the optimum; the
+    report formulation's 1 mm allows less energy than the problem does)."""
+    if energy is None or not known:
+        return False
+    return REACH_TOLERANCE_M[formulation] <= FEASIBLE_M and energy < known * (1.0 - 1e-9)
+
+
 class BudgetExhausted(RuntimeError):
     """An evaluation past the instance's budget."""
 
@@ -151,12 +160,7 @@ class Instance:
     @property
     def new_best_known(self) -> bool:
         """Whether the best so far beats the shipped E* (reaching to 1 micrometre: E* is an upper bound)."""
-        return bool(
-            self.improvements
-            and self.optimum is not None
-            and self.tolerance <= FEASIBLE_M
-            and self.best_energy < self.optimum * (1.0 - 1e-9)
-        )
+        return bool(self.improvements) and beats_optimum(self.best_energy, self.optimum, self.formulation)
 
     # -- evaluation ----------------------------------------------------------------------
     def _batch(self, X: ArrayLike) -> np.ndarray:
@@ -266,16 +270,3 @@ class Instance:
         from ikbench.suite.record import write_instance_log
 
         return write_instance_log(self, out_dir, optimizer, seed)
-
-    def summary(self) -> dict:
-        """The instance's figures: id, formulation, evaluations, budget, best energy, E*, precision."""
-        return {
-            "instance": self.id,
-            "formulation": self.formulation,
-            "evaluations": self.evaluations,
-            "budget": self.budget,
-            "best_energy": self.best_energy if self.improvements else None,
-            "optimum": self.optimum,
-            "precision": self.precision() if self.improvements and self.optimum else None,
-            "new_best_known": self.new_best_known,
-        }

@@ -195,12 +195,12 @@ def new_bests(records: Sequence[dict]) -> list[dict]:
     """The runs below the shipped E* of their instance, reaching to 1 micrometre (not the report
     formulation's 1 mm): each a new best known, as E* is only an upper bound."""
     from ikbench.suite.experiment import contender_formulation
+    from ikbench.suite.instance import beats_optimum
 
     out = []
     for r in records:
-        known, best = optimum(r["instance"]), r["best_energy"]
-        exact = contender_formulation(r["algorithm"]) != "report"
-        if known and best is not None and exact and best < known * (1 - 1e-9):
+        known = optimum(r["instance"])
+        if beats_optimum(r["best_energy"], known, contender_formulation(r["algorithm"])):
             out.append({k: r[k] for k in ("algorithm", "instance", "seed", "best_energy", "log")} | {"optimum": known})
     return out
 

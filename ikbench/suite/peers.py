@@ -14,7 +14,6 @@ The libraries are the ``peers`` extra: ``pip install "ikbench[peers]"``.
 from __future__ import annotations
 
 import contextlib
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -191,8 +190,3 @@ def missing_library(peer: Peer) -> str | None:
     if importlib.util.find_spec(peer.library) is None:
         return f'peer {peer.name!r} needs {peer.library}: pip install "ikbench[peers]"'
     return None
-
-
-def within(instance: Instance) -> bool:
-    """Whether the instance's evaluations are within its budget (always, by construction: a check)."""
-    return instance.evaluations <= instance.budget and math.isfinite(instance.budget)

@@ -46,20 +46,8 @@ def write_instance_log(instance: Instance, out_dir: str | Path, optimizer: str, 
     history = []
     for k, m in enumerate(instance.improvements):
         best = best_of_samples(cfg, arm, instance.samples_of(m.x), m.value)
-        record = Generation(
-            index=k,
-            evaluations=m.evaluations,
-            best_fitness=m.value,
-            mean_fitness=m.batch_mean,
-            worst_fitness=m.batch_worst,
-            best_error=best.error,
-            best_energy=best.energy,
-            best_simple_energy=best.simple_energy,
-            best_torque_rms=best.torque_rms,
-            elapsed_s=m.elapsed_s,
-            sigma_error=cfg.fitness.sigma_error,
-            sigma_energy=cfg.fitness.sigma_energy,
-        )
+        sigmas = (cfg.fitness.sigma_error, cfg.fitness.sigma_energy)
+        record = Generation.of_best(k, m.evaluations, best, m.batch_mean, m.batch_worst, m.elapsed_s, sigmas)
         history.append((record, best))
     final = history[-1][1]
     extra = {
