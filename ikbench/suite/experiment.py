@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from ikbench.suite.instance import DEFAULT_BUDGET, REACH_TOLERANCE_M, Instance, 
 from ikbench.suite.instances import SUITE, InstanceSpec, optimum, spec, specs
 from ikbench.suite.peers import PEERS, missing_library
 from ikbench.workers import run_on_dask, schedule, worker_count
+
+if TYPE_CHECKING:
+    from ikbench.optimize import LocalResult
 
 TRACE_NAME = "trace.json"
 MAX_SEED = 2**32 - 2  # nevergrad's and cma's seeds are 32-bit (cma's is the seed + 1)
@@ -98,12 +102,13 @@ def _native(native: Native, s: InstanceSpec, seed: int, budget: int, out: Path) 
         points: list[tuple[int, float]] = []
         spent = [0]
 
-        def on_start(i: int, result: object) -> None:
-            spent[0] += result.evaluations  # type: ignore[attr-defined]
-            full = len(result.samples) == s.problem().samples  # type: ignore[attr-defined]
-            feasible = result.violation <= REACH_TOLERANCE_M["constrained"]  # type: ignore[attr-defined]
-            if full and feasible and (not points or result.energy < points[-1][1]):  # type: ignore[attr-defined]
-                points.append((spent[0], float(result.energy)))  # type: ignore[attr-defined]
+        samples = s.problem().samples
+
+        def on_start(i: int, result: LocalResult) -> None:
+            spent[0] += result.evaluations
+            full, feasible = len(result.samples) == samples, result.violation <= REACH_TOLERANCE_M["constrained"]
+            if full and feasible and (not points or result.energy < points[-1][1]):
+                points.append((spent[0], float(result.energy)))
 
         summary = optimize_run(
             make_config({**settings, "algorithm": OPTIMIZE}), out, figures=False, workers=1, on_start=on_start
