@@ -189,32 +189,36 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def _cmd_evolve(args: argparse.Namespace) -> int:
-    from ikbench.config import make_config
+    from ikbench.workers import plotting_standby
 
-    settings = _settings(args, EVOLVE_OPTIONS)
-    cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
-    from ikbench.arm import Arm
-    from ikbench.run import evolve
+    with plotting_standby() as painter:  # first: it imports the plotting while this process imports the run
+        from ikbench.config import make_config
 
-    arm = Arm.load()
-    bar = Bar(cfg.generations + 1, "gen")
+        settings = _settings(args, EVOLVE_OPTIONS)
+        cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
+        from ikbench.arm import Arm
+        from ikbench.run import evolve
 
-    def progress(record: Generation) -> None:
-        bar.update(record.index + 1, f"best {record.best_fitness:.5g}, e {record.best_error:.2e} m^2")
+        arm = Arm.load()
+        bar = Bar(cfg.generations + 1, "gen")
 
-    with Stop() as stop:
-        try:
-            summary = evolve(
-                cfg,
-                args.out,
-                arm,
-                command_line=["ikbench", *sys.argv[1:]],
-                progress=progress,
-                should_stop=lambda: stop.stop,
-                reference=args.reference,
-            )
-        finally:
-            bar.close()
+        def progress(record: Generation) -> None:
+            bar.update(record.index + 1, f"best {record.best_fitness:.5g}, e {record.best_error:.2e} m^2")
+
+        with Stop() as stop:
+            try:
+                summary = evolve(
+                    cfg,
+                    args.out,
+                    arm,
+                    command_line=["ikbench", *sys.argv[1:]],
+                    progress=progress,
+                    should_stop=lambda: stop.stop,
+                    figures=painter,
+                    reference=args.reference,
+                )
+            finally:
+                bar.close()
     return _report_run(args, summary, stop)
 
 

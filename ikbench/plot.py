@@ -40,6 +40,12 @@ def _figure(
     return fig, axes
 
 
+def _title(ax: Axes, text: str) -> None:
+    """``text`` as the panel's title, at a fixed height: matplotlib otherwise measures every tick label to
+    place it, at each draw (half the drawing time of a figure)."""
+    ax.set_title(text, y=1.0)
+
+
 def _save(fig: Figure, path: Path) -> Path:
     """The figure as a PNG at ``path``, whole or not at all."""
     image = io.BytesIO()
@@ -77,7 +83,7 @@ def plot_joints(run: RunLog, arm: Arm, path: Path) -> Path:
         ax.plot(ts, qs[:, j], "o", ms=3, color=JOINT_COLORS[j], label="samples")
         for limit in (arm.lower[j], arm.upper[j]):
             ax.axhline(np.degrees(limit), color="0.5", ls="--", lw=0.8)
-        ax.set_title(f"θ{j + 1}")
+        _title(ax, f"θ{j + 1}")
         ax.set_ylabel("deg")
     title = f"Joint trajectories ({run.config['algorithm']}, seed {run.config['seed']})"
     return _finish_joint_panels(fig, axes, title, path)
@@ -106,10 +112,10 @@ def plot_arm(run: RunLog, arm: Arm, path: Path) -> Path:
     top.plot(target[0], target[1], "s", color="tab:purple", ms=10, label="target")
     side.set_xlabel("r: horizontal distance along the arm's plane [m]")
     side.set_ylabel("z [m]")
-    side.set_title("side view (in the arm's plane)")
+    _title(side, "side view (in the arm's plane)")
     top.set_xlabel("x [m]")
     top.set_ylabel("y [m]")
-    top.set_title("top view")
+    _title(top, "top view")
     for ax in (side, top):
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
@@ -146,7 +152,7 @@ def plot_starts(run: RunLog, path: Path) -> Path:
         ax.axhline(baseline["energy"], color="0.5", ls=":", lw=1, label="trivial baseline")
     ax.set_xlabel("start")
     ax.set_ylabel(f"energy ({run.config['energy']})")
-    ax.set_title(f"Reference optimiser: {len(starts)} starts")
+    _title(ax, f"Reference optimiser: {len(starts)} starts")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
@@ -172,15 +178,16 @@ def plot_convergence(run: RunLog, path: Path) -> Path:
     if (best > 0).all() and (mean > 0).all():
         fit.set_yscale("log")
     fit.set_xlabel("generation")
-    fit.set_title(f"fitness ({run.config['fitness']})")
+    _title(fit, f"fitness ({run.config['fitness']})")
     parts.semilogy(g, np.maximum([r["best_error"] for r in gens], 1e-300), label="best: error e [m²]")
     parts.semilogy(g, [r["best_simple_energy"] for r in gens], label="best: simple energy")
     parts.semilogy(g, [r["best_torque_rms"] for r in gens], label="best: torque RMS [N m]")
     _reference_line(parts, run)
     parts.set_xlabel("generation")
-    parts.set_title("best individual")
+    _title(parts, "best individual")
     for ax in (fit, parts):
-        ax.grid(alpha=0.3, which="both")
+        ax.minorticks_off()  # a log axis's minor ticks are most of the figure's drawing time
+        ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
 
@@ -224,7 +231,7 @@ def plot_front(run: RunLog, path: Path) -> Path:
     ax.set_yscale("log")
     ax.set_xlabel(f"energy ({run.config['energy']})")
     ax.set_ylabel("error e [m²]")
-    ax.set_title("The error-energy front")
+    _title(ax, "The error-energy front")
     ax.grid(alpha=0.3, which="both")
     ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
@@ -255,6 +262,25 @@ def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None) -> lis
     return paths
 
 
+def plot_written(log_path: str | Path) -> list[Path]:
+    """:func:`plot_run` of a log this run has just written and closed: read, not checked again."""
+    from ikbench.runlog import read_run
+
+    return plot_run(read_run(log_path))
+
+
+def warm_up() -> None:
+    """Load what a process's first figure loads (fonts, the renderer, a log axis's labels) by drawing a
+    small one: a standby does this while the run it will draw for is still searching."""
+    fig, ax = _figure(1, 1, (2, 2), {})
+    ax.semilogy([0.0, 1.0], [1.0, 10.0], "o-", label="x")
+    ax.set_xlabel("t [s]")
+    _title(ax, "θ1 [m²]")
+    ax.legend(fontsize=8)
+    fig.suptitle("—")
+    fig.savefig(io.BytesIO(), dpi=DPI, format="png")
+
+
 def plot_torques(
     path: Path,
     ts: np.ndarray,
@@ -269,7 +295,7 @@ def plot_torques(
         ax.plot(t_dense, tau_dense[:, j], color=JOINT_COLORS[j], lw=1, label="MuJoCo, dense")
         ax.plot(ts, tau_mujoco[:, j], "o", ms=6, mfc="none", color="k", label="MuJoCo, samples")
         ax.plot(ts, tau_analytic[:, j], "x", ms=5, color=JOINT_COLORS[j], label="analytic (17), samples")
-        ax.set_title(f"joint {j + 1}")
+        _title(ax, f"joint {j + 1}")
         ax.set_ylabel("τ [N m]")
     return _finish_joint_panels(fig, axes, "Joint torques: Lagrangian model vs MuJoCo inverse dynamics", path)
 
@@ -284,7 +310,7 @@ def plot_tracking(
         ax.plot(t, np.degrees(q_sim[:, j]), "--", color="k", lw=1, label="simulated (MuJoCo)")
         for limit in (lower_deg[j], upper_deg[j]):
             ax.axhline(limit, color="0.5", ls=":", lw=0.8)
-        ax.set_title(f"θ{j + 1}")
+        _title(ax, f"θ{j + 1}")
         ax.set_ylabel("deg")
     return _finish_joint_panels(fig, axes, "Tracking: planned vs forward-simulated motion", path)
 
@@ -326,7 +352,7 @@ def plot_cells(path: Path, name: str, axes: list[str], cells: list[dict]) -> Pat
         ax.text(0.5, 0.5, "no run completed", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel(f"{kind.label} (mean over seeds)")
     ax.set_ylabel("error e [m²] (mean over seeds)")
-    ax.set_title(f"Sweep {name}: error vs energy per cell")
+    _title(ax, f"Sweep {name}: error vs energy per cell")
     ax.grid(alpha=0.3, which="both")
     if len(cells) <= 20:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the data, never over it

@@ -9,7 +9,6 @@ reference optimum of its problem (:mod:`ikbench.grading`).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, suppress
 from datetime import UTC, datetime
@@ -26,15 +25,16 @@ from ikbench.fitness import dense_torque_rms
 from ikbench.grading import grade, reference_optimum
 from ikbench.problem import FEASIBLE_M, check_problem, distance_mm
 from ikbench.runlog import (
+    MOTION_START_S,
+    PLAN,
     PLAYBACK_RATE_HZ,
+    SEARCH_SPAN_S,
     TOPIC_BEST,
     TOPIC_CONFIG,
     TOPIC_FRONT,
     TOPIC_GENERATION,
     TOPIC_RESULT,
-    TOPIC_SCENE,
     TOPIC_START,
-    TOPIC_TF,
     McapLog,
     foxglove_layout,
 )
@@ -43,7 +43,8 @@ from ikbench.solvers import NAMES, make_algorithm
 from ikbench.solvers.base import Params
 from ikbench.solvers.driver import Best, Generation, Observer, Outcome, drive
 from ikbench.trajectory import SplineTrajectory, Trajectory, spline_operators, time_grid
-from ikbench.workers import worker_count
+from ikbench.urdf import urdf
+from ikbench.workers import Standby, plotting_standby, worker_count
 
 RUN_LOG_NAME = "run.mcap"
 PROGRESS_EVERY = 10  # generations between /log progress events
@@ -85,29 +86,39 @@ def trajectory_message(best: Best, cfg: RunConfig, arm: Arm, generation: int | N
     return msg
 
 
-def show_pose(log: McapLog, scene: ArmScene, q: np.ndarray, target: np.ndarray, path: np.ndarray | None) -> None:
+def search_time(log: McapLog, progress: float) -> int:
+    """The log time of a search ``progress`` (0 to 1: evaluations spent of the budget, refinements done)."""
+    return max(log.at(SEARCH_SPAN_S * min(max(float(progress), 0.0), 1.0)), log.last_ns)
+
+
+def show_pose(
+    log: McapLog, scene: ArmScene, q: np.ndarray, target: np.ndarray, path: np.ndarray | None, ns: int
+) -> None:
     """The arm at ``q`` ``(4,)`` rad with the target and, if given, an effector ``path`` ``(K, 3)`` m, on
-    ``/tf`` and ``/scene`` now: a 3D view of the search as it goes (and of a run cut off during it)."""
-    ns = max(time.time_ns(), log.last_ns + 1)
-    log.write_proto(TOPIC_SCENE, scene.scene(target, ns, path=path), ns)
-    log.write_proto(TOPIC_TF, scene.transforms(q, ns), ns)
+    the plan's frames and scene at ``ns``: a 3D view of the search as it goes (and of a run cut off
+    during it)."""
+    log.write_proto(PLAN.scene, scene.scene(target, ns, path=path), ns)
+    log.write_proto(PLAN.tf, scene.transforms(q, ns), ns)
 
 
 class RunLogObserver(Observer):
     """Writes each generation's record, its best and a progress event every few generations to the log,
-    and shows each new best in 3D: the arm at its end, with its effector's path."""
+    and shows each new best in 3D: the arm at its end, with its effector's path. A generation is
+    stamped by its evaluations of the run's ``budget`` (:func:`search_time`)."""
 
-    def __init__(self, log: McapLog, cfg: RunConfig, arm: Arm) -> None:
+    def __init__(self, log: McapLog, cfg: RunConfig, arm: Arm, budget: int) -> None:
         self.log, self.cfg, self.arm = log, cfg, arm
+        self.budget = max(int(budget), 1)
         self.scene = ArmScene(arm.model)
         self.target = np.asarray(cfg.problem.target, dtype=float)
         self._shown: Best | None = None
 
     def generation(self, record: Generation, best: Best) -> None:
-        self.log.write(TOPIC_GENERATION, "ikbench.Generation", record.to_dict())
-        self.log.write(TOPIC_BEST, "ikbench.Trajectory", trajectory_message(best, self.cfg, self.arm, record.index))
+        ns = search_time(self.log, record.evaluations / self.budget)
+        self.log.write(TOPIC_GENERATION, "ikbench.Generation", record.to_dict(), ns)
+        self.log.write(TOPIC_BEST, "ikbench.Trajectory", trajectory_message(best, self.cfg, self.arm, record.index), ns)
         if best is not self._shown:
-            show_pose(self.log, self.scene, best.q[-1], self.target, self.arm.effector(best.q))
+            show_pose(self.log, self.scene, best.q[-1], self.target, self.arm.effector(best.q), ns)
             self._shown = best
         if record.index % PROGRESS_EVERY == 0 and record.index:
             self.log.event(
@@ -130,13 +141,21 @@ class Progress(Observer):
         self.report(record)
 
 
-def _with_figures(summary: dict, log_path: Path, figures: bool) -> dict:
-    """The summary, with the figures drawn from the closed log beside it when asked."""
-    if figures:
-        from ikbench.plot import plot_run
-        from ikbench.runlog import read_run
+@contextmanager
+def _figures_beside(figures: bool | Standby) -> Iterator[Standby | None]:
+    """With ``figures``, a standby that readies the plotting while the run searches and draws the figures
+    once the log is closed (``figures`` may be one started earlier); None without figures."""
+    if not isinstance(figures, Standby) and not figures:
+        yield None
+        return
+    with figures if isinstance(figures, Standby) else plotting_standby() as painter:
+        yield painter
 
-        summary["figures"] = [str(p) for p in plot_run(read_run(log_path), log_path.parent)]
+
+def _with_figures(summary: dict, log_path: Path, painter: Standby | None) -> dict:
+    """The summary, with the figures drawn from the closed log beside it when asked."""
+    if painter is not None:
+        summary["figures"] = [str(p) for p in painter.run(log_path)]
     return summary
 
 
@@ -193,15 +212,12 @@ def run_metadata(summary: dict) -> dict[str, object]:
 
 
 def playback(log: McapLog, arm: Arm, trajectory: Trajectory, target: np.ndarray, scene: ArmScene) -> None:
-    """The motion at :data:`PLAYBACK_RATE_HZ` of trajectory time, on one timeline after what the log holds.
-
-    It starts at the wall clock now (and after the log's last message), so Foxglove shows
-    the search's messages, then the motion, never the two overlapping.
-    """
-    start = max(time.time_ns(), log.last_ns + 1)
+    """The planned motion at :data:`PLAYBACK_RATE_HZ` of trajectory time, from :data:`MOTION_START_S`
+    after the origin (where a validation plays MuJoCo's), after the search's messages."""
+    start = max(log.at(MOTION_START_S), log.last_ns + 1)
     t = np.linspace(0.0, trajectory.duration, round(trajectory.duration * PLAYBACK_RATE_HZ) + 1)
     q, qd, qdd = trajectory.evaluate(t)
-    log.playback(scene, t, q, qd, arm.torques(q, qd, qdd), target, start, path=arm.effector(q))
+    log.playback(scene, PLAN, t, q, qd, arm.torques(q, qd, qdd), target, start, path=arm.effector(q))
 
 
 def _close_with_result(
@@ -213,7 +229,9 @@ def _close_with_result(
     reference: bool,
     should_stop: Callable[[], bool] | None = None,
 ) -> dict:
-    """Grade (if asked, and not stopped), write the result, the end event and the playback; the summary."""
+    """Grade (if asked, and not stopped), write the result, the end event and the playback; the summary.
+    The result is stamped at the end of the search's span."""
+    end = search_time(log, 1.0)
     if reference:
         stopped = should_stop is not None and should_stop()
         ref = None if stopped else reference_optimum(arm, cfg.problem, starts=cfg.starts, should_stop=should_stop)
@@ -221,7 +239,7 @@ def _close_with_result(
             log.event("warning", "stopped before the reference optimum was found: the run is not graded")
         else:
             summary["reference"] = grade(best.energy, summary["distance_mm"], ref)
-    log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg, arm)})
+    log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg, arm)}, max(end, log.last_ns))
     log.add_metadata(RUN_METADATA, run_metadata(summary))
     log.event(
         "info" if summary["status"] == "completed" else "warning",
@@ -238,10 +256,12 @@ def _run_log(log_path: Path, arm: Arm, cfg: RunConfig, command_line: list[str] |
     log = McapLog(log_path, arm.xml, command_line, schemas={"ikbench.RunConfig": CONFIG_SCHEMA})
     done = False
     try:
-        log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict())
+        log.write(TOPIC_CONFIG, "ikbench.RunConfig", cfg.to_dict(), log.origin_ns)
         log.event("info", f"{cfg.algorithm} run started: target {list(cfg.problem.target)} m, seed {cfg.seed}")
         target = np.asarray(cfg.problem.target, dtype=float)
-        show_pose(log, ArmScene(arm.model), np.asarray(cfg.problem.start), target, None)  # from the start
+        scene = ArmScene(arm.model)
+        log.robot(scene, PLAN, urdf(arm.model))
+        show_pose(log, scene, np.asarray(cfg.problem.start), target, None, log.origin_ns)  # from the start
         log.flush()
         yield log
         done = True
@@ -306,7 +326,7 @@ def evolve(
     command_line: list[str] | None = None,
     progress: Callable[[Generation], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
-    figures: bool = True,
+    figures: bool | Standby = True,
     reference: bool = False,
     observers: Sequence[Observer] = (),
 ) -> dict:
@@ -320,23 +340,25 @@ def evolve(
     ``progress`` sees every generation's record; ``observers`` watch the run beside the log.
     """
     _algorithm_params(cfg)  # refused before the log is made
-    arm = arm or Arm.load()
-    check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach or reference)  # grading needs E*
-    log_path = _claim(cfg, out_dir)
-    with _run_log(log_path, arm, cfg, command_line) as log:
-        watchers = [RunLogObserver(log, cfg, arm), *([Progress(progress)] if progress else []), *observers]
-        outcome = search(cfg, arm, watchers, should_stop)
-        if outcome.status == "interrupted":
-            log.event("warning", f"interrupted after generation {outcome.generations}")
-        summary = _summary(cfg, arm, outcome.best, outcome.status, log_path)
-        summary.update(
-            generations=outcome.generations,
-            evaluations=outcome.evaluations,
-            polish_evaluations=outcome.polish_evaluations,
-            elapsed_s=outcome.elapsed_s,
-        )
-        _close_with_result(log, cfg, arm, outcome.best, summary, reference, should_stop)
-    return _with_figures(summary, log_path, figures)
+    with _figures_beside(figures) as painter:
+        arm = arm or Arm.load()
+        check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach or reference)  # grading needs E*
+        log_path = _claim(cfg, out_dir)
+        with _run_log(log_path, arm, cfg, command_line) as log:
+            budget = _algorithm_params(cfg).budget()
+            watchers = [RunLogObserver(log, cfg, arm, budget), *([Progress(progress)] if progress else []), *observers]
+            outcome = search(cfg, arm, watchers, should_stop)
+            if outcome.status == "interrupted":
+                log.event("warning", f"interrupted after generation {outcome.generations}")
+            summary = _summary(cfg, arm, outcome.best, outcome.status, log_path)
+            summary.update(
+                generations=outcome.generations,
+                evaluations=outcome.evaluations,
+                polish_evaluations=outcome.polish_evaluations,
+                elapsed_s=outcome.elapsed_s,
+            )
+            _close_with_result(log, cfg, arm, outcome.best, summary, reference, should_stop)
+        return _with_figures(summary, log_path, painter)
 
 
 def best_of_samples(cfg: RunConfig, arm: Arm, samples: np.ndarray, fitness: float) -> Best:
@@ -373,7 +395,7 @@ def record_run(
     its config, ``history`` as the generations, the result with ``extra`` in it, the playback; the summary."""
     log_path = _claim(cfg, out_dir)
     with _run_log(log_path, arm, cfg, command_line) as log:
-        observer = RunLogObserver(log, cfg, arm)
+        observer = RunLogObserver(log, cfg, arm, max((record.evaluations for record, _ in history), default=1))
         for record, record_best in history:
             observer.generation(record, record_best)
         summary = {**_summary(cfg, arm, best, "completed", log_path), **extra}
@@ -388,7 +410,7 @@ def optimize_run(
     command_line: list[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
-    figures: bool = True,
+    figures: bool | Standby = True,
     front: bool = False,
     workers: int | None = 1,
     on_start: Callable[[int, Any], None] | None = None,
@@ -407,68 +429,69 @@ def optimize_run(
     """
     from ikbench.optimize import LocalResult, optimize, reference_front, search_size
 
-    arm = arm or Arm.load()
-    check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach)
-    workers = worker_count(workers)
-    log_path = _claim(cfg, out_dir)
-    problem = cfg.problem
-    with _run_log(log_path, arm, cfg, command_line) as log:
-        best_energy = [np.inf]
-        total = search_size(problem, cfg.starts)
+    with _figures_beside(figures) as painter:
+        arm = arm or Arm.load()
+        check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach)
+        workers = worker_count(workers)
+        log_path = _claim(cfg, out_dir)
+        problem = cfg.problem
+        with _run_log(log_path, arm, cfg, command_line) as log:
+            best_energy = [np.inf]
+            total = search_size(problem, cfg.starts)
 
-        def seen(i: int, result: LocalResult) -> None:
-            feasible = result.violation <= FEASIBLE_M
-            if feasible and len(result.samples) == problem.samples:  # a coarse energy is another problem's
-                best_energy[0] = min(best_energy[0], result.energy)
-            record = {
-                "index": i,
-                "samples": len(result.samples),
-                "energy": result.energy,
-                "constraint_violation": result.violation,
-                "feasible": feasible,
-                "success": result.success,
-                "iterations": result.iterations,
-            }
-            if np.isfinite(best_energy[0]):
-                record["best_energy"] = best_energy[0]
-            log.write(TOPIC_START, "ikbench.OptimizeStart", record)
-            if progress is not None:
-                progress(i + 1, total)
-            if on_start is not None:
-                on_start(i, result)
+            def seen(i: int, result: LocalResult) -> None:
+                feasible = result.violation <= FEASIBLE_M
+                if feasible and len(result.samples) == problem.samples:  # a coarse energy is another problem's
+                    best_energy[0] = min(best_energy[0], result.energy)
+                record = {
+                    "index": i,
+                    "samples": len(result.samples),
+                    "energy": result.energy,
+                    "constraint_violation": result.violation,
+                    "feasible": feasible,
+                    "success": result.success,
+                    "iterations": result.iterations,
+                }
+                if np.isfinite(best_energy[0]):
+                    record["best_energy"] = best_energy[0]
+                log.write(TOPIC_START, "ikbench.OptimizeStart", record, search_time(log, (i + 1) / total))
+                if progress is not None:
+                    progress(i + 1, total)
+                if on_start is not None:
+                    on_start(i, result)
 
-        opt = optimize(
-            arm,
-            problem,
-            starts=cfg.starts,
-            seed=cfg.seed,
-            on_start=seen,
-            should_stop=should_stop,
-            workers=workers,
-        )
-        d1, d2 = spline_operators(problem.samples, problem.duration, problem.boundary)
-        best = Best(
-            trajectory=SplineTrajectory(opt.samples, problem.duration, problem.boundary),
-            q=opt.samples,
-            qd=d1 @ opt.samples,
-            qdd=d2 @ opt.samples,
-            fitness=opt.energy,
-            error=opt.error,
-            energy=opt.energy,
-            simple_energy=opt.simple_energy,
-            torque_rms=opt.torque_rms,
-        )
-        status = "interrupted" if opt.interrupted else "completed"
-        summary = _summary(cfg, arm, best, status, log_path)
-        summary["fitness"] = "energy"  # exact reach: the objective is the energy alone
-        summary.update(
-            generations=0,
-            evaluations=opt.evaluations,
-            elapsed_s=opt.elapsed_s,
-            solver_status=opt.status,
-            **opt.search(),
-        )
-        if front:
-            summary["front"] = reference_front(arm, opt)
-        _close_with_result(log, cfg, arm, best, summary, reference=False)
-    return _with_figures(summary, log_path, figures)
+            opt = optimize(
+                arm,
+                problem,
+                starts=cfg.starts,
+                seed=cfg.seed,
+                on_start=seen,
+                should_stop=should_stop,
+                workers=workers,
+            )
+            d1, d2 = spline_operators(problem.samples, problem.duration, problem.boundary)
+            best = Best(
+                trajectory=SplineTrajectory(opt.samples, problem.duration, problem.boundary),
+                q=opt.samples,
+                qd=d1 @ opt.samples,
+                qdd=d2 @ opt.samples,
+                fitness=opt.energy,
+                error=opt.error,
+                energy=opt.energy,
+                simple_energy=opt.simple_energy,
+                torque_rms=opt.torque_rms,
+            )
+            status = "interrupted" if opt.interrupted else "completed"
+            summary = _summary(cfg, arm, best, status, log_path)
+            summary["fitness"] = "energy"  # exact reach: the objective is the energy alone
+            summary.update(
+                generations=0,
+                evaluations=opt.evaluations,
+                elapsed_s=opt.elapsed_s,
+                solver_status=opt.status,
+                **opt.search(),
+            )
+            if front:
+                summary["front"] = reference_front(arm, opt)
+            _close_with_result(log, cfg, arm, best, summary, reference=False)
+        return _with_figures(summary, log_path, painter)

@@ -1,4 +1,4 @@
-"""Foxglove messages for the arm: ``/tf``, ``/scene``, ``/joint_states`` and ``/log``.
+"""Foxglove messages for the arm: its frames, scene, joint states, and the ``/log`` events.
 
 Messages are Foxglove's own protobuf schemas from ``foxglove-schemas-protobuf``
 (published by Foxglove; ``mcap-protobuf-support`` registers their file descriptors in
@@ -8,9 +8,9 @@ protobuf channels beside ikbench's JSON channels); ``foxglove-sdk`` would bring 
 second writer, a server and a native extension for the same schemas.
 
 Frames and shapes come from the MuJoCo model (body offsets, joint axes, link geoms), so
-the scene is the arm that was simulated. A ``prefix`` (``"simulated/"`` for the
-validation log) renames every frame and places that arm's root beside the plan's, so
-two logs opened together show both arms side by side.
+the scene is the arm that was simulated. A ``prefix`` (``"sim/"`` for the validation log)
+renames the arm's frames, on the same base in the world frame, so two logs opened together
+show the simulated arm over the planned one (drawn translucent: a ghost).
 """
 
 from __future__ import annotations
@@ -42,8 +42,7 @@ from ikbench.arm import JOINTS, LINK_BODIES
 
 WORLD_FRAME = "world"
 EFFECTOR_FRAME = "effector"
-MIN_DRAWN_RADIUS = 0.025  # m: the real rods (1 cm) are hard to see at 3 m scale
-SIDE_BY_SIDE_M = 3.0  # a prefixed arm's root sits this far along +y from the world origin
+GHOST_SCALE = 1.5  # a ghost link's thickness, in visual capsules: it shows around the arm it overlays
 FLOOR_SIZE_M = 6.0
 LOG_LEVELS = {"info": Log.Level.INFO, "warning": Log.Level.WARNING, "error": Log.Level.ERROR}
 
@@ -101,7 +100,7 @@ class ArmScene:
         self.model = model
         self.prefix = prefix
         self.bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in LINK_BODIES]
-        self.root = f"{prefix}{WORLD_FRAME}" if prefix else WORLD_FRAME
+        self.root = WORLD_FRAME  # every arm stands on the one base
         self.frames = [f"{prefix}{b}" for b in LINK_BODIES]
         self.parents = [self.root, *self.frames[:-1]]
         self.effector_frame = f"{prefix}{EFFECTOR_FRAME}"
@@ -115,19 +114,10 @@ class ArmScene:
         self.floor_z = float(model.site_pos[foot][2])
 
     def transforms(self, q: np.ndarray, ns: int) -> FrameTransforms:
-        """``foxglove.FrameTransforms`` for configuration ``q`` ``(4,)`` rad at time ``ns``."""
+        """``foxglove.FrameTransforms`` of the moving frames (the links) at configuration ``q`` ``(4,)`` rad,
+        time ``ns``."""
         t = stamp(ns)
         out = []
-        if self.prefix:
-            out.append(
-                FrameTransform(
-                    timestamp=t,
-                    parent_frame_id=WORLD_FRAME,
-                    child_frame_id=self.root,
-                    translation=_vec(np.array([0.0, SIDE_BY_SIDE_M, 0.0])),
-                    rotation=_quat(np.array([1.0, 0, 0, 0])),
-                )
-            )
         for name, parent, body, joint, angle in zip(
             self.frames, self.parents, self.bodies, self.joints, q, strict=True
         ):
@@ -144,16 +134,18 @@ class ArmScene:
                     rotation=_quat(rot),
                 )
             )
-        out.append(
-            FrameTransform(
-                timestamp=t,
-                parent_frame_id=self.frames[-1],
-                child_frame_id=self.effector_frame,
-                translation=_vec(self.effector_offset),
-                rotation=_quat(np.array([1.0, 0, 0, 0])),
-            )
-        )
         return FrameTransforms(transforms=out)
+
+    def static_transforms(self, ns: int) -> FrameTransforms:
+        """``foxglove.FrameTransforms`` of the fixed frames (the effector on the last link), once at ``ns``."""
+        effector = FrameTransform(
+            timestamp=stamp(ns),
+            parent_frame_id=self.frames[-1],
+            child_frame_id=self.effector_frame,
+            translation=_vec(self.effector_offset),
+            rotation=_quat(np.array([1.0, 0, 0, 0])),
+        )
+        return FrameTransforms(transforms=[effector])
 
     def joint_states(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, ns: int) -> JointStates:
         """``foxglove.JointStates``: MuJoCo's joint names, position (rad), velocity (rad/s), effort (N m)."""
@@ -177,30 +169,15 @@ class ArmScene:
         self,
         target: np.ndarray,
         ns: int,
-        color: tuple[float, float, float, float] = (0.55, 0.6, 0.7, 1.0),
+        ghost: tuple[float, float, float, float] | None = None,
         path: np.ndarray | None = None,
     ) -> SceneUpdate:
-        """``foxglove.SceneUpdate``: the links in their frames, the target, a floor at the foot of the
-        base and, if given, the effector ``path`` ``(K, 3)`` m as a line in the root frame, with the miss
-        (the path's end to the target, if farther than :data:`MISS_SHOWN_M`) as a line labelled in mm."""
-        entities = []
-        for frame, name, body in zip(self.frames, LINK_BODIES, self.bodies, strict=True):
-            e = self._entity(ns, frame, name, "link")
-            for g in range(self.model.ngeom):
-                if self.model.geom_bodyid[g] != body or self.model.geom_type[g] != mujoco.mjtGeom.mjGEOM_CYLINDER:
-                    continue
-                radius, half = self.model.geom_size[g][:2]
-                diameter = 2.0 * max(float(radius), MIN_DRAWN_RADIUS)
-                e.cylinders.append(
-                    CylinderPrimitive(
-                        pose=_pose(self.model.geom_pos[g], self.model.geom_quat[g]),
-                        size=Vector3(x=diameter, y=diameter, z=2.0 * float(half)),
-                        bottom_scale=1.0,
-                        top_scale=1.0,
-                        color=_color(color),
-                    )
-                )
-            entities.append(e)
+        """``foxglove.SceneUpdate``: the target, a floor at the foot of the base and, if given, the
+        effector ``path`` ``(K, 3)`` m as a line in the root frame, with the miss (the path's end to the
+        target, if farther than :data:`MISS_SHOWN_M`) as a line labelled in mm. The arm itself is the
+        URDF's (:mod:`ikbench.urdf`); with ``ghost`` (RGBA) the links are drawn too, a translucent
+        envelope :data:`GHOST_SCALE` times the visual capsules, around the arm they are compared with."""
+        entities = self._ghost(ns, ghost) if ghost is not None else []
         target_entity = self._entity(ns, self.root, "target", "target", frame_locked=False)
         target_entity.spheres.append(
             SpherePrimitive(
@@ -225,6 +202,30 @@ class ArmScene:
             if miss > MISS_SHOWN_M:
                 entities.append(self._miss(ns, path[-1], target, miss))
         return SceneUpdate(entities=entities)
+
+    def _ghost(self, ns: int, rgba: tuple[float, float, float, float]) -> list[SceneEntity]:
+        """One entity per link, in its frame: each visual capsule as a cylinder :data:`GHOST_SCALE` times
+        as thick."""
+        e = []
+        for frame, name, body in zip(self.frames, LINK_BODIES, self.bodies, strict=True):
+            link = self._entity(ns, frame, name, "link")
+            for g in range(self.model.ngeom):
+                if self.model.geom_bodyid[g] != body or self.model.geom_type[g] != mujoco.mjtGeom.mjGEOM_CAPSULE:
+                    continue
+                radius, half = (float(v) for v in self.model.geom_size[g][:2])
+                d = 2.0 * radius * GHOST_SCALE
+                pos, quat = self.model.geom_pos[g], self.model.geom_quat[g]
+                link.cylinders.append(
+                    CylinderPrimitive(
+                        pose=_pose(pos, quat),
+                        size=Vector3(x=d, y=d, z=2.0 * half),
+                        bottom_scale=1.0,
+                        top_scale=1.0,
+                        color=_color(rgba),
+                    )
+                )
+            e.append(link)
+        return e
 
     def _miss(self, ns: int, end: np.ndarray, target: np.ndarray, miss: float) -> SceneEntity:
         """The line from where the effector ends to the target, with its length in mm beside it."""

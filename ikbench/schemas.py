@@ -200,6 +200,7 @@ _CHANNELS: dict[str, Schema] = {
             "mean_fitness": num("mean fitness of the generation"),
             "worst_fitness": num("worst fitness of the generation"),
             "best_error": num("e of the best individual, m^2"),
+            "best_distance_mm": num("the best individual's distance to the target, mm"),
             "best_energy": num("optimised energy of the best individual"),
             "best_simple_energy": num("simple energy of the best individual, 2 x J"),
             "best_torque_rms": num("torque RMS of the best individual, N m"),
@@ -207,6 +208,7 @@ _CHANNELS: dict[str, Schema] = {
             "sigma_error": num("sigma_1 of (24) used this generation (Silverman's rule or the fixed value), m^2"),
             "sigma_energy": num("sigma_2 of (24) used this generation, energy units"),
         },
+        optional=("best_distance_mm",),  # logs before ikbench wrote it
     ),
     "ikbench.Trajectory": obj(
         "The best trajectory of a generation",

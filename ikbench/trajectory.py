@@ -18,23 +18,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
 from ikbench.arm import as_array
-
-if TYPE_CHECKING:
-    from scipy.interpolate import CubicSpline
-
-
-def _cubic_spline(t: np.ndarray, y: np.ndarray, boundary: str) -> CubicSpline:
-    """SciPy's cubic spline through ``y`` at ``t`` along the first axis, with ``boundary``'s end conditions
-    (imported when first needed: SciPy's interpolation package is a third of a second to import)."""
-    from scipy.interpolate import CubicSpline
-
-    return CubicSpline(t, y, axis=0, bc_type=_bc(boundary))
-
 
 BOUNDARIES: tuple[str, ...] = ("free", "rest")
 _BC_TYPE: dict[str, Literal["not-a-knot", "clamped"]] = {"free": "not-a-knot", "rest": "clamped"}
@@ -55,11 +43,56 @@ def _bc(boundary: str) -> Literal["not-a-knot", "clamped"]:
     return _BC_TYPE[boundary]
 
 
+def spline_basis(t_knots: np.ndarray, t: np.ndarray, boundary: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Matrices (B0, B1, B2), each ``(len(t), N)``: q, qd, qdd at times ``t`` (s) of the cubic spline
+    through N samples at the increasing knot times ``t_knots`` (s), as ``B @ samples``.
+
+    The spline is linear in the samples, so each matrix is the spline of the identity. End
+    conditions: ``free`` not-a-knot (with 2 or 3 knots the line or parabola through them),
+    ``rest`` clamped (qd = 0 at both ends); the same equations as SciPy's ``CubicSpline``.
+    """
+    x = np.asarray(t_knots, dtype=float)
+    t = np.asarray(t, dtype=float)
+    n = len(x)
+    dx = np.diff(x)
+    eye = np.eye(n)
+    secant = (eye[1:] - eye[:-1]) / dx[:, None]  # (N - 1, N): each segment's slope, as a map of the samples
+    a = np.zeros((n, n))
+    rhs = np.zeros((n, n))
+    for i in range(1, n - 1):  # continuity of qdd at the interior knots, in the knot slopes
+        a[i, i - 1 : i + 2] = dx[i], 2.0 * (dx[i - 1] + dx[i]), dx[i - 1]
+        rhs[i] = 3.0 * (dx[i] * secant[i - 1] + dx[i - 1] * secant[i])
+    if _bc(boundary) == "clamped":
+        a[0, 0] = a[-1, -1] = 1.0
+    elif n == 2:  # not-a-knot on one segment: the line
+        a[0, 0] = a[1, 1] = 1.0
+        rhs[0] = rhs[1] = secant[0]
+    elif n == 3:  # not-a-knot on two segments: the parabola
+        curvature = (secant[1] - secant[0]) / (x[2] - x[0])
+        a = eye
+        rhs = np.stack([secant[0] - dx[0] * curvature, secant[0] + dx[0] * curvature, secant[1] + dx[1] * curvature])
+    else:  # not-a-knot: qddd continuous at the second and the next-to-last knots
+        d = x[2] - x[0]
+        a[0, :2] = dx[1], d
+        rhs[0] = ((dx[0] + 2.0 * d) * dx[1] * secant[0] + dx[0] ** 2 * secant[1]) / d
+        d = x[-1] - x[-3]
+        a[-1, -2:] = d, dx[-2]
+        rhs[-1] = (dx[-1] ** 2 * secant[-2] + (2.0 * d + dx[-1]) * dx[-2] * secant[-1]) / d
+    slope = np.linalg.solve(a, rhs)  # (N, N): qd at the knots, as a map of the samples
+    c2 = (3.0 * secant - 2.0 * slope[:-1] - slope[1:]) / dx[:, None]
+    c3 = (slope[:-1] + slope[1:] - 2.0 * secant) / dx[:, None] ** 2
+    k = np.clip(np.searchsorted(x, t, side="right") - 1, 0, n - 2)  # each time's segment
+    h = (t - x[k])[:, None]
+    b0 = eye[k] + h * (slope[k] + h * (c2[k] + h * c3[k]))
+    b1 = slope[k] + h * (2.0 * c2[k] + 3.0 * h * c3[k])
+    b2 = 2.0 * c2[k] + 6.0 * h * c3[k]
+    return b0, b1, b2
+
+
 @lru_cache(maxsize=32)
 def _spline_operators(samples: int, duration: float, boundary: str) -> tuple[np.ndarray, np.ndarray]:
     t = time_grid(samples, duration)
-    basis = _cubic_spline(t, np.eye(samples), boundary)
-    d1, d2 = basis(t, 1), basis(t, 2)
+    _, d1, d2 = spline_basis(t, t, boundary)
     d1.setflags(write=False)
     d2.setflags(write=False)
     return d1, d2
@@ -105,9 +138,10 @@ class SplineTrajectory:
 
     def evaluate(self, t: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, qd, qdd at times ``t`` (s): each ``(len(t), 4)``."""
-        spline = _cubic_spline(time_grid(len(self.samples), self.duration), self.samples, self.boundary)
-        t = np.asarray(t, dtype=float)
-        return spline(t), spline(t, 1), spline(t, 2)
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        basis = spline_basis(time_grid(len(self.samples), self.duration), t, self.boundary)
+        q, qd, qdd = (b @ self.samples for b in basis)
+        return q, qd, qdd
 
     def to_dict(self) -> dict:
         """JSON-ready representation (radians, seconds): the knots as ``{"t", "q"}`` objects."""
@@ -220,8 +254,7 @@ def _evaluation_grid(samples: int, duration: float, boundary: str, quadrature: i
         b1, b2 = _spline_operators(samples, duration, boundary)
         b0 = np.eye(samples)
     else:
-        basis = _cubic_spline(time_grid(samples, duration), np.eye(samples), boundary)
-        b0, b1, b2 = basis(t), basis(t, 1), basis(t, 2)
+        b0, b1, b2 = spline_basis(time_grid(samples, duration), t, boundary)
     for a in (t, w, b0, b1, b2):
         a.setflags(write=False)
     return EvaluationGrid(t, w, b0, b1, b2, int(quadrature))

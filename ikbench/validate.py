@@ -17,7 +17,6 @@ torques, as the SPEC asks of the model, even where q(t) touches a limit between 
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,12 +28,22 @@ from ikbench.errors import InputError
 from ikbench.files import prepare_out_dir
 from ikbench.inputs import checked_run
 from ikbench.model import inverse_dynamics
-from ikbench.runlog import PLAYBACK_RATE_HZ, WHOLE_FILE_CHUNK_SIZE, McapLog, RunLog, sampled
+from ikbench.runlog import (
+    MOTION_START_S,
+    PLAYBACK_RATE_HZ,
+    SEARCH_SPAN_S,
+    SIM,
+    WHOLE_FILE_CHUNK_SIZE,
+    McapLog,
+    RunLog,
+    sampled,
+)
 from ikbench.scene import ArmScene
 from ikbench.trajectory import Trajectory, evaluation_nodes, trajectory_from_dict
 
 VALIDATION_LOG_NAME = "validation.mcap"
-SIMULATED_PREFIX = "simulated/"  # frame prefix of the simulated arm in validation.mcap
+SIMULATED_PREFIX = "sim/"  # frame prefix of the simulated arm in validation.mcap
+GHOST_RGBA = (1.0, 0.55, 0.1, 0.4)  # the simulated arm, drawn over the planned one
 DEFAULT_KP = 400.0  # N m / rad
 DEFAULT_KD = 40.0  # N m s / rad
 MAX_SPEED = 1e4  # rad/s: a joint faster than this has left any motion the plan asks for (the PD diverged)
@@ -229,40 +238,39 @@ def _write_log(
     sim: Simulation,
     target: np.ndarray,
 ) -> None:
-    """validation.mcap: on its own time range after the run's, its frames prefixed ``simulated/``."""
+    """validation.mcap, on its run's timeline: the summary where the search ends, the torques and MuJoCo's
+    arm (a ghost on the same base, frames prefixed ``sim/``) moving with the planned one."""
     if path.exists():
         path.unlink()  # a validation log is derived from the run: replacing it loses nothing
-    log = McapLog(path, run.model_xml, chunk_size=WHOLE_FILE_CHUNK_SIZE)
+    log = McapLog(path, run.model_xml, chunk_size=WHOLE_FILE_CHUNK_SIZE, origin_ns=run.origin_ns)
     try:
-        last = max((max(v) for v in run.contents.log_times.values() if v), default=0)
-        t0 = max(time.time_ns(), last + 1)
-        log.write("/validation/summary", "ikbench.ValidationSummary", summary, t0)
+        end = log.at(SEARCH_SPAN_S)
+        log.write("/validation/summary", "ikbench.ValidationSummary", summary, end)
         verdict = "passed" if summary["passed"] else "FAILED"
         log.event(
             "info" if summary["passed"] else "error",
             f"validation {verdict}: relative torque-RMS difference {summary['relative_difference']:.3g}",
-            t0,
+            end,
         )
-        for tk, a, m in zip(ts, tau_an, tau_mj, strict=True):
-            log.write(
-                "/validation/torques",
-                "ikbench.TorqueSample",
-                {"t": tk, "analytic": a, "mujoco": m, "difference": m - a},
-                t0 + round(float(tk) * 1e9),
-            )
-        # the simulated motion: /joint_states (angle, velocity, applied torque) and /tf at 100 Hz
+        start = log.at(MOTION_START_S)
+        # the simulated motion: joint states (angle, velocity, applied torque) and frames at 100 Hz
+        scene = ArmScene(arm.model, prefix=SIMULATED_PREFIX)
+        log.robot(scene, SIM)
         stride = max(1, round(1.0 / (PLAYBACK_RATE_HZ * (sim.t[1] - sim.t[0]))))
         applied = sim.feedforward + sim.feedback
         effort = np.vstack([applied, applied[-1:]])[::stride]
-        log.playback(
-            ArmScene(arm.model, prefix=SIMULATED_PREFIX),
-            sim.t[::stride],
-            sim.q[::stride],
-            sim.qd[::stride],
-            effort,
-            target,
-            t0,
-            path=arm.effector(sim.q[::stride]),
-        )
+        t, q = sim.t[::stride], sim.q[::stride]
+        log.write_proto(SIM.scene, scene.scene(target, start, ghost=GHOST_RGBA, path=arm.effector(q)), start)
+        torques = iter(zip(ts, tau_an, tau_mj, strict=True))
+        pending = next(torques, None)
+        for k, tk in enumerate(t):
+            ns = start + round(float(tk) * 1e9)
+            while pending is not None and start + round(float(pending[0]) * 1e9) <= ns:  # in time order
+                tj, a, m = pending
+                sample = {"t": tj, "analytic": a, "mujoco": m, "difference": m - a}
+                log.write("/validation/torques", "ikbench.TorqueSample", sample, start + round(float(tj) * 1e9))
+                pending = next(torques, None)
+            log.write_proto(SIM.tf, scene.transforms(q[k], ns), ns)
+            log.write_proto(SIM.joint_states, scene.joint_states(q[k], sim.qd[::stride][k], effort[k], ns), ns)
     finally:
         log.close()

@@ -5,6 +5,7 @@ same runs on a Dask cluster (:func:`run_on_dask`)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -182,3 +183,104 @@ def run_on_dask(
             raise InputError(
                 f"{len(failed)} run(s) failed on the Dask cluster (the first: run {failed[0]}); re-run to resume"
             )
+
+
+class Standby:
+    """One forked process that imports the module of ``task`` ("package.module:function") at once, runs
+    ``prepare`` (a function, by name) if :meth:`run` has not asked yet, then ``task(*args)`` when it
+    asks, while this process goes on with its own work (on another core).
+
+    Named rather than passed, so that this process need not import what the standby does.
+    Where there is no fork (or the process fails), :meth:`run` does the task here instead, so
+    the result, or the task's own error, is the same either way. Use it as a context manager:
+    leaving it ends the process (it also dies with this one)."""
+
+    def __init__(self, task: str, prepare: str | None = None) -> None:
+        import multiprocessing
+
+        self.task = task
+        self._conn: Any = None
+        self._process: Any = None
+        if "fork" not in multiprocessing.get_all_start_methods():
+            return
+        for stream in (sys.stdout, sys.stderr):  # or the child would write out this one's buffers again
+            stream.flush()
+        ours, theirs = multiprocessing.get_context("fork").Pipe()
+        self._process = multiprocessing.get_context("fork").Process(
+            target=_stand_by, args=(theirs, task, prepare), daemon=True
+        )
+        self._process.start()
+        theirs.close()
+        self._conn = ours
+
+    def run(self, *args: Any) -> Any:
+        """``task(*args)``: by the standby process if it is there and sound, else in this one."""
+        if self._conn is not None:
+            conn, self._conn = self._conn, None
+            try:
+                conn.send(args)
+                ok, result = conn.recv()
+                if ok:
+                    return result
+            except (EOFError, OSError):
+                pass
+            finally:
+                conn.close()
+                self.close()
+        return _named(self.task)(*args)
+
+    def close(self) -> None:
+        """End the standby process: at once if it was given no task (a refused or failed run must not wait
+        for its imports), else once it has exited on the closed pipe."""
+        idle = self._conn is not None
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+        if self._process is not None:
+            if idle:
+                self._process.kill()
+            self._process.join(timeout=5)
+            if self._process.is_alive():
+                self._process.kill()
+            self._process = None
+
+    def __enter__(self) -> Standby:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def plotting_standby() -> Standby:
+    """A standby that readies the plotting now and draws a run's figures later: ``run(log_path)`` is
+    :func:`ikbench.plot.plot_written` (matplotlib alone takes longer to import than the default search)."""
+    return Standby("ikbench.plot:plot_written", prepare="ikbench.plot:warm_up")
+
+
+def _named(name: str) -> Callable[..., Any]:
+    """The function ``package.module:function``, its module imported."""
+    import importlib
+
+    module, _, function = name.partition(":")
+    return getattr(importlib.import_module(module), function)
+
+
+def _stand_by(conn: Any, task: str, prepare: str | None) -> None:
+    """The standby process: prepare, wait for one task's arguments, reply (ok, result)."""
+    worker_init()
+    try:
+        run = _named(task)
+        if prepare is not None and not conn.poll():  # only while there is nothing to do yet
+            _named(prepare)()
+        args = conn.recv()
+    except (EOFError, OSError, KeyboardInterrupt):
+        return
+    except Exception:  # the caller runs the task itself, for its own error
+        conn.close()
+        return
+    try:
+        reply = (True, run(*args))
+    except BaseException:  # the caller runs the task itself, for its own error
+        reply = (False, None)
+    with contextlib.suppress(OSError, ValueError):  # the caller has gone
+        conn.send(reply)

@@ -3,9 +3,11 @@
 Layout of ``run.mcap`` (SPEC "The run log"): metadata ``ikbench`` (versions, command line),
 attachment ``models/arm4dof.xml`` (the exact model text), ikbench's JSON channels
 (``/ikbench/config``, ``/ikbench/generation``, ``/ikbench/best``, ``/ikbench/result``,
-``/ikbench/start``; schemas in :mod:`ikbench.schemas`) and Foxglove's protobuf channels (``/tf``,
-``/scene``, ``/joint_states``, ``/log``; :mod:`ikbench.scene`). Times are nanoseconds since the
-Unix epoch. :mod:`~ikbench.runlog.write` writes them, :mod:`~ikbench.runlog.read` reads and recovers.
+``/ikbench/start``; schemas in :mod:`ikbench.schemas`), Foxglove's protobuf channels of the planned
+arm (``/plan/tf``, ``/plan/tf_static``, ``/plan/scene``, ``/plan/joint_states``) and ``/log``
+(:mod:`ikbench.scene`), the URDF on ``/robot_description``; one deterministic timeline
+(:mod:`~ikbench.runlog.write`). :mod:`~ikbench.runlog.write` writes them, :mod:`~ikbench.runlog.read`
+reads and recovers.
 """
 
 from ikbench.runlog.read import (
@@ -21,18 +23,21 @@ from ikbench.runlog.write import (
     CHUNK_SIZE,
     METADATA_NAME,
     MODEL_ATTACHMENT,
+    MOTION_START_S,
+    PLAN,
     PLAYBACK_RATE_HZ,
+    SEARCH_SPAN_S,
+    SIM,
     TOPIC_BEST,
     TOPIC_CONFIG,
     TOPIC_FRONT,
     TOPIC_GENERATION,
-    TOPIC_JOINT_STATES,
     TOPIC_LOG,
     TOPIC_RESULT,
-    TOPIC_SCENE,
+    TOPIC_ROBOT_DESCRIPTION,
     TOPIC_START,
-    TOPIC_TF,
     WHOLE_FILE_CHUNK_SIZE,
+    ArmTopics,
     McapLog,
     foxglove_layout,
     to_json,
@@ -44,18 +49,21 @@ __all__ = [
     "MAX_CHUNK_BYTES",
     "METADATA_NAME",
     "MODEL_ATTACHMENT",
+    "MOTION_START_S",
+    "PLAN",
     "PLAYBACK_RATE_HZ",
+    "SEARCH_SPAN_S",
+    "SIM",
     "TOPIC_BEST",
     "TOPIC_CONFIG",
     "TOPIC_FRONT",
     "TOPIC_GENERATION",
-    "TOPIC_JOINT_STATES",
     "TOPIC_LOG",
     "TOPIC_RESULT",
-    "TOPIC_SCENE",
+    "TOPIC_ROBOT_DESCRIPTION",
     "TOPIC_START",
-    "TOPIC_TF",
     "WHOLE_FILE_CHUNK_SIZE",
+    "ArmTopics",
     "LogContents",
     "McapLog",
     "RunLog",

@@ -246,6 +246,12 @@ class RunLog:
         return "truncated" if self.contents.truncated else "incomplete"
 
     @property
+    def origin_ns(self) -> int:
+        """The origin of the run's timeline (ns): the time of its config, its first message."""
+        times = self.contents.log_times.get(TOPIC_CONFIG) or [t for v in self.contents.log_times.values() for t in v]
+        return min(times, default=0)
+
+    @property
     def recovery(self) -> str:
         """For a file cut off by a crash: what was recovered (empty for a complete file)."""
         if not self.contents.truncated:

@@ -5,8 +5,16 @@ line) and, at close, ``ikbench.run`` (what the run was and how it ended), attach
 ``models/arm4dof.xml`` (the exact model text), ikbench's JSON channels
 (``/ikbench/config``, ``/ikbench/generation``, ``/ikbench/best``, ``/ikbench/result``,
 ``/ikbench/start``; schemas in :mod:`ikbench.schemas`) and Foxglove's protobuf channels
-(``/tf``, ``/scene``, ``/joint_states``, ``/log``; :mod:`ikbench.scene`). Times are
-nanoseconds since the Unix epoch.
+(the planned arm on ``/plan/tf``, ``/plan/tf_static``, ``/plan/scene``, ``/plan/joint_states``; the
+arm's URDF on ``/robot_description``; events on ``/log``; :mod:`ikbench.scene`); ``validation.mcap``
+has the simulated arm on ``/sim/…`` and ``/validation/…``.
+
+One timeline, the same for both files and independent of when either was written: times
+are nanoseconds since the Unix epoch, from the run's start (its origin, the wall clock when
+the run began). The search fills the first :data:`SEARCH_SPAN_S` in proportion to its progress
+(evaluations spent of the budget; an optimize run's refinements done), and the motion, planned
+and simulated alike, plays from :data:`MOTION_START_S`. Each message's publish time is the
+wall clock when it was written.
 
 Files are what MCAP's own writers make and Foxglove expects: chunked, zstd-compressed,
 with message indexes, a summary section and CRCs. Chunks are small
@@ -22,6 +30,7 @@ import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from functools import lru_cache
 from importlib import metadata as importlib_metadata
 from importlib import resources
@@ -44,11 +53,30 @@ TOPIC_BEST = "/ikbench/best"
 TOPIC_RESULT = "/ikbench/result"
 TOPIC_START = "/ikbench/start"
 TOPIC_FRONT = "/ikbench/front"
-TOPIC_TF = "/tf"
-TOPIC_SCENE = "/scene"
-TOPIC_JOINT_STATES = "/joint_states"
 TOPIC_LOG = "/log"
-PLAYBACK_RATE_HZ = 100.0  # /tf and /joint_states messages per second of trajectory time
+TOPIC_ROBOT_DESCRIPTION = "/robot_description"  # the URDF, where Foxglove and Lichtblick look for one
+ROBOT_DESCRIPTION_SCHEMA = "std_msgs/String"  # {"data": text}: the players' robot-description message
+PLAYBACK_RATE_HZ = 100.0  # /…/tf and /…/joint_states messages per second of trajectory time
+SEARCH_SPAN_S = 2.0  # log time of the whole search (s after the origin), filled in proportion to its progress
+MOTION_START_S = 2.5  # log time (s after the origin) where the motion, planned and simulated, starts
+
+
+@dataclass(frozen=True)
+class ArmTopics:
+    """The Foxglove topics of one arm in a log: moving frames, fixed frames, scene, joint states."""
+
+    tf: str
+    tf_static: str
+    scene: str
+    joint_states: str
+
+    @classmethod
+    def under(cls, root: str) -> ArmTopics:
+        return cls(f"{root}/tf", f"{root}/tf_static", f"{root}/scene", f"{root}/joint_states")
+
+
+PLAN = ArmTopics.under("/plan")  # the run's arm (run.mcap)
+SIM = ArmTopics.under("/sim")  # MuJoCo's simulated arm (validation.mcap)
 CHUNK_SIZE = 8 * 1024  # bytes: about one generation's messages (a best trajectory is ~7 kB of JSON)
 WHOLE_FILE_CHUNK_SIZE = 1024 * 1024  # a log written in one go (validation.mcap): MCAP's default
 
@@ -81,6 +109,9 @@ def _json_default(obj: object) -> object:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+_STRING_SCHEMA = {"type": "object", "properties": {"data": {"type": "string"}}, "required": ["data"]}
+
+
 def to_json(obj: object) -> bytes:
     """Compact JSON bytes (numpy arrays as lists; NaN/inf refused)."""
     return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":")).encode()
@@ -96,10 +127,12 @@ class McapLog:
         command_line: list[str] | None = None,
         chunk_size: int = CHUNK_SIZE,
         schemas: dict[str, dict] | None = None,
+        origin_ns: int | None = None,
     ) -> None:
         """``chunk_size``: small for a log written as a run goes (a crash loses one chunk), larger for
         one written at once (better compression). ``schemas``: JSON Schemas by name beyond
-        :data:`ikbench.schemas.SCHEMAS` (the run's config)."""
+        :data:`ikbench.schemas.SCHEMAS` (the run's config). ``origin_ns``: the timeline's origin
+        (a validation log takes its run's), by default the wall clock now."""
         self.path = Path(path)
         try:
             self._file: IO[bytes] = self.path.open("xb")  # exclusive creation: a log is never overwritten
@@ -111,8 +144,9 @@ class McapLog:
         self._writer.start(profile="", library=f"ikbench {versions()['ikbench']}")
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
-        self._json_schemas = {**SCHEMAS, **(schemas or {})}
-        self.last_ns = 0
+        self._json_schemas = {**SCHEMAS, ROBOT_DESCRIPTION_SCHEMA: _STRING_SCHEMA, **(schemas or {})}
+        self.origin_ns = time.time_ns() if origin_ns is None else int(origin_ns)
+        self.last_ns = self.origin_ns
         meta = dict(versions())
         meta["command_line"] = json.dumps(command_line if command_line is not None else sys.argv)
         self._writer.add_metadata(METADATA_NAME, meta)
@@ -129,9 +163,13 @@ class McapLog:
             self._channels[topic] = self._writer.register_channel(topic, encoding, self._schemas[schema])
         return self._channels[topic]
 
+    def at(self, seconds: float) -> int:
+        """The log time ``seconds`` after the origin (ns)."""
+        return self.origin_ns + round(float(seconds) * 1e9)
+
     def _add(self, channel: int, ns: int | None, data: bytes) -> None:
-        ns = time.time_ns() if ns is None else int(ns)
-        self._writer.add_message(channel, ns, data, ns)
+        ns = self.last_ns if ns is None else int(ns)  # unstamped: with the latest message
+        self._writer.add_message(channel, log_time=ns, data=data, publish_time=time.time_ns())
         self.last_ns = max(self.last_ns, ns)
         if self._file.tell() != self._flushed:  # a chunk was completed: put it on disk
             self._file.flush()
@@ -148,7 +186,8 @@ class McapLog:
             raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
 
     def write(self, topic: str, schema: str, message: dict, ns: int | None = None) -> None:
-        """Write one JSON message on ``topic`` (``schema`` a name of the log's JSON Schemas) at ``ns``."""
+        """Write one JSON message on ``topic`` (``schema`` a name of the log's JSON Schemas) at ``ns`` (by
+        default the latest message's time)."""
         with self._naming_the_file():
             channel = self._channel(
                 topic,
@@ -166,12 +205,21 @@ class McapLog:
             self._add(channel, ns, message.SerializeToString())
 
     def event(self, level: str, text: str, ns: int | None = None) -> None:
-        """A ``foxglove.Log`` event on ``/log`` (level info, warning or error)."""
-        self.write_proto(TOPIC_LOG, log_message(time.time_ns() if ns is None else ns, level, text), ns)
+        """A ``foxglove.Log`` event on ``/log`` (level info, warning or error), at ``ns`` or the latest time."""
+        ns = self.last_ns if ns is None else ns
+        self.write_proto(TOPIC_LOG, log_message(ns, level, text), ns)
+
+    def robot(self, scene: ArmScene, topics: ArmTopics, urdf: str | None = None) -> None:
+        """At the origin: the arm's fixed frames on ``topics.tf_static`` and, if given, its URDF on
+        :data:`TOPIC_ROBOT_DESCRIPTION`."""
+        self.write_proto(topics.tf_static, scene.static_transforms(self.origin_ns), self.origin_ns)
+        if urdf is not None:
+            self.write(TOPIC_ROBOT_DESCRIPTION, ROBOT_DESCRIPTION_SCHEMA, {"data": urdf}, self.origin_ns)
 
     def playback(
         self,
         scene: ArmScene,
+        topics: ArmTopics,
         t: np.ndarray,
         q: np.ndarray,
         qd: np.ndarray,
@@ -180,15 +228,14 @@ class McapLog:
         start_ns: int,
         path: np.ndarray | None = None,
     ) -> None:
-        """/scene once, then /tf and /joint_states for ``q``, ``qd``, ``tau`` ``(K, 4)`` at times ``t`` (s).
-
-        ``path`` ``(K', 3)`` m, if given, is drawn as the effector's path.
-        """
-        self.write_proto(TOPIC_SCENE, scene.scene(target, start_ns, path=path), start_ns)
+        """The scene once, then the frames and joint states for ``q``, ``qd``, ``tau`` ``(K, 4)`` at times
+        ``t`` (s after ``start_ns``), on ``topics``. ``path`` ``(K', 3)`` m, if given, is drawn as the
+        effector's path."""
+        self.write_proto(topics.scene, scene.scene(target, start_ns, path=path), start_ns)
         for k, tk in enumerate(t):
             ns = start_ns + round(float(tk) * 1e9)
-            self.write_proto(TOPIC_TF, scene.transforms(q[k], ns), ns)
-            self.write_proto(TOPIC_JOINT_STATES, scene.joint_states(q[k], qd[k], tau[k], ns), ns)
+            self.write_proto(topics.tf, scene.transforms(q[k], ns), ns)
+            self.write_proto(topics.joint_states, scene.joint_states(q[k], qd[k], tau[k], ns), ns)
 
     def add_metadata(self, name: str, values: dict[str, object]) -> None:
         """A metadata record ``name`` (values as text; MCAP metadata is string to string)."""

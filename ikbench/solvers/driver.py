@@ -20,6 +20,7 @@ from deap import tools
 from ikbench.arm import Arm
 from ikbench.encoding import Encoding
 from ikbench.fitness import Objective, Scores
+from ikbench.problem import distance_mm
 from ikbench.solvers.base import Algorithm, Step
 from ikbench.trajectory import Trajectory
 
@@ -57,7 +58,8 @@ class Generation:
     sigma_energy: float  # sigma_2 of (24) used this generation
 
     def to_dict(self) -> dict:
-        return dict(self.__dict__)
+        """The log's record: the fields, and the best's distance to the target in mm (what a plot shows)."""
+        return {**self.__dict__, "best_distance_mm": distance_mm(self.best_error)}
 
     @classmethod
     def of_best(
