@@ -295,5 +295,9 @@ _CHANNELS: dict[str, Schema] = {
             "difference": vector(4, f"mujoco - analytic, N m, {JOINTS4}"),
         },
     ),
+    "std_msgs/String": obj(
+        "A text message: the robot description (the arm's URDF), where Foxglove and Lichtblick look for one",
+        {"data": text("the URDF")},
+    ),
 }
 SCHEMAS: dict[str, Schema] = {name: document(name, schema) for name, schema in _CHANNELS.items()}

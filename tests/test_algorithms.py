@@ -21,7 +21,14 @@ from ikbench.solvers import NAMES, registry
 from ikbench.trajectory import trajectory_from_dict
 
 SMALL = {"population": 12, "generations": 3, "samples": 6}
-CHANNELS = {"/ikbench/config", "/ikbench/generation", "/ikbench/best", "/ikbench/result", "/tf", "/joint_states"}
+CHANNELS = {
+    "/ikbench/config",
+    "/ikbench/generation",
+    "/ikbench/best",
+    "/ikbench/result",
+    "/plan/tf",
+    "/plan/joint_states",
+}
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -24,9 +24,11 @@ CHANNELS = {
     "/ikbench/generation",
     "/ikbench/best",
     "/ikbench/result",
-    "/tf",
-    "/scene",
-    "/joint_states",
+    "/plan/tf",
+    "/plan/tf_static",
+    "/plan/scene",
+    "/plan/joint_states",
+    "/robot_description",
     "/log",
 }
 SUMMARY_KEYS = (
@@ -55,8 +57,8 @@ def test_log_has_every_channel_and_the_result_matches_the_summary(arm, tmp_path,
     summary = evolve(cfg, tmp_path / "run", arm, figures=False)
     run = read_run(summary["log"])
     assert set(run.contents.messages) >= CHANNELS
-    assert run.contents.schemas["/tf"] == "foxglove.FrameTransforms"
-    assert run.contents.schemas["/scene"] == "foxglove.SceneUpdate"
+    assert run.contents.schemas["/plan/tf"] == run.contents.schemas["/plan/tf_static"] == "foxglove.FrameTransforms"
+    assert run.contents.schemas["/plan/scene"] == "foxglove.SceneUpdate"
     assert run.metadata["ikbench.mujoco"] and run.metadata["ikbench.python"]
     assert run.model_xml == arm.xml
     assert run.config["algorithm"] == algorithm and run.config["generations"] == 4
@@ -81,12 +83,15 @@ def test_log_has_every_channel_and_the_result_matches_the_summary(arm, tmp_path,
     assert summary["torque_rms"] == pytest.approx(float(arm.torque_rms(q, qd, qdd)), rel=1e-9)
     assert summary["simple_energy"] == pytest.approx(float(arm.simple_energy(q, qd)), rel=1e-9)
     assert summary["distance_mm"] == pytest.approx(np.sqrt(summary["error"]) * 1000)
-    # playback (the /tf after the search): the last puts the effector frame where the result says
+    # playback (the /plan/tf after the search): the links move, the effector is a fixed frame on the last
     search_end = max(run.contents.log_times["/ikbench/result"])
-    tf = [m for m, t in zip(run.contents.messages["/tf"], run.contents.log_times["/tf"], strict=True) if t > search_end]
+    moving, times = run.contents.messages["/plan/tf"], run.contents.log_times["/plan/tf"]
+    tf = [m for m, t in zip(moving, times, strict=True) if t > search_end]
     assert len(tf) == 101
-    assert {t.child_frame_id for t in tf[-1].transforms} == {"link1", "link2", "link3", "link4", "effector"}
-    joints = run.contents.messages["/joint_states"]
+    assert {t.child_frame_id for t in tf[-1].transforms} == {"link1", "link2", "link3", "link4"}
+    (fixed,) = run.contents.messages["/plan/tf_static"]
+    assert [(t.parent_frame_id, t.child_frame_id) for t in fixed.transforms] == [("link4", "effector")]
+    joints = run.contents.messages["/plan/joint_states"]
     assert len(joints) == 101 and [j.name for j in joints[-1].joints] == ["joint1", "joint2", "joint3", "joint4"]
     np.testing.assert_allclose([j.position for j in joints[-1].joints], q[-1], atol=1e-12)
 
@@ -236,9 +241,10 @@ def test_foxglove_reader_opens_the_log(arm, tmp_path):
         # every channel yields all its messages through the index, as the statistics say
         assert entry["count"] == entry["statisticsCount"] == len(ours.messages[topic]) > 0, topic
     for topic, schema in (
-        ("/tf", "foxglove.FrameTransforms"),
-        ("/scene", "foxglove.SceneUpdate"),
-        ("/joint_states", "foxglove.JointStates"),
+        ("/plan/tf", "foxglove.FrameTransforms"),
+        ("/plan/tf_static", "foxglove.FrameTransforms"),
+        ("/plan/scene", "foxglove.SceneUpdate"),
+        ("/plan/joint_states", "foxglove.JointStates"),
         ("/log", "foxglove.Log"),
     ):
         assert digest["topics"][topic]["schema"] == schema

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from ikbench.config import CONFIG_SCHEMA, SETTING_NAMES, SETTING_SCHEMAS, make_config
 from ikbench.run import evolve, optimize_run
-from ikbench.runlog import CHUNK_SIZE, read_log, read_run
+from ikbench.runlog import CHUNK_SIZE, MOTION_START_S, PLAN, SEARCH_SPAN_S, SIM, read_log, read_run
 from ikbench.schemas import SCHEMAS as MESSAGE_SCHEMAS
 from ikbench.validate import validate
 
@@ -86,32 +86,49 @@ def test_every_setting_has_a_schema():
     assert set(SETTING_SCHEMAS) == set(SETTING_NAMES)
 
 
-def test_one_timeline_playback_after_the_ga_and_validation_after_the_run(logs):
-    run = read_log(logs["run"])
-    ga_end = max(run.log_times["/ikbench/generation"] + run.log_times["/ikbench/result"])
-    # the playback (101 poses at 100 Hz, the joint states) after the search; during the search, /tf and
-    # /scene show the start, then each new best's end pose, so that the 3D view follows the search
-    assert len([t for t in run.log_times["/tf"] if t > ga_end]) == 101
-    assert min(run.log_times["/joint_states"]) > ga_end
-    assert min(run.log_times["/tf"]) < min(run.log_times["/ikbench/generation"])
-    assert min(run.log_times["/ikbench/config"]) <= min(run.log_times["/ikbench/generation"])
-    # the data section is in time order: the reader's file order is the time order
+def test_one_timeline_from_the_runs_origin_search_by_progress_then_the_motion(logs):
+    run = read_run(logs["run"])
+    times, origin = run.contents.log_times, run.origin_ns
+    span, motion = round(SEARCH_SPAN_S * 1e9), round(MOTION_START_S * 1e9)
+    # the search fills [origin, origin + span] by the evaluations it has spent of the budget
+    budget = SMALL["population"] * (SMALL["generations"] + 1)
+    stamps = [round(span * g["evaluations"] / budget) for g in run.generations]
+    assert [t - origin for t in times["/ikbench/generation"]] == stamps
+    assert times["/ikbench/result"] == [origin + span] and times["/ikbench/config"] == [origin]
+    # the planned motion: 101 poses at 100 Hz from origin + MOTION_START_S; before it, the start pose at the
+    # origin and each new best's end pose, so that the 3D view follows the search
+    played = [t - origin for t in times[PLAN.tf] if t - origin >= motion]
+    assert played == [motion + 10_000_000 * k for k in range(101)]
+    assert min(times[PLAN.tf]) == origin and min(times[PLAN.joint_states]) == origin + motion
+    # publish times are the wall clock when written; the data section is in log-time order
     with logs["run"].open("rb") as f:
-        times = [m.log_time for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
-    assert times == sorted(times)
-    val = read_log(logs["validation"])
-    run_end = max(max(v) for v in run.log_times.values())
-    assert min(min(v) for v in val.log_times.values()) > run_end
-    frames = {t.child_frame_id for m in val.messages["/tf"] for t in m.transforms}
-    assert frames == {
-        "simulated/world",
-        "simulated/link1",
-        "simulated/link2",
-        "simulated/link3",
-        "simulated/link4",
-        "simulated/effector",
-    }
-    assert {e.id for e in val.messages["/scene"][0].entities} >= {"simulated/link1", "simulated/target"}
+        messages = [m for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert [m.log_time for m in messages] == sorted(m.log_time for m in messages)
+    wall = [m.publish_time for m in messages]
+    assert wall == sorted(wall) and wall[0] >= origin
+
+
+def test_the_validation_plays_mujocos_arm_with_the_plan_whenever_it_ran(logs, tmp_path):
+    from ikbench.validate import validate
+
+    run, val = read_log(logs["run"]), read_log(logs["validation"])
+    origin = read_run(logs["run"]).origin_ns
+    motion = origin + round(MOTION_START_S * 1e9)
+    # MuJoCo's arm moves at the very instants the plan does, on the same base, its frames prefixed sim/
+    assert val.log_times[SIM.tf] == [t for t in run.log_times[PLAN.tf] if t >= motion]
+    assert val.log_times["/validation/summary"] == [origin + round(SEARCH_SPAN_S * 1e9)]
+    assert min(val.log_times["/validation/torques"]) == motion
+    edges = {(t.parent_frame_id, t.child_frame_id) for m in val.messages[SIM.tf] for t in m.transforms}
+    assert edges == {("world", "sim/link1"), *((f"sim/link{k}", f"sim/link{k + 1}") for k in (1, 2, 3))}
+    (fixed,) = val.messages[SIM.tf_static]
+    assert [(t.parent_frame_id, t.child_frame_id) for t in fixed.transforms] == [("sim/link4", "sim/effector")]
+    ghost = {e.id: e for e in val.messages[SIM.scene][0].entities}
+    assert {"sim/link1", "sim/link4", "sim/target"} <= set(ghost)
+    assert 0 < ghost["sim/link2"].cylinders[0].color.a < 1  # translucent, over the planned arm
+    # a validation made later is stamped the same: the pair always plays together
+    again = validate(logs["run"], tmp_path / "later", figures=False)
+    later = read_log(again["log"])
+    assert later.log_times == val.log_times
 
 
 def test_joint_states_carry_mujoco_joint_names_and_the_analytic_torques(logs):
@@ -119,8 +136,8 @@ def test_joint_states_carry_mujoco_joint_names_and_the_analytic_torques(logs):
     from ikbench.trajectory import trajectory_from_dict
 
     run = read_run(logs["run"])
-    states = run.contents.messages["/joint_states"]
-    times = run.contents.log_times["/joint_states"]
+    states = run.contents.messages[PLAN.joint_states]
+    times = run.contents.log_times[PLAN.joint_states]
     assert len(states) == 101  # 100 Hz over the 1 s motion
     assert (times[-1] - times[0]) == pytest.approx(1e9, abs=2)
     arm = Arm.from_xml(run.model_xml)
@@ -132,10 +149,10 @@ def test_joint_states_carry_mujoco_joint_names_and_the_analytic_torques(logs):
     assert [j.effort for j in middle.joints] == pytest.approx(arm.torques(q, qd, qdd)[0].tolist(), abs=1e-9)
 
 
-def test_scene_has_links_target_floor_and_path(logs):
-    scenes = read_log(logs["run"]).messages["/scene"]
+def test_scene_has_target_floor_and_path_and_the_arm_is_the_urdfs(logs):
+    scenes = read_log(logs["run"]).messages[PLAN.scene]
     by_id = {e.id: e for e in scenes[-1].entities}  # the playback's
-    assert {"link1", "link2", "link3", "link4", "target", "floor", "effector_path"} <= set(by_id)
+    assert {"target", "floor", "effector_path"} <= set(by_id) and "link1" not in by_id  # the URDF draws the arm
     assert by_id["floor"].cubes[0].pose.position.z < -0.99  # at the foot of the base, not through the shoulder
     assert len(by_id["effector_path"].lines[0].points) == 101
     # before the search: the arm at its start and the target; then each new best with its path (the samples)
@@ -148,12 +165,12 @@ def test_the_miss_is_a_line_to_the_target_labelled_with_its_length(logs):
     run = read_run(logs["run"])
     miss = run.result["distance_mm"]
     assert miss > 0.5  # a small penalty run misses the target
-    by_id = {e.id: e for e in read_log(logs["run"]).messages["/scene"][-1].entities}
+    by_id = {e.id: e for e in read_log(logs["run"]).messages[PLAN.scene][-1].entities}
     line, text = by_id["miss"].lines[0], by_id["miss"].texts[0]
     end, target = (np.array([p.x, p.y, p.z]) for p in line.points)
     assert np.linalg.norm(end - target) * 1000 == pytest.approx(miss, rel=1e-6)
     assert np.allclose(target, run.result["target"]) and text.text == f"miss {miss:.3g} mm"
-    exact = {e.id for e in read_log(logs["optimize"]).messages["/scene"][-1].entities}
+    exact = {e.id for e in read_log(logs["optimize"]).messages[PLAN.scene][-1].entities}
     assert "miss" not in exact and "effector_path" in exact  # an optimum on the target shows none
 
 
@@ -219,15 +236,17 @@ def test_the_shipped_foxglove_layout_refers_to_channels_and_fields_a_run_has(log
     assert three["followTf"] == "world" and three["followMode"] == "follow-none"  # a steady, world-fixed view
     assert three["scene"]["transforms"]["showLabel"] is False  # where both players read it
     assert layout["configById"]["RosOut!events"]["topicToRender"] == "/log"
-    run = read_log(logs["run"])
+    assert set(three["topics"]) == {PLAN.scene, SIM.scene, "/robot_description"}
+    run, val, opt = (read_log(logs[k]) for k in ("run", "validation", "optimize"))
     for panel, config in layout["configById"].items():
         for path in config.get("paths", []):
             topic, _, field = path["value"].partition(".")
-            assert topic in run.messages, (panel, topic)
-            if topic.startswith("/ikbench/"):
-                assert field in SCHEMAS[run.schemas[topic]]["properties"], (panel, field)
-            else:  # /joint_states.joints[i].effort
-                joint = run.messages[topic][-1].joints[int(field.split("[")[1].split("]")[0])]
+            log = next(x for x in (run, val, opt) if topic in x.messages)  # a run, its validation or optimize's
+            name = field.split("[")[0]
+            if topic.startswith(("/ikbench/", "/validation/")):
+                assert name in SCHEMAS[log.schemas[topic]]["properties"], (panel, field)
+            else:  # /plan/joint_states.joints[i].effort
+                joint = log.messages[topic][-1].joints[int(field.split("[")[1].split("]")[0])]
                 assert hasattr(joint, field.rsplit(".", 1)[1]), (panel, field)
 
 

@@ -2,12 +2,15 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.interpolate import CubicSpline
 
 from ikbench.trajectory import (
     PolynomialTrajectory,
     SplineTrajectory,
     polynomial_basis,
+    spline_basis,
     spline_operators,
     time_grid,
     trajectory_from_dict,
@@ -91,3 +94,22 @@ def test_polynomial_is_differentiated_exactly():
     np.testing.assert_array_equal(back.coefficients, coef)
     with pytest.raises(ValueError, match="kind"):
         trajectory_from_dict({"kind": "bezier"})
+
+
+@given(
+    knots=st.integers(2, 25),
+    boundary=st.sampled_from(["free", "rest"]),
+    seed=st.integers(0, 2**32 - 1),
+)
+@settings(max_examples=60, deadline=None)
+def test_spline_basis_is_scipys_cubic_spline_on_any_knots_and_times(knots, boundary, seed):
+    """The numpy basis solves SciPy's equations: the same q, qd, qdd (round-off apart) on uneven knots,
+    at times between and on them, for 2 and 3 knots (line, parabola) too."""
+    rng = np.random.default_rng(seed)
+    x = np.cumsum(rng.uniform(0.05, 1.0, knots))
+    y = rng.normal(0.0, 1.0, (knots, 4))
+    t = np.concatenate([x, rng.uniform(x[0], x[-1], 30)])
+    scipy = CubicSpline(x, y, axis=0, bc_type="clamped" if boundary == "rest" else "not-a-knot")
+    for nu, b in enumerate(spline_basis(x, t, boundary)):
+        scale = np.abs(scipy(t, nu)).max() + 1.0
+        np.testing.assert_allclose(b @ y, scipy(t, nu), rtol=0, atol=1e-9 * scale)

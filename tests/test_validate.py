@@ -45,7 +45,15 @@ def test_real_runs_pass_and_the_simulation_tracks_the_plan(runs, tmp_path, algor
     assert summary["open_loop_final_distance_mm"] >= 0
     assert np.isfinite(summary["discretization_gap_percent"])
     log = read_log(summary["log"])
-    for topic in ("/validation/summary", "/validation/torques", "/joint_states", "/tf", "/scene", "/log"):
+    for topic in (
+        "/validation/summary",
+        "/validation/torques",
+        "/sim/joint_states",
+        "/sim/tf",
+        "/sim/tf_static",
+        "/sim/scene",
+        "/log",
+    ):
         assert topic in log.messages, topic
     assert len(log.messages["/validation/torques"]) == 10
     assert log.one("/validation/summary")["passed"] is True

@@ -55,7 +55,7 @@ TOPIC_START = "/ikbench/start"
 TOPIC_FRONT = "/ikbench/front"
 TOPIC_LOG = "/log"
 TOPIC_ROBOT_DESCRIPTION = "/robot_description"  # the URDF, where Foxglove and Lichtblick look for one
-ROBOT_DESCRIPTION_SCHEMA = "std_msgs/String"  # {"data": text}: the players' robot-description message
+ROBOT_DESCRIPTION_SCHEMA = "std_msgs/String"  # {"data": text}: the players' robot-description message (schemas)
 PLAYBACK_RATE_HZ = 100.0  # /…/tf and /…/joint_states messages per second of trajectory time
 SEARCH_SPAN_S = 2.0  # log time of the whole search (s after the origin), filled in proportion to its progress
 MOTION_START_S = 2.5  # log time (s after the origin) where the motion, planned and simulated, starts
@@ -109,9 +109,6 @@ def _json_default(obj: object) -> object:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-_STRING_SCHEMA = {"type": "object", "properties": {"data": {"type": "string"}}, "required": ["data"]}
-
-
 def to_json(obj: object) -> bytes:
     """Compact JSON bytes (numpy arrays as lists; NaN/inf refused)."""
     return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":")).encode()
@@ -144,7 +141,7 @@ class McapLog:
         self._writer.start(profile="", library=f"ikbench {versions()['ikbench']}")
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
-        self._json_schemas = {**SCHEMAS, ROBOT_DESCRIPTION_SCHEMA: _STRING_SCHEMA, **(schemas or {})}
+        self._json_schemas = {**SCHEMAS, **(schemas or {})}
         self.origin_ns = time.time_ns() if origin_ns is None else int(origin_ns)
         self.last_ns = self.origin_ns
         meta = dict(versions())

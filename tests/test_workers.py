@@ -1,0 +1,47 @@
+"""The standby process that draws a run's figures while the run searches (ikbench.workers.Standby)."""
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+from ikbench.config import make_config
+from ikbench.errors import InputError
+from ikbench.run import evolve
+from ikbench.workers import Standby, plotting_standby
+
+SMALL = {"population": 20, "generations": 3, "samples": 8, "seed": 2}
+
+
+def test_the_standby_runs_the_task_in_its_own_process():
+    with Standby("os:getpid") as standby:
+        child = standby.run()
+    assert child != os.getpid()  # done by the forked process, which has now exited
+    assert standby._process is None
+
+
+def test_a_task_that_fails_in_the_standby_is_run_here_for_its_own_error():
+    with Standby("ikbench.plot:plot_written") as standby, pytest.raises(InputError, match="nothing-here"):
+        standby.run("/nothing-here/run.mcap")
+
+
+def test_an_unused_standby_ends_at_once_even_while_it_prepares():
+    start = time.perf_counter()
+    with Standby("os:getpid", prepare="time:sleep") as standby:  # sleep() with no argument: a TypeError
+        pass
+    assert time.perf_counter() - start < 2.0 and standby._process is None
+
+
+def test_figures_drawn_beside_the_run_are_those_drawn_in_it(arm, tmp_path):
+    from ikbench.plot import plot_written
+
+    cfg = make_config(SMALL, arm)
+    with plotting_standby() as painter:
+        beside = evolve(cfg, tmp_path / "beside", arm, figures=painter)
+    here = evolve(cfg, tmp_path / "here", arm, figures=False)
+    assert [os.path.basename(p) for p in beside["figures"]] == ["joints.png", "arm.png", "convergence.png"]
+    drawn = plot_written(tmp_path / "here" / "run.mcap")
+    for a, b in zip(beside["figures"], drawn, strict=True):
+        assert Path(a).read_bytes() == b.read_bytes()  # the same pixels from the same log
+    assert here["torque_rms"] == beside["torque_rms"]
