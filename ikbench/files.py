@@ -102,6 +102,13 @@ def read_text(path: str | Path, what: str, max_bytes: int = MAX_TEXT_BYTES) -> s
         raise InputError(f"{what} {path} is not UTF-8 text (byte {exc.start})") from None
 
 
+def _umask() -> int:
+    """The process's file-creation mask (read by setting it: there is no other way)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_atomic(path: str | Path, data: bytes | str) -> Path:
     """Write a small file whole or not at all: to a temporary file beside it, then renamed over it (a
     full disk or a crash leaves the previous file, or none, never half of one)."""
@@ -113,6 +120,7 @@ def write_atomic(path: str | Path, data: bytes | str) -> Path:
     try:
         with os.fdopen(handle, "wb") as f:
             f.write(payload)
+        os.chmod(temporary, 0o666 & ~_umask())  # mkstemp's 0600 would hide the file from everyone else
         os.replace(temporary, path)
     except BaseException:
         with suppress(OSError):

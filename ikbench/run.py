@@ -439,10 +439,15 @@ def optimize_run(
             best_energy = [np.inf]
             total = search_size(problem, cfg.starts)
 
+            scene, target = ArmScene(arm.model), np.asarray(problem.target, dtype=float)
+
             def seen(i: int, result: LocalResult) -> None:
                 feasible = result.violation <= FEASIBLE_M
-                if feasible and len(result.samples) == problem.samples:  # a coarse energy is another problem's
-                    best_energy[0] = min(best_energy[0], result.energy)
+                ns = search_time(log, (i + 1) / total)
+                # a coarse energy is another problem's; a new best is shown in 3D, as evolve's are
+                if feasible and len(result.samples) == problem.samples and result.energy < best_energy[0]:
+                    best_energy[0] = result.energy
+                    show_pose(log, scene, result.samples[-1], target, arm.effector(result.samples), ns)
                 record = {
                     "index": i,
                     "samples": len(result.samples),
@@ -454,7 +459,7 @@ def optimize_run(
                 }
                 if np.isfinite(best_energy[0]):
                     record["best_energy"] = best_energy[0]
-                log.write(TOPIC_START, "ikbench.OptimizeStart", record, search_time(log, (i + 1) / total))
+                log.write(TOPIC_START, "ikbench.OptimizeStart", record, ns)
                 if progress is not None:
                     progress(i + 1, total)
                 if on_start is not None:

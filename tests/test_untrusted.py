@@ -409,10 +409,10 @@ def test_a_full_disk_is_one_line_and_keeps_what_is_complete(small_disk):
     assert first.returncode == 0, first.stderr
     kept = {p.name: p.read_bytes() for p in (small_disk / "a").iterdir()}
     filler = small_disk / "filler"
-    with filler.open("wb") as f, contextlib.suppress(OSError):  # fill the disk, then free 150 kB of it
+    # fill the disk, then free 150 kB of it (unbuffered: closing the file has nothing left to write)
+    with filler.open("wb", buffering=0) as f, contextlib.suppress(OSError):
         while True:
             f.write(b"\0" * 65536)
-            f.flush()
     os.truncate(filler, filler.stat().st_size - 150_000)
     out = cli("evolve", "--generations", "400", "--out", str(small_disk / "b"))
     assert out.returncode == 2, out.stderr
