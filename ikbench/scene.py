@@ -15,6 +15,8 @@ show the simulated arm over the planned one (drawn translucent: a ghost).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import mujoco
 import numpy as np
 from foxglove_schemas_protobuf.Color_pb2 import Color
@@ -85,6 +87,21 @@ def _line(points: np.ndarray, thickness: float, scale_invariant: bool, color: Co
     )
 
 
+def _quat_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The Hamilton products a b of quaternions (w, x, y, z) along the last axis (broadcast)."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
 def log_message(ns: int, level: str, text: str, name: str = "ikbench") -> Log:
     """A ``foxglove.Log`` event; ``level`` one of info, warning, error."""
     return Log(timestamp=stamp(ns), level=LOG_LEVELS[level], message=text, name=name)
@@ -108,6 +125,9 @@ class ArmScene:
         self.joint_names = [
             mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or JOINTS[i] for i, j in enumerate(self.joints)
         ]
+        self.axes = np.array([model.jnt_axis[j] for j in self.joints])  # (4, 3) in each link's frame
+        self.body_quats = np.array([model.body_quat[b] for b in self.bodies])  # (4, 4) w, x, y, z
+        self.offsets = [_vec(model.body_pos[b]) for b in self.bodies]
         site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, EFFECTOR_FRAME)
         self.effector_offset = model.site_pos[site].copy()
         foot = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "foot")
@@ -116,25 +136,34 @@ class ArmScene:
     def transforms(self, q: np.ndarray, ns: int) -> FrameTransforms:
         """``foxglove.FrameTransforms`` of the moving frames (the links) at configuration ``q`` ``(4,)`` rad,
         time ``ns``."""
-        t = stamp(ns)
+        return self.motion(np.asarray(q, dtype=float)[None], [ns])[0]
+
+    def motion(self, q: np.ndarray, ns: Sequence[int]) -> list[FrameTransforms]:
+        """:meth:`transforms` at each configuration of ``q`` ``(K, 4)`` rad and its time in ``ns`` ``(K,)``:
+        each link's rotation, the body's own times the joint's turn, for all K at once."""
+        half = 0.5 * np.asarray(q, dtype=float)[..., None]  # (K, 4, 1)
+        turn = np.concatenate([np.cos(half), np.sin(half) * self.axes], axis=-1)  # (K, 4, 4): w, x, y, z
+        rot = _quat_product(self.body_quats, turn)
         out = []
-        for name, parent, body, joint, angle in zip(
-            self.frames, self.parents, self.bodies, self.joints, q, strict=True
-        ):
-            turn = np.zeros(4)
-            mujoco.mju_axisAngle2Quat(turn, self.model.jnt_axis[joint], float(angle))
-            rot = np.zeros(4)
-            mujoco.mju_mulQuat(rot, self.model.body_quat[body], turn)
+        for k, t in enumerate(ns):
+            when = stamp(t)
             out.append(
-                FrameTransform(
-                    timestamp=t,
-                    parent_frame_id=parent,
-                    child_frame_id=name,
-                    translation=_vec(self.model.body_pos[body]),
-                    rotation=_quat(rot),
+                FrameTransforms(
+                    transforms=[
+                        FrameTransform(
+                            timestamp=when,
+                            parent_frame_id=parent,
+                            child_frame_id=name,
+                            translation=offset,
+                            rotation=_quat(rot[k, j]),
+                        )
+                        for j, (name, parent, offset) in enumerate(
+                            zip(self.frames, self.parents, self.offsets, strict=True)
+                        )
+                    ]
                 )
             )
-        return FrameTransforms(transforms=out)
+        return out
 
     def static_transforms(self, ns: int) -> FrameTransforms:
         """``foxglove.FrameTransforms`` of the fixed frames (the effector on the last link), once at ``ns``."""

@@ -263,14 +263,14 @@ def _write_log(
         log.write_proto(SIM.scene, scene.scene(target, start, ghost=GHOST_RGBA, path=arm.effector(q)), start)
         torques = iter(zip(ts, tau_an, tau_mj, strict=True))
         pending = next(torques, None)
-        for k, tk in enumerate(t):
-            ns = start + round(float(tk) * 1e9)
+        times = [start + round(float(tk) * 1e9) for tk in t]
+        for k, (ns, frames) in enumerate(zip(times, scene.motion(q, times), strict=True)):
             while pending is not None and start + round(float(pending[0]) * 1e9) <= ns:  # in time order
                 tj, a, m = pending
                 sample = {"t": tj, "analytic": a, "mujoco": m, "difference": m - a}
                 log.write("/validation/torques", "ikbench.TorqueSample", sample, start + round(float(tj) * 1e9))
                 pending = next(torques, None)
-            log.write_proto(SIM.tf, scene.transforms(q[k], ns), ns)
+            log.write_proto(SIM.tf, frames, ns)
             log.write_proto(SIM.joint_states, scene.joint_states(q[k], sim.qd[::stride][k], effort[k], ns), ns)
     finally:
         log.close()

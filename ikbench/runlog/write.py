@@ -229,9 +229,9 @@ class McapLog:
         ``t`` (s after ``start_ns``), on ``topics``. ``path`` ``(K', 3)`` m, if given, is drawn as the
         effector's path."""
         self.write_proto(topics.scene, scene.scene(target, start_ns, path=path), start_ns)
-        for k, tk in enumerate(t):
-            ns = start_ns + round(float(tk) * 1e9)
-            self.write_proto(topics.tf, scene.transforms(q[k], ns), ns)
+        times = [start_ns + round(float(tk) * 1e9) for tk in t]
+        for k, (ns, frames) in enumerate(zip(times, scene.motion(q, times), strict=True)):
+            self.write_proto(topics.tf, frames, ns)
             self.write_proto(topics.joint_states, scene.joint_states(q[k], qd[k], tau[k], ns), ns)
 
     def add_metadata(self, name: str, values: dict[str, object]) -> None:
