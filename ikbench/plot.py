@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from ikbench.arm import Arm
 from ikbench.errors import InputError
@@ -37,6 +38,9 @@ def _figure(
     fig = Figure(figsize=size)
     axes = fig.subplots(rows, cols, **kw)
     fig.subplots_adjust(**margins)
+    for ax in np.atleast_1d(axes).flat:  # fewer, rounder ticks: each tick is several artists to draw
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
     return fig, axes
 
 
