@@ -233,10 +233,11 @@ def plot_front(run: RunLog, path: Path) -> Path:
     ax.axhline(REACHED_M**2, color="0.5", ls=":", lw=1, label=f"{REACHED_M * 1000:g} mm from the target")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.minorticks_off()
     ax.set_xlabel(f"energy ({run.config['energy']})")
     ax.set_ylabel("error e [m²]")
     _title(ax, "The error-energy front")
-    ax.grid(alpha=0.3, which="both")
+    ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
 
@@ -352,12 +353,13 @@ def plot_cells(path: Path, name: str, axes: list[str], cells: list[dict]) -> Pat
     if any(c["runs"] for c in cells):
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.minorticks_off()  # a log axis's minor ticks are most of the drawing time
     else:
         ax.text(0.5, 0.5, "no run completed", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel(f"{kind.label} (mean over seeds)")
     ax.set_ylabel("error e [m²] (mean over seeds)")
     _title(ax, f"Sweep {name}: error vs energy per cell")
-    ax.grid(alpha=0.3, which="both")
+    ax.grid(alpha=0.3)
     if len(cells) <= 20:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the data, never over it
     return _save(fig, path)

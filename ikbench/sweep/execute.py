@@ -23,7 +23,7 @@ from ikbench.run import RUN_LOG_NAME, evolve
 from ikbench.runlog import read_run
 from ikbench.sweep.grid import Grid, run_dir
 from ikbench.sweep.tables import ROW_FIELDS, cell_statistics, grade_rows, write_csv, write_table
-from ikbench.workers import run_on_dask, schedule, worker_count
+from ikbench.workers import Standby, run_on_dask, schedule, worker_count
 
 
 def _row(result: dict, log: Path, skipped: bool) -> dict:
@@ -165,17 +165,17 @@ def _sweep(
 
     if progress is not None:
         progress(finished[0], len(runs))
-    _execute(tasks, worker_count(workers, len(tasks)), scheduler, stop, on_row)
-    from ikbench.plot import plot_cells
-
-    complete = [r for r in rows if r is not None]
-    references = grade_rows(grid, complete, arm)
-    wall = time.perf_counter() - started
-    cells = cell_statistics(grid, complete, references)
+    with Standby("ikbench.plot:plot_cells") as painter:  # imports the plotting while the runs run
+        _execute(tasks, worker_count(workers, len(tasks)), scheduler, stop, on_row)
+        complete = [r for r in rows if r is not None]
+        references = grade_rows(grid, complete, arm)
+        wall = time.perf_counter() - started
+        cells = cell_statistics(grid, complete, references)
+        figure = painter.run(out / "error_vs_energy.png", grid.name, list(grid.axes), cells)
     paths = {
         "summary_csv": str(write_csv(out / "summary.csv", grid, complete)),
         "table_md": str(write_table(out / "table.md", grid, cells)),
-        "figure": str(plot_cells(out / "error_vs_energy.png", grid.name, list(grid.axes), cells)),
+        "figure": str(figure),
     }
     return {
         "status": "completed" if len(complete) == len(runs) else "interrupted",
