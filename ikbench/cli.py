@@ -483,6 +483,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         args = build_parser().parse_args(argv)
+        if "mujoco" not in sys.modules and getattr(args, "render", None) is None:
+            # This command renders nothing: MuJoCo need not load an OpenGL backend (a fifth of its import).
+            os.environ["MUJOCO_GL"] = "disable"
         try:
             code = int(args.func(args))
             sys.stdout.flush()  # a full or closed stdout is met here, not at the interpreter's exit

@@ -301,15 +301,22 @@ def test_the_memory_check_honours_the_process_limit():
 
 
 @pytest.mark.slow
-def test_a_bad_mujoco_gl_is_one_line(tmp_path):
+def test_a_bad_mujoco_gl_is_one_line_where_it_matters(arm, tmp_path):
+    """MUJOCO_GL picks the renderer: a render with a bogus one is refused in one line; a command that
+    renders nothing loads no OpenGL backend and runs."""
     import os
     import subprocess
 
     from commands import COMMAND
 
     env = {**os.environ, "MUJOCO_GL": "bogus"}
-    out = subprocess.run([*COMMAND, "evolve", "--out", str(tmp_path)], capture_output=True, text=True, env=env)
+    log = evolve(make_config(SMALL, arm), tmp_path / "r", arm, figures=False)["log"]
+    render = [*COMMAND, "validate", log, "--render", str(tmp_path / "m.gif"), "--out", str(tmp_path / "v")]
+    out = subprocess.run(render, capture_output=True, text=True, env=env)
     assert out.returncode == 2 and "MUJOCO_GL='bogus'" in out.stderr and "Traceback" not in out.stderr
+    small = [f"--{k}={v}" for k, v in SMALL.items()]
+    ran = subprocess.run([*COMMAND, "evolve", *small, "--out", str(tmp_path / "e")], capture_output=True, env=env)
+    assert ran.returncode == 0, ran.stderr
 
 
 def test_a_chunk_that_would_expand_past_memory_is_refused_unread(tmp_path):
