@@ -189,7 +189,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def _cmd_evolve(args: argparse.Namespace) -> int:
-    from ikbench.workers import plotting_standby
+    from ikbench.standby import plotting_standby
 
     with plotting_standby() as painter:  # first: it imports the plotting while this process imports the run
         from ikbench.config import make_config

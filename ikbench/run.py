@@ -42,9 +42,10 @@ from ikbench.scene import ArmScene
 from ikbench.solvers import NAMES, make_algorithm
 from ikbench.solvers.base import Params
 from ikbench.solvers.driver import Best, Generation, Observer, Outcome, drive
+from ikbench.standby import Standby, plotting_standby
 from ikbench.trajectory import SplineTrajectory, Trajectory, spline_operators, time_grid
 from ikbench.urdf import urdf
-from ikbench.workers import Standby, plotting_standby, worker_count
+from ikbench.workers import worker_count
 
 RUN_LOG_NAME = "run.mcap"
 PROGRESS_EVERY = 10  # generations between /log progress events

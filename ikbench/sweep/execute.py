@@ -21,9 +21,10 @@ from ikbench.errors import InputError
 from ikbench.files import exclusive, prepare_out_dir
 from ikbench.run import RUN_LOG_NAME, evolve
 from ikbench.runlog import read_run
+from ikbench.standby import Standby
 from ikbench.sweep.grid import Grid, run_dir
 from ikbench.sweep.tables import ROW_FIELDS, cell_statistics, grade_rows, write_csv, write_table
-from ikbench.workers import Standby, run_on_dask, schedule, worker_count
+from ikbench.workers import run_on_dask, schedule, worker_count
 
 
 def _row(result: dict, log: Path, skipped: bool) -> dict:

@@ -1,4 +1,4 @@
-"""The standby process that draws a run's figures while the run searches (ikbench.workers.Standby)."""
+"""The standby process that draws a run's figures while the run searches (ikbench.standby.Standby)."""
 
 import os
 import time
@@ -9,7 +9,7 @@ import pytest
 from ikbench.config import make_config
 from ikbench.errors import InputError
 from ikbench.run import evolve
-from ikbench.workers import Standby, plotting_standby
+from ikbench.standby import Standby, plotting_standby
 
 SMALL = {"population": 20, "generations": 3, "samples": 8, "seed": 2}
 
@@ -18,7 +18,7 @@ def test_the_standby_runs_the_task_in_its_own_process():
     with Standby("os:getpid") as standby:
         child = standby.run()
     assert child != os.getpid()  # done by the forked process, which has now exited
-    assert standby._process is None
+    assert standby.pid is None
 
 
 def test_a_task_that_fails_in_the_standby_is_run_here_for_its_own_error():
@@ -30,7 +30,7 @@ def test_an_unused_standby_ends_at_once_even_while_it_prepares():
     start = time.perf_counter()
     with Standby("os:getpid", prepare="time:sleep") as standby:  # sleep() with no argument: a TypeError
         pass
-    assert time.perf_counter() - start < 2.0 and standby._process is None
+    assert time.perf_counter() - start < 2.0 and standby.pid is None
 
 
 def test_figures_drawn_beside_the_run_are_those_drawn_in_it(arm, tmp_path):

@@ -1,0 +1,151 @@
+"""A standby process: forked at once, it imports what a later task needs while this process goes on
+with its own work (on another core), then runs that task when asked.
+
+A run's figures need matplotlib, which takes longer to import than the default search runs: a
+standby started before the run imports it beside the run, and draws once the log is closed
+(:func:`plotting_standby`). This module imports nothing heavy itself (a plain fork and two
+pipes), so a command that is refused a moment later has paid almost nothing for it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import os
+import pickle
+import select
+import signal
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+_EXIT_WAIT_S = 5.0  # how long a standby that was given its task may take to exit before it is killed
+
+
+class Standby:
+    """One forked process that imports the module of ``task`` ("package.module:function") at once, runs
+    ``prepare`` (a function, by name) if :meth:`run` has not asked yet, then ``task(*args)`` when it asks.
+
+    Named rather than passed, so that this process need not import what the standby does. Where
+    there is no fork (or the process fails), :meth:`run` does the task here instead, so the
+    result, or the task's own error, is the same either way. Use it as a context manager: leaving
+    it ends the process (on Linux it also dies with this one)."""
+
+    def __init__(self, task: str, prepare: str | None = None) -> None:
+        self.task = task
+        self.pid: int | None = None
+        self._to: int | None = None  # our ends of the two pipes
+        self._from: int | None = None
+        self._asked = False
+        if not hasattr(os, "fork"):
+            return
+        for stream in (sys.stdout, sys.stderr):  # or the child would write out this one's buffers again
+            stream.flush()
+        down, up = os.pipe(), os.pipe()  # (read, write): to the standby, and back
+        pid = os.fork()
+        if pid == 0:  # the standby: never returns into the caller's code
+            code = 1
+            try:
+                os.close(down[1])
+                os.close(up[0])
+                _stand_by(down[0], up[1], task, prepare)
+                code = 0
+            finally:
+                os._exit(code)
+        os.close(down[0])
+        os.close(up[1])
+        self.pid, self._to, self._from = pid, down[1], up[0]
+
+    def run(self, *args: Any) -> Any:
+        """``task(*args)``: by the standby process if it is there and sound, else in this one."""
+        if self._to is not None and self._from is not None:
+            self._asked = True
+            try:
+                with os.fdopen(self._to, "wb") as out:
+                    self._to = None
+                    pickle.dump(args, out)
+                with os.fdopen(self._from, "rb") as back:
+                    self._from = None
+                    ok, result = pickle.load(back)
+                if ok:
+                    return result
+            except (EOFError, OSError, pickle.UnpicklingError):
+                pass
+            finally:
+                self.close()
+        return _named(self.task)(*args)
+
+    def close(self) -> None:
+        """End the standby process: at once if it was given no task (a refused or failed run must not wait
+        for its imports), else once it has exited."""
+        for fd in (self._to, self._from):
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._to = self._from = None
+        if self.pid is None:
+            return
+        pid, self.pid = self.pid, None
+        if not self._asked:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+        deadline = time.monotonic() + _EXIT_WAIT_S
+        while True:
+            done, _ = os.waitpid(pid, os.WNOHANG)
+            if done or time.monotonic() > deadline:
+                break
+            time.sleep(0.002)
+        if not done:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+
+    def __enter__(self) -> Standby:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def plotting_standby() -> Standby:
+    """A standby that readies the plotting now and draws a run's figures later: ``run(log_path)`` is
+    :func:`ikbench.plot.plot_written`."""
+    return Standby("ikbench.plot:plot_written", prepare="ikbench.plot:warm_up")
+
+
+def _named(name: str) -> Callable[..., Any]:
+    """The function ``package.module:function``, its module imported."""
+    module, _, function = name.partition(":")
+    return getattr(importlib.import_module(module), function)
+
+
+def _stand_by(down: int, up: int, task: str, prepare: str | None) -> None:
+    """The standby process: leave Ctrl-C to the parent and die with it, import, prepare while nothing is
+    asked, then read one task's arguments and reply (ok, result); (False, None) if the task failed,
+    so the parent runs it for its own error."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG: killed when the parent dies
+        if os.getppid() == 1:  # the parent died before the call
+            return
+    reply: tuple[bool, Any] = (False, None)
+    try:
+        run = _named(task)
+        if prepare is not None and not select.select([down], [], [], 0)[0]:  # nothing asked yet
+            _named(prepare)()
+        with os.fdopen(down, "rb") as asked:
+            args = pickle.load(asked)
+        reply = (True, run(*args))
+    except BaseException:  # whatever failed, the parent does the task itself
+        reply = (False, None)
+    try:
+        data = pickle.dumps(reply)
+    except Exception:  # a result that does not pickle: the parent does the task itself
+        data = pickle.dumps((False, None))
+    with contextlib.suppress(OSError), os.fdopen(up, "wb") as out:
+        out.write(data)
