@@ -232,7 +232,6 @@ def _close_with_result(
 ) -> dict:
     """Grade (if asked, and not stopped), write the result, the end event and the playback; the summary.
     The result is stamped at the end of the search's span."""
-    end = search_time(log, 1.0)
     if reference:
         stopped = should_stop is not None and should_stop()
         ref = None if stopped else reference_optimum(arm, cfg.problem, starts=cfg.starts, should_stop=should_stop)
@@ -240,7 +239,7 @@ def _close_with_result(
             log.event("warning", "stopped before the reference optimum was found: the run is not graded")
         else:
             summary["reference"] = grade(best.energy, summary["distance_mm"], ref)
-    log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg, arm)}, max(end, log.last_ns))
+    log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg, arm)}, search_time(log, 1.0))
     log.add_metadata(RUN_METADATA, run_metadata(summary))
     log.event(
         "info" if summary["status"] == "completed" else "warning",
@@ -340,13 +339,12 @@ def evolve(
     elapsed_s (search wall time) and log (path); with ``reference`` also the ``reference`` block.
     ``progress`` sees every generation's record; ``observers`` watch the run beside the log.
     """
-    _algorithm_params(cfg)  # refused before the log is made
+    budget = _algorithm_params(cfg).budget()  # refused before the log is made
     with _figures_beside(figures) as painter:
         arm = arm or Arm.load()
         check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach or reference)  # grading needs E*
         log_path = _claim(cfg, out_dir)
         with _run_log(log_path, arm, cfg, command_line) as log:
-            budget = _algorithm_params(cfg).budget()
             watchers = [RunLogObserver(log, cfg, arm, budget), *([Progress(progress)] if progress else []), *observers]
             outcome = search(cfg, arm, watchers, should_stop)
             if outcome.status == "interrupted":

@@ -114,6 +114,18 @@ def plotting_standby() -> Standby:
     return Standby("ikbench.plot:plot_written", prepare="ikbench.plot:warm_up")
 
 
+def die_with_parent() -> bool:
+    """Have this (child) process killed when its parent dies, even by kill -9 (Linux; elsewhere nothing is
+    done); False if the parent has already died."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+        return os.getppid() != 1  # re-parented: the parent died before the call
+    return True
+
+
 def _named(name: str) -> Callable[..., Any]:
     """The function ``package.module:function``, its module imported."""
     module, _, function = name.partition(":")
@@ -126,13 +138,8 @@ def _stand_by(down: int, up: int, task: str, prepare: str | None) -> None:
     so the parent runs it for its own error."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG: killed when the parent dies
-        if os.getppid() == 1:  # the parent died before the call
-            return
+    if not die_with_parent():
+        return
     reply: tuple[bool, Any] = (False, None)
     try:
         run = _named(task)

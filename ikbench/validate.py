@@ -253,24 +253,18 @@ def _write_log(
             end,
         )
         start = log.at(MOTION_START_S)
+        for tk, a, m in zip(ts, tau_an, tau_mj, strict=True):
+            sample = {"t": tk, "analytic": a, "mujoco": m, "difference": m - a}
+            log.write("/validation/torques", "ikbench.TorqueSample", sample, start + round(float(tk) * 1e9))
         # the simulated motion: joint states (angle, velocity, applied torque) and frames at 100 Hz
         scene = ArmScene(arm.model, prefix=SIMULATED_PREFIX)
         log.robot(scene, SIM)
         stride = max(1, round(1.0 / (PLAYBACK_RATE_HZ * (sim.t[1] - sim.t[0]))))
         applied = sim.feedforward + sim.feedback
         effort = np.vstack([applied, applied[-1:]])[::stride]
-        t, q = sim.t[::stride], sim.q[::stride]
-        log.write_proto(SIM.scene, scene.scene(target, start, ghost=GHOST_RGBA, path=arm.effector(q)), start)
-        torques = iter(zip(ts, tau_an, tau_mj, strict=True))
-        pending = next(torques, None)
-        times = [start + round(float(tk) * 1e9) for tk in t]
-        for k, (ns, frames) in enumerate(zip(times, scene.motion(q, times), strict=True)):
-            while pending is not None and start + round(float(pending[0]) * 1e9) <= ns:  # in time order
-                tj, a, m = pending
-                sample = {"t": tj, "analytic": a, "mujoco": m, "difference": m - a}
-                log.write("/validation/torques", "ikbench.TorqueSample", sample, start + round(float(tj) * 1e9))
-                pending = next(torques, None)
-            log.write_proto(SIM.tf, frames, ns)
-            log.write_proto(SIM.joint_states, scene.joint_states(q[k], sim.qd[::stride][k], effort[k], ns), ns)
+        q = sim.q[::stride]
+        log.playback(
+            scene, SIM, sim.t[::stride], q, sim.qd[::stride], effort, target, start, arm.effector(q), GHOST_RGBA
+        )
     finally:
         log.close()

@@ -8,7 +8,6 @@ from __future__ import annotations
 import os
 import re
 import signal
-import sys
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -17,6 +16,7 @@ from typing import Any
 from threadpoolctl import threadpool_limits
 
 from ikbench.errors import InputError
+from ikbench.standby import die_with_parent
 
 
 def worker_init(setup: Callable[..., None] | None = None, *args: Any) -> None:
@@ -27,13 +27,8 @@ def worker_init(setup: Callable[..., None] | None = None, *args: Any) -> None:
     threadpool_limits(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG: killed when the parent dies
-        if os.getppid() == 1:  # the parent died before the call
-            os._exit(1)
+    if not die_with_parent():
+        os._exit(1)
     if setup is not None:
         setup(*args)
 

@@ -224,11 +224,12 @@ class McapLog:
         target: np.ndarray,
         start_ns: int,
         path: np.ndarray | None = None,
+        ghost: tuple[float, float, float, float] | None = None,
     ) -> None:
         """The scene once, then the frames and joint states for ``q``, ``qd``, ``tau`` ``(K, 4)`` at times
         ``t`` (s after ``start_ns``), on ``topics``. ``path`` ``(K', 3)`` m, if given, is drawn as the
-        effector's path."""
-        self.write_proto(topics.scene, scene.scene(target, start_ns, path=path), start_ns)
+        effector's path; ``ghost`` (RGBA), if given, draws the links too (:meth:`ArmScene.scene`)."""
+        self.write_proto(topics.scene, scene.scene(target, start_ns, ghost=ghost, path=path), start_ns)
         times = [start_ns + round(float(tk) * 1e9) for tk in t]
         for k, (ns, frames) in enumerate(zip(times, scene.motion(q, times), strict=True)):
             self.write_proto(topics.tf, frames, ns)
