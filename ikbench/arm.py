@@ -42,6 +42,22 @@ _PLANAR = np.vstack([np.zeros((1, 3)), np.triu(np.ones((3, 3)))])
 _CUMULATE = np.triu(np.ones((3, 3)))
 
 
+def _rows(x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``x @ m`` for a constant matrix ``m``, as one product over all of ``x``'s rows.
+
+    numpy multiplies a stack of small matrices one small product at a time; for the
+    ``(..., 4, 3)`` stacks of the dynamics that is 4-5x slower than one product, and the
+    same numbers.
+    """
+    return (x.reshape(-1, x.shape[-1]) @ m).reshape(*x.shape[:-1], m.shape[-1])
+
+
+def _sum3(x: np.ndarray) -> np.ndarray:
+    """``x.sum(-1, keepdims=True)`` over a last axis of length 3, in the order numpy adds them (the same
+    numbers), without a reduction's per-element overhead (4-5x faster on these arrays)."""
+    return x[..., 0:1] + x[..., 1:2] + x[..., 2:3]
+
+
 def cos_sin(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """cos(x) and sin(x) from one tangent of the half angle, to a few ulp.
 
@@ -301,7 +317,7 @@ class Arm:
 
     def _m11(self, c: np.ndarray, s: np.ndarray, Ec: np.ndarray) -> np.ndarray:
         """M11 (kg m^2), the base's inertia: c E c + K s^2 + const, from ``Ec`` = c @ E."""
-        return (c * Ec).sum(-1) + (self._K * s * s).sum(-1) + self._M11_const
+        return (_sum3(c * Ec) + _sum3(self._K * s * s))[..., 0] + self._M11_const
 
     def torques(self, q: object, qd: object, qdd: object) -> np.ndarray:
         """Joint torques (N m), tau = M(q) qdd + h(q, qd) + g(q): each ``(..., 4)`` -> ``(..., 4)``."""
@@ -335,7 +351,7 @@ class Arm:
         # generalised force of absolute angle b (tau_a = sum of Q_b for b >= a). The base: M11(phi)
         # a1 plus the Coriolis terms through dM11 / dphi.
         V = np.stack([c * a, s * a, c * w2, s * w2], axis=-2)
-        X = V @ self._D
+        X = _rows(V, self._D)
         Ec = c @ self._E
         half_dM11 = self._K * c - Ec
         dM11 = 2.0 * s * half_dM11
@@ -343,16 +359,16 @@ class Arm:
         along_s = X[..., 1, :] + X[..., 2, :]
         Q = c * along_c + s * along_s - 0.5 * w1 * w1 * dM11
         m11 = self._m11(c, s, Ec)[..., None]
-        dm_w = (dM11 * w).sum(-1, keepdims=True)
+        dm_w = _sum3(dM11 * w)
         tau = np.concatenate([m11 * a1 + w1 * dm_w, Q @ _CUMULATE.T], axis=-1)
 
         def pull(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             g0, gQ = g[..., :1], g[..., 1:] @ _CUMULATE
             # tau_0 = m11 a1 + w1 (dM11 . w) and Q, into dM11, w1 and w
             g_dM11 = g0 * w1 * w - 0.5 * w1 * w1 * gQ
-            g_w1 = g0 * dm_w - w1 * (gQ * dM11).sum(-1, keepdims=True)
+            g_w1 = g0 * dm_w - w1 * _sum3(gQ * dM11)
             # X_k = V_k D (D symmetric)
-            gV = np.stack([gQ * c, gQ * s, gQ * s, -gQ * c], axis=-2) @ self._D
+            gV = _rows(np.stack([gQ * c, gQ * s, gQ * s, -gQ * c], axis=-2), self._D)
             g_a = gV[..., 0, :] * c + gV[..., 1, :] * s
             g_w = g0 * w1 * dM11 + 2.0 * w * (gV[..., 2, :] * c + gV[..., 3, :] * s)
             # c and s: through Q, V, dM11 = 2 s (K c - E c) and m11 = c E c + K s^2
@@ -427,7 +443,7 @@ class Arm:
             g_cL = (2.0 * rho * w1 * w1 * g) @ _CUMULATE.T + g_cLw * w
             g_phi = (c * g_sLw * w - s * g_cL) * self._L
             gqd = (g_sLw * sL + g_cLw * cL) @ _PLANAR.T
-            gqd[..., :1] += 2.0 * w1 * (rho * rho * g).sum(-1, keepdims=True)
+            gqd[..., :1] += 2.0 * w1 * _sum3(rho * rho * g)
             return g_phi @ _PLANAR.T, gqd
 
         return v2, pull

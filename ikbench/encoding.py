@@ -101,8 +101,7 @@ class SplineEncoding:
 
     def trajectories(self, genome: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, qd, qdd on the evaluation grid, each ``(P, M, 4)``."""
-        g, q = self.grid, self.sample_rows(genome)
-        return g.b0 @ q if g.quadrature else q, g.b1 @ q, g.b2 @ q
+        return self.grid.apply(self.sample_rows(genome))
 
     def samples(self, genome: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, qd, qdd at the sample times, each ``(..., N, 4)``."""

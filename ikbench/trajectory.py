@@ -231,6 +231,18 @@ class EvaluationGrid:
     b1: np.ndarray
     b2: np.ndarray
     quadrature: int
+    stacked: np.ndarray  # (3 M, N): b0, b1 and b2 one above the other
+
+    def apply(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, qd, qdd ``(..., M, 4)`` on the grid of samples ``(..., N, 4)`` (rad, rad/s, rad/s^2).
+
+        One matrix product for the whole batch: numpy would multiply ``b1 @ samples`` one
+        trajectory at a time (4-5x slower for a population; the same numbers).
+        """
+        lead, (n, j) = samples.shape[:-2], samples.shape[-2:]
+        out = self.stacked @ np.moveaxis(samples, -2, 0).reshape(n, -1)
+        out = np.moveaxis(out.reshape(3, len(self.t), *lead, j), 1, -2)
+        return out[0], out[1], out[2]
 
 
 def evaluation_nodes(samples: int, duration: float, quadrature: int) -> tuple[np.ndarray, np.ndarray]:
@@ -255,9 +267,10 @@ def _evaluation_grid(samples: int, duration: float, boundary: str, quadrature: i
         b0 = np.eye(samples)
     else:
         b0, b1, b2 = spline_basis(time_grid(samples, duration), t, boundary)
-    for a in (t, w, b0, b1, b2):
+    stacked = np.concatenate([b0, b1, b2])
+    for a in (t, w, b0, b1, b2, stacked):
         a.setflags(write=False)
-    return EvaluationGrid(t, w, b0, b1, b2, int(quadrature))
+    return EvaluationGrid(t, w, b0, b1, b2, int(quadrature), stacked)
 
 
 def evaluation_grid(samples: int, duration: float, boundary: str = "free", quadrature: int = 0) -> EvaluationGrid:

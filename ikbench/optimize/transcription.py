@@ -62,8 +62,7 @@ class Transcription:
 
     def on_grid(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, qd, qdd on the evaluation grid of samples ``(..., N, 4)``."""
-        g = self.grid
-        return g.b0 @ samples, g.b1 @ samples, g.b2 @ samples
+        return self.grid.apply(samples)
 
     # -- figures --------------------------------------------------------------------
     def energies(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
