@@ -347,16 +347,15 @@ class Arm:
         a = qdd @ _PLANAR
         w1, a1 = qd[..., :1], qdd[..., :1]
         w2 = w * w
-        # The planar joints: one product with D for the four vectors of their equations, Q_b the
-        # generalised force of absolute angle b (tau_a = sum of Q_b for b >= a). The base: M11(phi)
-        # a1 plus the Coriolis terms through dM11 / dphi.
-        V = np.stack([c * a, s * a, c * w2, s * w2], axis=-2)
-        X = _rows(V, self._D)
+        # The planar joints: the four vectors of their equations, each times D; Q_b the generalised
+        # force of absolute angle b (tau_a = sum of Q_b for b >= a). The base: M11(phi) a1 plus the
+        # Coriolis terms through dM11 / dphi.
+        caD, saD, cwD, swD = (_rows(v, self._D) for v in (c * a, s * a, c * w2, s * w2))
         Ec = c @ self._E
         half_dM11 = self._K * c - Ec
         dM11 = 2.0 * s * half_dM11
-        along_c = X[..., 0, :] - X[..., 3, :] + self.params.gravity * self._G  # Q's factors of c and of s
-        along_s = X[..., 1, :] + X[..., 2, :]
+        along_c = caD - swD + self.params.gravity * self._G  # Q's factors of c and of s
+        along_s = saD + cwD
         Q = c * along_c + s * along_s - 0.5 * w1 * w1 * dM11
         m11 = self._m11(c, s, Ec)[..., None]
         dm_w = _sum3(dM11 * w)
@@ -367,27 +366,15 @@ class Arm:
             # tau_0 = m11 a1 + w1 (dM11 . w) and Q, into dM11, w1 and w
             g_dM11 = g0 * w1 * w - 0.5 * w1 * w1 * gQ
             g_w1 = g0 * dm_w - w1 * _sum3(gQ * dM11)
-            # X_k = V_k D (D symmetric)
-            gV = _rows(np.stack([gQ * c, gQ * s, gQ * s, -gQ * c], axis=-2), self._D)
-            g_a = gV[..., 0, :] * c + gV[..., 1, :] * s
-            g_w = g0 * w1 * dM11 + 2.0 * w * (gV[..., 2, :] * c + gV[..., 3, :] * s)
+            # into the four vectors times D (D symmetric): gQ c D for c a (and, negated, for s w2),
+            # gQ s D for s a and for c w2
+            gcD, gsD = _rows(gQ * c, self._D), _rows(gQ * s, self._D)
+            g_a = gcD * c + gsD * s
+            g_w = g0 * w1 * dM11 + 2.0 * w * (gsD * c - gcD * s)
             # c and s: through Q, V, dM11 = 2 s (K c - E c) and m11 = c E c + K s^2
             sg = s * g_dM11
-            gc = (
-                gQ * along_c
-                + gV[..., 0, :] * a
-                + gV[..., 2, :] * w2
-                + 2.0 * self._K * sg
-                - 2.0 * sg @ self._E
-                + 2.0 * g0 * a1 * Ec
-            )
-            gs = (
-                gQ * along_s
-                + gV[..., 1, :] * a
-                + gV[..., 3, :] * w2
-                + 2.0 * g_dM11 * half_dM11
-                + 2.0 * g0 * a1 * self._K * s
-            )
+            gc = gQ * along_c + gcD * a + gsD * w2 + 2.0 * self._K * sg - 2.0 * sg @ self._E + 2.0 * g0 * a1 * Ec
+            gs = gQ * along_s + gsD * a - gcD * w2 + 2.0 * g_dM11 * half_dM11 + 2.0 * g0 * a1 * self._K * s
             g_phi = c * gs - s * gc
             gq = g_phi @ _PLANAR.T
             gqd = g_w @ _PLANAR.T
