@@ -32,10 +32,13 @@ def base_angles(target: np.ndarray, start_base: float) -> tuple[float, float]:
     return front, float(back)
 
 
-def planar_ik(arm: Arm, r: float, z: float, phi: np.ndarray, elbow: float) -> tuple[np.ndarray, np.ndarray]:
+def planar_ik(
+    arm: Arm, r: float | np.ndarray, z: float, phi: np.ndarray, elbow: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """theta_2..4 ``(..., 3)`` rad placing the effector at (r, z) in the arm's plane, and a feasibility mask.
 
-    ``phi`` (rad) is link 4's absolute angle; ``elbow`` +1 or -1 the sign of theta_3.
+    ``phi`` (rad) is link 4's absolute angle; ``elbow`` +1 or -1 the sign of theta_3 (``r``
+    and ``elbow`` may be arrays that broadcast with ``phi``).
     Feasible: the wrist is reachable by links 2-3 and all three angles are in the limits.
     """
     l2, l3, l4 = arm.lengths[1:]
@@ -135,18 +138,18 @@ class ReachMap:
         lengths = np.array([max(hi - lo, 1e-9) for _, _, lo, hi in self.arcs])
         self.offsets = np.concatenate([[0.0], np.cumsum(lengths)])
         self.total = float(self.offsets[-1])
+        self._table = np.array(self.arcs, dtype=float)  # (arcs, 4): branch, elbow, phi_lo, phi_hi
 
     def final(self, u: np.ndarray) -> np.ndarray:
         """Configurations ``(P, 4)`` rad at the target for genes ``u`` ``(P,)`` (clipped to [0, 1])."""
         s = np.clip(np.asarray(u, dtype=float), 0.0, 1.0) * self.total
         k = self._arc_at(s)
-        out = np.empty((len(s), 4))
-        for i, (branch, elbow, lo, hi) in enumerate(self.arcs):
-            mine = k == i
-            if mine.any():
-                phi = np.clip(lo + (s[mine] - self.offsets[i]), lo, hi)
-                out[mine] = self.ik.final(branch, elbow, phi, self.arm)[0]
-        return out
+        branch, elbow, lo, hi = self._table[k].T  # each gene's arc, all arcs in one pass
+        phi = np.clip(lo + (s - self.offsets[k]), lo, hi)
+        r, z, _ = self.ik.plane
+        angles = planar_ik(self.arm, np.where(branch == 0, r, -r), z, phi, elbow)[0]
+        base = np.asarray(self.ik.base)[branch.astype(int)]
+        return np.concatenate([base[:, None], angles], axis=-1)
 
     def arc_of(self, u: np.ndarray) -> np.ndarray:
         """The index into :attr:`arcs` of the arc each gene of ``u`` ``(P,)`` lies on."""
