@@ -239,9 +239,13 @@ class EvaluationGrid:
         One matrix product for the whole batch: numpy would multiply ``b1 @ samples`` one
         trajectory at a time (4-5x slower for a population; the same numbers).
         """
+        m = len(self.t)
+        if samples.ndim == 2:
+            out = self.stacked @ samples
+            return out[:m], out[m : 2 * m], out[2 * m :]
         lead, (n, j) = samples.shape[:-2], samples.shape[-2:]
         out = self.stacked @ np.moveaxis(samples, -2, 0).reshape(n, -1)
-        out = np.moveaxis(out.reshape(3, len(self.t), *lead, j), 1, -2)
+        out = np.moveaxis(out.reshape(3, m, *lead, j), 1, -2)
         return out[0], out[1], out[2]
 
 
