@@ -360,25 +360,31 @@ def evolve(
         return _with_figures(summary, log_path, painter)
 
 
-def best_of_samples(cfg: RunConfig, arm: Arm, samples: np.ndarray, fitness: float) -> Best:
-    """The :class:`Best` record of the spline through ``samples`` ``(N, 4)`` rad, scored on ``cfg``'s grid."""
+def bests_of_samples(cfg: RunConfig, arm: Arm, samples: np.ndarray, fitness: Sequence[float]) -> list[Best]:
+    """The :class:`Best` records of the splines through ``samples`` ``(K, N, 4)`` rad, with their
+    ``fitness`` values ``(K,)``, scored on ``cfg``'s grid in one batch."""
     from ikbench.encoding import SplineEncoding
 
     encoding, objective = SplineEncoding(cfg.problem, arm), cfg.objective()
-    grid = encoding.trajectories(samples[None])
+    grid = encoding.trajectories(samples)
     simple, rms = objective.energies(arm, *grid)
+    energy = objective.energy_of(arm, *grid)
+    error = objective.error_of(arm, samples[:, -1])
     q, qd, qdd = encoding.samples(samples)
-    return Best(
-        trajectory=encoding.representation(samples),
-        q=q,
-        qd=qd,
-        qdd=qdd,
-        fitness=fitness,
-        error=float(objective.error_of(arm, samples[-1:])[0]),
-        energy=float(objective.energy_of(arm, *grid)[0]),
-        simple_energy=float(simple[0]),
-        torque_rms=float(rms[0]),
-    )
+    return [
+        Best(
+            trajectory=encoding.representation(samples[k]),
+            q=q[k],
+            qd=qd[k],
+            qdd=qdd[k],
+            fitness=float(fitness[k]),
+            error=float(error[k]),
+            energy=float(energy[k]),
+            simple_energy=float(simple[k]),
+            torque_rms=float(rms[k]),
+        )
+        for k in range(len(samples))
+    ]
 
 
 def record_run(

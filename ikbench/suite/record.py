@@ -9,7 +9,7 @@ import numpy as np
 
 from ikbench.config import EXTERNAL, RunConfig, make_config
 from ikbench.errors import InputError
-from ikbench.run import best_of_samples, record_run
+from ikbench.run import bests_of_samples, record_run
 from ikbench.solvers.driver import Generation
 from ikbench.suite.instances import START_DEG, InstanceSpec
 
@@ -43,12 +43,15 @@ def write_instance_log(instance: Instance, out_dir: str | Path, optimizer: str, 
         raise InputError(f"{instance.id}: no evaluation reached the target yet; there is no result to log")
     cfg = instance_config(instance, seed)
     arm = instance.arm
-    history = []
-    for k, m in enumerate(instance.improvements):
-        best = best_of_samples(cfg, arm, instance.samples_of(m.x), m.value)
-        sigmas = (cfg.fitness.sigma_error, cfg.fitness.sigma_energy)
-        record = Generation.of_best(k, m.evaluations, best, m.batch_mean, m.batch_worst, m.elapsed_s, sigmas)
-        history.append((record, best))
+    found = instance.improvements
+    samples = np.stack([instance.samples_of(m.x) for m in found])
+    sigmas = (cfg.fitness.sigma_error, cfg.fitness.sigma_energy)
+    history = [
+        (Generation.of_best(k, m.evaluations, best, m.batch_mean, m.batch_worst, m.elapsed_s, sigmas), best)
+        for k, (m, best) in enumerate(
+            zip(found, bests_of_samples(cfg, arm, samples, [m.value for m in found]), strict=True)
+        )
+    ]
     final = history[-1][1]
     extra = {
         "optimizer": optimizer,
