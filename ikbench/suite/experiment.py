@@ -12,6 +12,7 @@ written by the ``ioh`` package's logger, one folder per algorithm.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import shutil
@@ -240,7 +241,7 @@ def suite_run(
             n = worker_count(workers, len(tasks))
             schedule(tasks, lambda task: run_cell(*task[1]), _cell_task, finished, stop, n)
         records = [r for r in read_records(out) if (r["algorithm"], r["instance"], r["seed"]) in set(cells)]
-        ioh = write_ioh(out / "ioh", records)
+        ioh = write_ioh(out / "ioh", records, 1 if scheduler is not None else worker_count(workers))
         return {
             "status": "completed" if len(records) == len(cells) else "interrupted",
             "out": str(out),
@@ -287,51 +288,59 @@ class _Replay:
         return self.values.pop()
 
 
-def write_ioh(root: Path, records: Sequence[dict]) -> Path:
+def write_ioh(root: Path, records: Sequence[dict], workers: int = 1) -> Path:
     """The runs' anytime traces as IOHprofiler data under ``root`` (replaced whole), by ``ioh``'s logger.
 
-    Each algorithm is one logger folder, each instance one problem (``ikb_phys_1_07``, its dimension
-    the formulation's), each seed one run. The logged value of an evaluation is the precision
-    f / E* - 1 of the best torque RMS that reached the target by then (inf before any did; E* the
-    shipped optimum): the logger's improvements are the trace's.
+    Each algorithm is one logger folder (written on ``workers`` processes, an algorithm each), each
+    instance one problem (``ikb_phys_1_07``, its dimension the formulation's), each seed one run.
+    The logged value of an evaluation is the precision f / E* - 1 of the best torque RMS that
+    reached the target by then (inf before any did; E* the shipped optimum): the logger's
+    improvements are the trace's.
     """
-    try:
-        import ioh
-    except ImportError:
-        raise InputError('IOHprofiler data needs the ioh package: pip install "ikbench[peers]"') from None
+    if importlib.util.find_spec("ioh") is None:
+        raise InputError('IOHprofiler data needs the ioh package: pip install "ikbench[peers]"')
+    for record in records:
+        if not optimum(record["instance"]):
+            raise InputError(f"{record['instance']} has no shipped optimum: its precision is not defined")
     tmp = root.with_name(root.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     dimensions = {f: Instance(0, f).dimension for f in {contender_formulation(r["algorithm"]) for r in records}}
-    for name in sorted({r["algorithm"] for r in records}):
-        logger = ioh.logger.Analyzer(
-            root=str(tmp), folder_name=name, algorithm_name=name, algorithm_info=f"ikbench suite {SUITE}"
-        )
-        dimension = dimensions[contender_formulation(name)]
-        for instance_id in sorted({r["instance"] for r in records if r["algorithm"] == name}):
-            queue = _Replay()
-            problem = ioh.wrap_problem(
-                queue,
-                name="ikb_" + instance_id.replace("-", "_").replace("/", "_"),
-                problem_class=ioh.ProblemClass.REAL,
-                dimension=dimension,
-                lb=-math.pi,
-                ub=math.pi,
-            )
-            problem.attach_logger(logger)
-            x = np.zeros(dimension)
-            for record in sorted(
-                (r for r in records if r["algorithm"] == name and r["instance"] == instance_id), key=lambda r: r["seed"]
-            ):
-                known = optimum(record["instance"])
-                if not known:
-                    raise InputError(f"{record['instance']} has no shipped optimum: its precision is not defined")
-                values = anytime(record)[: min(record["evaluations"], record["budget"])] / known - 1.0
-                queue.values = values[::-1].tolist()
-                for _ in range(len(values)):
-                    problem(x)  # type: ignore[arg-type]
-                problem.reset()
-        logger.close()
+    jobs = [
+        (str(tmp), name, dimensions[contender_formulation(name)], [r for r in records if r["algorithm"] == name])
+        for name in sorted({r["algorithm"] for r in records})
+    ]
+    schedule(jobs, _ioh_task, _ioh_task, lambda j, r: [], None, worker_count(workers, len(jobs)))
     shutil.rmtree(root, ignore_errors=True)
     tmp.rename(root)
     return root
+
+
+def _ioh_task(job: tuple[str, str, int, list[dict]]) -> None:
+    """One algorithm's logger folder of :func:`write_ioh` (top level: what a worker process runs)."""
+    import ioh
+
+    root, name, dimension, records = job
+    logger = ioh.logger.Analyzer(
+        root=root, folder_name=name, algorithm_name=name, algorithm_info=f"ikbench suite {SUITE}"
+    )
+    for instance_id in sorted({r["instance"] for r in records}):
+        queue = _Replay()
+        problem = ioh.wrap_problem(
+            queue,
+            name="ikb_" + instance_id.replace("-", "_").replace("/", "_"),
+            problem_class=ioh.ProblemClass.REAL,
+            dimension=dimension,
+            lb=-math.pi,
+            ub=math.pi,
+        )
+        problem.attach_logger(logger)
+        x = np.zeros(dimension)
+        for record in sorted((r for r in records if r["instance"] == instance_id), key=lambda r: r["seed"]):
+            known = optimum(record["instance"])
+            values = anytime(record)[: min(record["evaluations"], record["budget"])] / known - 1.0
+            queue.values = values[::-1].tolist()
+            for _ in range(len(values)):
+                problem(x)  # type: ignore[arg-type]
+            problem.reset()
+    logger.close()
