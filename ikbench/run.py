@@ -419,6 +419,7 @@ def optimize_run(
     front: bool = False,
     workers: int | None = 1,
     on_start: Callable[[int, Any], None] | None = None,
+    budget: int | None = None,
 ) -> dict:
     """The reference optimum of ``cfg``'s problem as a run: ``run.mcap`` like evolve's, figures, summary.
 
@@ -430,7 +431,8 @@ def optimize_run(
     plus solver_status, starts (refinements run), local_optima, iterations, constraint_violation
     (m) and baseline (the trivial baseline's energy, both energies and error). Each refinement
     is logged on ``/ikbench/start`` (and seen by ``on_start(i, result)``, an
-    :class:`~ikbench.optimize.LocalResult`, if given).
+    :class:`~ikbench.optimize.LocalResult`, if given). ``budget`` caps the trajectories the search
+    evaluates (:func:`~ikbench.optimize.optimize`).
     """
     from ikbench.optimize import LocalResult, optimize, reference_front, search_size
 
@@ -478,6 +480,7 @@ def optimize_run(
                 on_start=seen,
                 should_stop=should_stop,
                 workers=workers,
+                budget=budget,
             )
             d1, d2 = spline_operators(problem.samples, problem.duration, problem.boundary)
             best = Best(

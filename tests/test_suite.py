@@ -13,7 +13,7 @@ from ikbench.optimize import Transcription
 from ikbench.problem import FEASIBLE_M
 from ikbench.runlog import read_run
 from ikbench.suite import BudgetExhausted, Instance, instance, listing
-from ikbench.suite.experiment import NATIVE, TRACE_NAME, anytime, read_records, suite_run
+from ikbench.suite.experiment import NATIVE, TRACE_NAME, anytime, read_records, run_cell, suite_run
 from ikbench.suite.instances import NAMED, SUITE, shipped_optima, spec, specs
 from ikbench.suite.peers import PEERS
 from ikbench.validate import validate
@@ -223,6 +223,15 @@ def test_anytime_is_the_best_so_far_after_each_evaluation():
 
 def test_native_contenders_are_ikbench_algorithms_and_the_optimizer():
     assert {"ikbench-cga", "ikbench-exact", "ikbench-exact-polish", "ikbench-nsga2", "ikbench-optimize"} <= set(NATIVE)
+
+
+@pytest.mark.parametrize("budget", [1, 700, 2500])
+def test_the_optimize_contender_spends_at_most_its_budget(tmp_path, budget):
+    # its search needs about 7,000 evaluations on this instance: a smaller budget ends it there,
+    # the refinement under way included
+    record = run_cell("ikbench-optimize", "0", 0, budget, str(tmp_path / "run"))
+    assert 0 < record["evaluations"] <= budget and not record["over_budget"]
+    assert all(e <= budget for e, _ in record["trace"])
 
 
 def test_the_command_line_lists_the_suite_and_refuses_an_unknown_algorithm(tmp_path):

@@ -135,11 +135,13 @@ class _Transcriptions:
 
     def __init__(self, arm: Arm) -> None:
         self.arm, self.by_problem = arm, dict[Problem, Transcription]()
+        self.allowance: int | None = None  # trajectories the next refinement may evaluate (None: any)
 
     def run(self, job: Job) -> tuple[LocalResult, int]:
         tr = self.by_problem.get(job.problem)
         if tr is None:
             tr = self.by_problem[job.problem] = Transcription(self.arm, job.problem)
+        tr.limit = None if self.allowance is None else tr.evaluations + self.allowance
         return job.run(tr)
 
 
@@ -174,6 +176,7 @@ def optimize(
     on_start: Callable[[int, LocalResult], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     workers: int = 1,
+    budget: int | None = None,
 ) -> Optimum:
     """The reference optimum E* of ``problem``: the best of its SLSQP refinements.
 
@@ -182,7 +185,8 @@ def optimize(
     re-sampled, are refined on the full problem. ``workers`` > 1 runs the refinements on that many
     processes. ``on_start(i, result)`` sees each refinement (coarse ones too; ``result.samples``
     tells the resolution); ``should_stop`` is asked after each and ends the search early (the best
-    so far is returned).
+    so far is returned). ``budget`` caps the trajectories evaluated: no refinement starts once it
+    is spent and, on one worker, the refinement under way ends at it (on more, those running finish).
     """
     t0 = time.perf_counter()
     tr = Transcription(arm, problem)
@@ -232,13 +236,25 @@ def optimize(
 
     # One BLAS thread: the matrices are small, and idle BLAS threads spin on the cores that worker
     # processes, or other runs, need.
+    runner = _Transcriptions(arm)
+
+    def left() -> int | None:
+        return None if budget is None else budget - evaluations[0] - tr.evaluations
+
+    def local(job: Job) -> tuple[LocalResult, int]:
+        runner.allowance = left()
+        return runner.run(job)
+
+    def stop() -> bool:
+        spent = (remaining := left()) is not None and remaining <= 0
+        return spent or (should_stop is not None and should_stop())
+
     blas = threadpool_limits(1)
     try:
-        every, interrupted = schedule(
-            jobs, _Transcriptions(arm).run, _refine_task, seen, should_stop, workers, _worker_setup, (arm.xml,)
-        )
+        every, stopped = schedule(jobs, local, _refine_task, seen, stop, workers, _worker_setup, (arm.xml,))
     finally:
         blas.restore_original_limits()
+    interrupted = stopped and should_stop is not None and should_stop()
     coarse_optima = sum(distinct([r.energy for r in mine if r.violation <= FEASIBLE_M]) for mine in by_phase)
     results = [r for r, _ in (o for o in every[n_coarse:] if o is not None)]
     coarse_results = [r for r, _ in (o for o in every[:n_coarse] if o is not None)]

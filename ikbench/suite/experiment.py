@@ -112,7 +112,12 @@ def _native(native: Native, s: InstanceSpec, seed: int, budget: int, out: Path) 
                 points.append((spent[0], float(result.energy)))
 
         summary = optimize_run(
-            make_config({**settings, "algorithm": OPTIMIZE}), out, figures=False, workers=1, on_start=on_start
+            make_config({**settings, "algorithm": OPTIMIZE}),
+            out,
+            figures=False,
+            workers=1,
+            on_start=on_start,
+            budget=budget,
         )
         return points, int(summary["evaluations"]), summary["log"]
     population = int(native.settings.get("population", 300))
