@@ -242,10 +242,11 @@ def plot_front(run: RunLog, path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None) -> list[Path]:
+def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None, split: bool = False) -> list[Path]:
     """Draw ``joints.png``, ``arm.png`` and ``convergence.png`` from a run log into ``out_dir`` (default:
     beside the log); returns their paths. A path is read as a log from anywhere (checked,
-    :func:`ikbench.inputs.checked_run`); a log already read is trusted."""
+    :func:`ikbench.inputs.checked_run`); a log already read is trusted. With ``split`` a forked
+    process draws the first two while this one draws the rest (a figure is one core's work)."""
     if isinstance(log, RunLog):
         run = log
         try:
@@ -257,21 +258,31 @@ def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None) -> lis
 
         run, _, arm = checked_run(log)
     out = prepare_out_dir(out_dir if out_dir is not None else run.path.parent)
-    paths = [
-        plot_joints(run, arm, out / "joints.png"),
-        plot_arm(run, arm, out / "arm.png"),
-        plot_convergence(run, out / "convergence.png"),
-    ]
-    if run.contents.messages.get(TOPIC_FRONT) or (run.result or {}).get("front"):
-        paths.append(plot_front(run, out / "front.png"))
-    return paths
+
+    def first() -> list[Path]:
+        return [plot_joints(run, arm, out / "joints.png"), plot_arm(run, arm, out / "arm.png")]
+
+    def rest() -> list[Path]:
+        paths = [plot_convergence(run, out / "convergence.png")]
+        if run.contents.messages.get(TOPIC_FRONT) or (run.result or {}).get("front"):
+            paths.append(plot_front(run, out / "front.png"))
+        return paths
+
+    if split:
+        from ikbench.standby import forked
+
+        drawing = forked(first)
+        mine = rest()
+        return [*drawing(), *mine]
+    return [*first(), *rest()]
 
 
 def plot_written(log_path: str | Path) -> list[Path]:
-    """:func:`plot_run` of a log this run has just written and closed: read, not checked again."""
+    """:func:`plot_run` of a log this run has just written and closed (read, not checked again), on two
+    processes."""
     from ikbench.runlog import read_run
 
-    return plot_run(read_run(log_path))
+    return plot_run(read_run(log_path), split=True)
 
 
 def warm_up() -> None:

@@ -114,6 +114,43 @@ def plotting_standby() -> Standby:
     return Standby("ikbench.plot:plot_written", prepare="ikbench.plot:warm_up")
 
 
+def forked(task: Callable[[], Any]) -> Callable[[], Any]:
+    """Start ``task()`` in a forked child now, beside this process's own work; the function returned waits
+    for its result. Where there is no fork, or the child fails, that function runs ``task()`` here
+    instead (so its own error is the one raised)."""
+    if not hasattr(os, "fork"):
+        return task
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into the caller's code
+        code = 1
+        try:
+            os.close(read)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            if die_with_parent():
+                data = pickle.dumps((True, task()))
+                with os.fdopen(write, "wb") as out:
+                    out.write(data)
+                code = 0
+        finally:
+            os._exit(code)
+    os.close(write)
+
+    def result() -> Any:
+        try:
+            with os.fdopen(read, "rb") as back:
+                ok, value = pickle.load(back)
+        except (EOFError, OSError, pickle.UnpicklingError):
+            ok, value = False, None
+        finally:
+            os.waitpid(pid, 0)
+        return value if ok else task()
+
+    return result
+
+
 def die_with_parent() -> bool:
     """Have this (child) process killed when its parent dies, even by kill -9 (Linux; elsewhere nothing is
     done); False if the parent has already died."""

@@ -9,7 +9,7 @@ import pytest
 from ikbench.config import make_config
 from ikbench.errors import InputError
 from ikbench.run import evolve
-from ikbench.standby import Standby, plotting_standby
+from ikbench.standby import Standby, forked, plotting_standby
 
 SMALL = {"population": 20, "generations": 3, "samples": 8, "seed": 2}
 
@@ -33,15 +33,28 @@ def test_an_unused_standby_ends_at_once_even_while_it_prepares():
     assert time.perf_counter() - start < 2.0 and standby.pid is None
 
 
-def test_figures_drawn_beside_the_run_are_those_drawn_in_it(arm, tmp_path):
-    from ikbench.plot import plot_written
+def test_a_forked_task_runs_beside_this_process_and_fails_over_to_it():
+    child = forked(os.getpid)
+    assert child() != os.getpid()
+    here = os.getpid()
+
+    def fails_there() -> int:  # raises in the child, so the waiting function runs it here
+        if os.getpid() != here:
+            raise RuntimeError("in the child")
+        return 7
+
+    assert forked(fails_there)() == 7
+
+
+def test_figures_drawn_beside_the_run_on_two_processes_are_those_drawn_in_it(arm, tmp_path):
+    from ikbench.plot import plot_run
 
     cfg = make_config(SMALL, arm)
     with plotting_standby() as painter:
         beside = evolve(cfg, tmp_path / "beside", arm, figures=painter)
     here = evolve(cfg, tmp_path / "here", arm, figures=False)
     assert [os.path.basename(p) for p in beside["figures"]] == ["joints.png", "arm.png", "convergence.png"]
-    drawn = plot_written(tmp_path / "here" / "run.mcap")
+    drawn = plot_run(tmp_path / "here" / "run.mcap")  # one process
     for a, b in zip(beside["figures"], drawn, strict=True):
         assert Path(a).read_bytes() == b.read_bytes()  # the same pixels from the same log
     assert here["torque_rms"] == beside["torque_rms"]
