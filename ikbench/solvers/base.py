@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol
 
 import numpy as np
-from deap import tools
 
 from ikbench.encoding import Encoding
 from ikbench.errors import InputError
@@ -155,6 +154,8 @@ class DeapRandom:
 
     def tournament(self, population: list, tournsize: int = 3) -> list:
         """DEAP's tournament selection of ``len(population)`` individuals, on this stream."""
+        from deap import tools  # here: checking a run's settings needs this module, not DEAP (0.1 s)
+
         return self.run(tools.selTournament, population, k=len(population), tournsize=tournsize)
 
     def tournament_indices(self, weighted: np.ndarray, tournsize: int = 3) -> np.ndarray:

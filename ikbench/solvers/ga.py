@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from typing import ClassVar, Protocol
 
 import numpy as np
-from deap import base, creator, tools
 
 from ikbench.encoding import Encoding
 from ikbench.fitness import Objective, Scores
@@ -47,6 +46,8 @@ class Variation(Protocol):
 
 def deap_types(sign: float) -> tuple[type, type]:
     """DEAP fitness and individual classes for one optimisation sense (created once)."""
+    from deap import base, creator  # on first use: checking a run's settings needs no DEAP (0.1 s)
+
     suffix = "Max" if sign > 0 else "Min"
     if not hasattr(creator, f"IkFitness{suffix}"):
         creator.create(f"IkFitness{suffix}", base.Fitness, weights=(sign,))
@@ -65,6 +66,8 @@ class GenerationalGA:
         self.encoding, self.variation, self.sign = encoding, variation, objective.sign
         self._random = DeapRandom(seed)
         self._individual = deap_types(self.sign)[1]
+        from deap import tools
+
         self._hall = tools.HallOfFame(1, similar=lambda a, b: np.array_equal(a.genome, b.genome))
         self._genomes: np.ndarray | None = None
         self._weighted = np.empty(0)

@@ -14,10 +14,9 @@ trajectory is the front member of least energy among those that reach the target
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
-from deap import base, creator, tools
 
 from ikbench.arm import Arm
 from ikbench.encoding import SplineEncoding
@@ -26,6 +25,9 @@ from ikbench.fitness import Objective, Scores
 from ikbench.problem import REACHED_M, Problem
 from ikbench.solvers.base import DeapRandom, Entry, Step
 from ikbench.solvers.cga import CGAVariation, VariationParams
+
+if TYPE_CHECKING:
+    from deap import base
 
 NAME = "nsga2"
 REFUSES = {
@@ -160,6 +162,8 @@ class _Member:
 
 
 def _fitness_type() -> type:
+    from deap import base, creator  # on first use: checking a run's settings needs no DEAP (0.1 s)
+
     if not hasattr(creator, "IkFitnessFront"):
         creator.create("IkFitnessFront", base.Fitness, weights=(-1.0, -1.0))
     return creator.IkFitnessFront
@@ -197,6 +201,8 @@ class NSGA2:
     def ask(self, rng: np.random.Generator) -> np.ndarray:
         if not self._population:
             return self.variation.initialize(rng)
+        from deap import tools
+
         parents = self._random.run(tools.selTournamentDCD, self._population, len(self._population))
         return self.variation.vary(np.stack([p.genome for p in parents]), rng)
 

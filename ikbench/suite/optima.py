@@ -26,15 +26,24 @@ from ikbench.suite.instances import SUITE, InstanceSpec, shipped_optima, specs
 # The searches of a wide search: ("optimize", starts, seed) is ikbench optimize; ("memetic", population,
 # seed) the CGA with exact reach and the memetic polish every 10 generations on the report's budget
 # (it found lower optima than multi-start SLSQP on some instances, e.g. 06: 45.67 against 46.04).
+# Many seeds rather than many starts: the random detours of a seed's starts find basins others miss
+# (19: 39.04 by a 48-start search with seed 4, 39.41 by all four of seeds 0-3, 192 starts included).
 Search = tuple[str, int, int]
 WIDE: tuple[Search, ...] = (
     ("optimize", 192, 0),
     ("optimize", 192, 1),
-    ("optimize", 48, 2),
-    ("optimize", 48, 3),
+    *(("optimize", 48, seed) for seed in range(2, 12)),
     ("memetic", 300, 0),
     ("memetic", 300, 1),
     ("memetic", 300, 2),
+)
+# More searches where few of the wide ones reach E* (at most 4 of its 15 on 01, 06, 08, 19 and 22): each
+# instance's record lists the searches it had.
+DEEP: tuple[Search, ...] = (
+    *(("optimize", 48, seed) for seed in range(12, 28)),
+    ("memetic", 300, 3),
+    ("memetic", 300, 4),
+    ("memetic", 300, 5),
 )
 VERIFY_RTOL = 1e-3  # a recomputed E* within 0.1% of the shipped one agrees
 
@@ -98,10 +107,11 @@ def provenance(arm: Arm, searches: Sequence[Search] = WIDE) -> dict:
     """How the shipped optima were found: the searches, the problem's settings, ikbench's version, the model."""
     return {
         "searches": [{"method": m, "size": n, "seed": k} for m, n, k in searches],
+        "more_searches": [{"method": m, "size": n, "seed": k} for m, n, k in DEEP],  # where few reach E*
         "problem": {k: v for k, v in specs()[0].problem().to_dict().items() if k != "target"},
         "ikbench": __version__,
         "model_sha256": hashlib.sha256(arm.xml.encode()).hexdigest(),
-        "note": "E* is the best optimum known, an upper bound on the true optimum",
+        "note": "E* is the best optimum known, an upper bound on the true optimum; each instance lists its searches",
     }
 
 
@@ -111,6 +121,7 @@ def compute_optima(
     ids: Sequence[str] | None = None,
     workers: int = 1,
     progress: Callable[[dict], None] | None = None,
+    searches: Sequence[Search] = WIDE,
 ) -> dict:
     """Wide searches of the suite's instances (``ids``: all), written to ``path`` as they finish
     (a file already there is resumed: each instance's searches done are kept, the others run)."""
@@ -121,7 +132,7 @@ def compute_optima(
     for spec in specs():
         if ids is not None and spec.id not in ids:
             continue
-        record = wide_search(arm, spec, workers=workers, record=data["instances"].get(spec.id))
+        record = wide_search(arm, spec, searches, workers, record=data["instances"].get(spec.id))
         data["instances"][spec.id] = record
         write_atomic(path, json.dumps(data, indent=1) + "\n")
         if progress is not None:
@@ -132,19 +143,22 @@ def compute_optima(
 def verify(
     arm: Arm | None = None,
     ids: Sequence[str] | None = None,
-    searches: Sequence[Search] = WIDE,
+    searches: Sequence[Search] | None = None,
     workers: int = 1,
     progress: Callable[[dict], None] | None = None,
 ) -> list[dict]:
-    """Each shipped E* against the same searches run again: ``{id, shipped, recomputed, ratio, agrees}``."""
+    """Each shipped E* against the same searches run again (``searches``; None: those its record lists):
+    ``{id, shipped, recomputed, ratio, agrees}``."""
     arm = arm or Arm.load()
     shipped = shipped_optima()["instances"]
     rows = []
     for spec in specs():
         if ids is not None and spec.id not in ids:
             continue
-        record = wide_search(arm, spec, searches, workers)
-        known = shipped.get(spec.id, {}).get("energy")
+        mine = shipped.get(spec.id, {})
+        listed = [(r["method"], r["size"], r["seed"]) for r in mine.get("searches", [])]
+        record = wide_search(arm, spec, searches if searches is not None else listed or WIDE, workers)
+        known = mine.get("energy")
         ratio = record["energy"] / known if known else None
         row = {
             "id": spec.id,
