@@ -13,7 +13,7 @@ from ikbench.optimize import Transcription
 from ikbench.problem import FEASIBLE_M
 from ikbench.runlog import read_run
 from ikbench.suite import BudgetExhausted, Instance, instance, listing
-from ikbench.suite.experiment import NATIVE, TRACE_NAME, anytime, read_records, run_cell, suite_run
+from ikbench.suite.experiment import NATIVE, TRACE_NAME, anytime, new_bests, read_records, run_cell, suite_run
 from ikbench.suite.instances import NAMED, SUITE, shipped_optima, spec, specs
 from ikbench.suite.peers import PEERS
 from ikbench.validate import validate
@@ -214,6 +214,15 @@ def test_a_small_suite_run_end_to_end_with_ioh_data_and_resume(tmp_path):
     assert shown["runs"] == 8 and shown["algorithms"] == 2
     assert Path(shown["ecdf"]).stat().st_size > 10_000 and Path(shown["map"]).stat().st_size > 10_000
     assert "| ikbench-exact | 4 |" in shown["table"]
+
+
+def test_a_new_best_known_is_judged_against_the_optimum_shipped_now_not_the_flag_of_its_run():
+    known = listing()[19]["optimum"]
+    base = {"algorithm": "ikbench-optimize", "instance": "ikb-phys-1/19", "seed": 4, "log": None}
+    stale = {**base, "best_energy": known * (1 + 1e-12), "new_best_known": True}  # E* has caught up with it
+    below = {**base, "best_energy": known * 0.99, "new_best_known": False}
+    report_ga = {**below, "algorithm": "ikbench-cga"}  # 1 mm reach allows less energy: never a new best
+    assert [r["best_energy"] for r in new_bests([stale, below, report_ga])] == [known * 0.99]
 
 
 def test_anytime_is_the_best_so_far_after_each_evaluation():

@@ -254,8 +254,19 @@ def suite_run(
             "reused": reused,
             "ioh": str(ioh),
             "wall_s": time.perf_counter() - t0,
-            "new_best_known": [r for r in records if r["new_best_known"]],
+            "new_best_known": new_bests(records),
         }
+
+
+def new_bests(records: Sequence[dict]) -> list[dict]:
+    """The runs below the shipped E* of their instance (as shipped now), reaching to 1 micrometre (not the
+    report formulation's 1 mm): each a new best known, as E* is only an upper bound."""
+    out = []
+    for r in records:
+        known = optimum(r["instance"])
+        if beats_optimum(r["best_energy"], known, contender_formulation(r["algorithm"])):
+            out.append({k: r[k] for k in ("algorithm", "instance", "seed", "best_energy", "log")} | {"optimum": known})
+    return out
 
 
 def _complete(folder: Path, budget: int) -> dict | None:

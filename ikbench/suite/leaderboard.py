@@ -191,25 +191,11 @@ def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: 
     return path
 
 
-def new_bests(records: Sequence[dict]) -> list[dict]:
-    """The runs below the shipped E* of their instance, reaching to 1 micrometre (not the report
-    formulation's 1 mm): each a new best known, as E* is only an upper bound."""
-    from ikbench.suite.experiment import contender_formulation
-    from ikbench.suite.instance import beats_optimum
-
-    out = []
-    for r in records:
-        known = optimum(r["instance"])
-        if beats_optimum(r["best_energy"], known, contender_formulation(r["algorithm"])):
-            out.append({k: r[k] for k in ("algorithm", "instance", "seed", "best_energy", "log")} | {"optimum": known})
-    return out
-
-
 def report(out: str | Path, peers: Sequence[str]) -> dict:
     """The ECDF figure, the map, the fixed-budget table (Markdown and JSON) of the runs under ``out``."""
     import json
 
-    from ikbench.suite.experiment import read_records
+    from ikbench.suite.experiment import new_bests, read_records
 
     out = Path(out)
     records = read_records(out)
