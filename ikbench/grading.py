@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from ikbench.optimize import Optimum
 
 COMPARABLE_MM = REACHED_M * 1000.0  # a result farther than this from the target is not comparable to E*
-CACHE_FORMAT = 6  # bumped when a search finds other optima for the same key (CHANGELOG)
+CACHE_FORMAT = 7  # bumped when a search finds other optima for the same key (CHANGELOG)
 
 
 def cache_dir() -> Path:

@@ -11,7 +11,8 @@ from ikbench import Arm
 from ikbench.config import make_config
 from ikbench.grading import cache_key, grade, reference_optimum
 from ikbench.inverse import ik_set
-from ikbench.optimize import Transcription, baseline, optimize, search_size
+from ikbench.optimize import DEFAULT_STARTS, Transcription, baseline, optimize, search_size
+from ikbench.optimize.starts import limit_kicks
 from ikbench.problem import Problem
 from ikbench.run import evolve, optimize_run
 from ikbench.runlog import read_run
@@ -282,10 +283,23 @@ def test_reference_front_by_epsilon_constraint(arm, rest_optimum, tmp_path):
 
 
 @pytest.mark.slow
-def test_the_default_search_finds_the_basin_a_closed_form_ik_start_leads_to(arm):
+def test_the_default_search_finds_the_basins_of_an_ik_start_and_of_a_joint_kicked_to_its_limit(arm):
     # At the samples (quadrature 0) the coarse problems alias: on this problem every coarse basin led to
-    # 37.286 N m, while SLSQP from a closed-form IK blend reaches 35.080 (34.919 is known elsewhere).
+    # 37.286 N m, SLSQP from a closed-form IK blend reaches 35.080, and 34.919 (known from elsewhere)
+    # is the IK blend's optimum with joint 4 whipped to +90 degrees in the first samples (a limit kick).
     problem = Problem(START, (2.0, 0.5, 1.0), 20, 1.0, "rest", "torque-rms", 0)
     opt = optimize(arm, problem, workers=2)
     assert opt.constraint_violation <= 1e-6
-    assert opt.energy <= 35.081
+    assert opt.energy <= 34.919 * 1.0001
+    assert opt.refinements == search_size(problem, DEFAULT_STARTS)  # the progress bar's total, kicks included
+
+
+def test_limit_kicks_set_one_joint_early_samples_to_each_limit_and_leave_the_rest():
+    samples = np.zeros((6, 4))
+    lower, upper = -np.arange(1.0, 5.0), np.arange(1.0, 5.0)
+    kicks = limit_kicks(samples, lower, upper, 2)
+    assert kicks.shape == (8, 6, 4)
+    for k in range(8):
+        joint, limit = k // 2, (lower, upper)[k % 2][k // 2]
+        changed = kicks[k] != samples
+        assert changed[1:3, joint].all() and changed.sum() == 2 and (kicks[k][1:3, joint] == limit).all()

@@ -63,6 +63,17 @@ def test_a_small_search_never_beats_a_shipped_optimum(arm):
         assert row["ratio"] >= 1.0 - 1e-6, row  # E* is the best known: a small search cannot go below it
 
 
+def test_limit_kicks_end_a_wide_search_from_its_best_and_never_make_it_worse(arm):
+    from ikbench.suite.optima import wide_search
+
+    record = wide_search(arm, spec(19), searches=(("optimize", 4, 0), ("kicks", 2, 0)))
+    first, kicks = record["searches"]
+    assert kicks["method"] == "kicks" and 1 <= kicks["rounds"] <= 2
+    assert record["energy"] == pytest.approx(min(first["energy"], kicks["energy"]), rel=1e-12)
+    assert kicks["energy"] <= first["energy"] * (1 + 1e-12)
+    assert record["energy"] >= listing()[19]["optimum"] * (1 - 1e-9)  # nothing below the shipped E*
+
+
 def test_listing_names_every_instance_with_its_optimum():
     rows = listing()
     assert [r["id"] for r in rows] == [s.id for s in specs()]

@@ -23,7 +23,7 @@ from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.inverse import ik_set
 from ikbench.optimize import DEFAULT_STARTS
-from ikbench.optimize.starts import Baseline, baseline, ik_blends, start_set
+from ikbench.optimize.starts import Baseline, baseline, ik_blends, limit_kicks, start_set
 from ikbench.optimize.transcription import LocalResult, Transcription, refine
 from ikbench.problem import FEASIBLE_M, Problem
 from ikbench.trajectory import SplineTrajectory, time_grid
@@ -90,6 +90,13 @@ COARSE_PRECONDITION = False
 # where the coarse problems alias (at the samples, quadrature 0) their basins can all miss the one an
 # IK start leads to (rest, target (2, 0.5, 1), quadrature 0: 37.29 by the coarse phases, 35.08 direct).
 DIRECT_STARTS = 4
+# At the samples (quadrature 0) an optimum can whip a joint to its limit between the first samples,
+# where the energy is not evaluated; no coarse problem represents that, and neither IK blends nor
+# detours lead there reliably. So the best full-resolution optimum is refined again from limit kicks
+# (:func:`~ikbench.optimize.starts.limit_kicks`: each joint's first KICK_SPAN samples at each limit).
+# Rest, (2, 0.5, 1), quadrature 0: 35.080 without, 34.919 from joint 4 kicked to +90 degrees.
+KICK_SPAN = 2
+KICKS = 8  # 4 joints x 2 limits
 
 
 @dataclass(frozen=True)
@@ -108,7 +115,12 @@ def search_plan(problem: Problem, starts: int) -> list[Phase]:
 
 def search_size(problem: Problem, starts: int) -> int:
     """The most refinements :func:`optimize` runs (coarse starts and full-resolution refinements)."""
-    return sum(p.count + p.top for p in search_plan(problem, starts)) + DIRECT_STARTS
+    return sum(p.count + p.top for p in search_plan(problem, starts)) + DIRECT_STARTS + _kicks(problem)
+
+
+def _kicks(problem: Problem) -> int:
+    """How many limit kicks the search refines at the end (only at the samples: quadrature 0)."""
+    return KICKS if problem.quadrature == 0 else 0
 
 
 class Job(NamedTuple):
@@ -210,29 +222,43 @@ def optimize(
     counter = [0]
     evaluations = [0]
 
+    full: list[LocalResult] = []
+    scheduled, kicked = [len(jobs)], [_kicks(problem) == 0]
+
     def seen(j: int, outcome: tuple[LocalResult, int]) -> list[Job]:
-        """Log a result; when a coarse phase is complete, its best distinct optima as full-problem jobs."""
+        """Log a result; when a coarse phase is complete, its best distinct optima as full-problem jobs;
+        when every job is done, the limit kicks of the best full-problem optimum (once)."""
         result, cost = outcome
         evaluations[0] += cost
         if on_start is not None:
             on_start(counter[0], result)
         counter[0] += 1
+        extra: list[Job] = []
         if j >= len(phase_of):
-            return []
-        i = phase_of[j]
-        by_phase[i].append(result)
-        if len(by_phase[i]) < plan[i].count:
-            return []
-        return [
-            Job(
-                problem,
-                SplineTrajectory(r.samples, problem.duration, problem.boundary).evaluate(t)[0],
-                FULL_ITERATIONS,
-                1e-12,
-                None,
-            )
-            for r in _distinct_best(by_phase[i], plan[i].top)
-        ]
+            full.append(result)
+        else:
+            i = phase_of[j]
+            by_phase[i].append(result)
+            if len(by_phase[i]) == plan[i].count:
+                extra = [
+                    Job(
+                        problem,
+                        SplineTrajectory(r.samples, problem.duration, problem.boundary).evaluate(t)[0],
+                        FULL_ITERATIONS,
+                        1e-12,
+                        None,
+                    )
+                    for r in _distinct_best(by_phase[i], plan[i].top)
+                ]
+        scheduled[0] += len(extra)
+        if counter[0] == scheduled[0] and not kicked[0]:  # nothing else to run: the kicks
+            kicked[0] = True
+            best = min((r for r in full if r.violation <= FEASIBLE_M), key=lambda r: r.energy, default=None)
+            if best is not None:
+                kicks = limit_kicks(best.samples, arm.lower, arm.upper, KICK_SPAN)
+                extra = [Job(problem, s0, FULL_ITERATIONS, 1e-12, None) for s0 in kicks]
+                scheduled[0] += len(extra)
+        return extra
 
     # One BLAS thread: the matrices are small, and idle BLAS threads spin on the cores that worker
     # processes, or other runs, need.

@@ -57,6 +57,15 @@ def start_set(tr: Transcription, ik: IKSet, count: int, rng: np.random.Generator
     return np.concatenate([blends, starts])
 
 
+def limit_kicks(samples: np.ndarray, lower: np.ndarray, upper: np.ndarray, span: int) -> np.ndarray:
+    """Starts ``(8, N, 4)`` near an optimum's samples ``(N, 4)`` rad: in each, one joint's ``span`` samples
+    after the first set to one of its limits (every joint and both limits), the rest unchanged."""
+    kicks = np.repeat(samples[None], 8, axis=0)
+    for k, (joint, limit) in enumerate((j, lim) for j in range(4) for lim in (lower[j], upper[j])):
+        kicks[k, 1 : 1 + span, joint] = limit
+    return kicks
+
+
 @dataclass
 class Baseline:
     """The trivial baseline: the best IK configuration reached by joint-space interpolation."""

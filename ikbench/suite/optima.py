@@ -13,7 +13,7 @@ import json
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,6 +22,9 @@ from ikbench.arm import Arm
 from ikbench.files import write_atomic
 from ikbench.problem import FEASIBLE_M
 from ikbench.suite.instances import SUITE, InstanceSpec, shipped_optima, specs
+
+if TYPE_CHECKING:
+    from ikbench.optimize import Transcription
 
 # The searches of a wide search: ("optimize", starts, seed) is ikbench optimize; ("memetic", population,
 # seed) the CGA with exact reach and the memetic polish every 10 generations on the report's budget
@@ -36,9 +39,12 @@ WIDE: tuple[Search, ...] = (
     ("memetic", 300, 0),
     ("memetic", 300, 1),
     ("memetic", 300, 2),
+    # last, limit kicks from the best so far (optimize kicks only at quadrature 0), again from each
+    # better one, at most 3 rounds: on 19 they found 39.006 where 34 searches had 39.041
+    ("kicks", 3, 0),
 )
-# More searches where few of the wide ones reach E* (at most 4 of its 15 on 01, 06, 08, 19 and 22): each
-# instance's record lists the searches it had.
+# More searches where few of the wide ones reach E* (at most 4 of the 15 before the kicks, on 01, 06, 08,
+# 19 and 22): each instance's record lists the searches it had.
 DEEP: tuple[Search, ...] = (
     *(("optimize", 48, seed) for seed in range(12, 28)),
     ("memetic", 300, 3),
@@ -71,6 +77,26 @@ def one_search(arm: Arm, spec: InstanceSpec, search: Search, workers: int = 1) -
     raise ValueError(f"unknown search method {method!r}")
 
 
+def kick_search(tr: Transcription, samples: np.ndarray, rounds: int) -> tuple[dict, np.ndarray]:
+    """Limit kicks (:func:`~ikbench.optimize.starts.limit_kicks`) from an optimum's ``samples``, refined,
+    again from each better one, for at most ``rounds`` rounds: the record and the best samples."""
+    from ikbench.optimize.search import FULL_ITERATIONS, KICK_SPAN
+    from ikbench.optimize.starts import limit_kicks
+    from ikbench.optimize.transcription import refine
+
+    best, energy, rounds_run = samples, float(tr.energy(samples)), 0
+    while rounds_run < rounds:
+        rounds_run += 1
+        kicks = limit_kicks(best, tr.arm.lower, tr.arm.upper, KICK_SPAN)
+        kicked = [refine(tr, s0, FULL_ITERATIONS, 1e-12) for s0 in kicks]
+        better = [r for r in kicked if r.violation <= FEASIBLE_M and r.energy < energy * (1 - 1e-9)]
+        if not better:
+            break
+        found = min(better, key=lambda r: r.energy)
+        best, energy = found.samples, found.energy
+    return {"method": "kicks", "size": rounds, "seed": 0, "energy": energy, "rounds": rounds_run}, best
+
+
 def wide_search(
     arm: Arm, spec: InstanceSpec, searches: Sequence[Search] = WIDE, workers: int = 1, record: dict | None = None
 ) -> dict:
@@ -87,7 +113,13 @@ def wide_search(
     for search in searches:
         if search in done:
             continue
-        result, samples = one_search(arm, spec, search, workers)
+        samples: np.ndarray | None
+        if search[0] == "kicks":
+            if "samples" not in out:
+                continue
+            result, samples = kick_search(tr, np.asarray(out["samples"]), search[1])
+        else:
+            result, samples = one_search(arm, spec, search, workers)
         out["searches"] = [*out["searches"], result]
         if samples is None:
             continue
