@@ -23,7 +23,7 @@ from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.inverse import ik_set
 from ikbench.optimize import DEFAULT_STARTS
-from ikbench.optimize.starts import Baseline, baseline, ik_blends, limit_kicks, start_set
+from ikbench.optimize.starts import KICKS, Baseline, baseline, ik_blends, limit_kicks, start_set
 from ikbench.optimize.transcription import LocalResult, Transcription, refine
 from ikbench.problem import FEASIBLE_M, Problem
 from ikbench.trajectory import SplineTrajectory, time_grid
@@ -96,7 +96,6 @@ DIRECT_STARTS = 4
 # (:func:`~ikbench.optimize.starts.limit_kicks`: each joint's first KICK_SPAN samples at each limit).
 # Rest, (2, 0.5, 1), quadrature 0: 35.080 without, 34.919 from joint 4 kicked to +90 degrees.
 KICK_SPAN = 2
-KICKS = 8  # 4 joints x 2 limits
 
 
 @dataclass(frozen=True)
@@ -120,7 +119,7 @@ def search_size(problem: Problem, starts: int) -> int:
 
 def _kicks(problem: Problem) -> int:
     """How many limit kicks the search refines at the end (only at the samples: quadrature 0)."""
-    return KICKS if problem.quadrature == 0 else 0
+    return KICKS if problem.quadrature == 0 else 0  # one per joint and limit
 
 
 class Job(NamedTuple):
@@ -260,8 +259,6 @@ def optimize(
                 scheduled[0] += len(extra)
         return extra
 
-    # One BLAS thread: the matrices are small, and idle BLAS threads spin on the cores that worker
-    # processes, or other runs, need.
     runner = _Transcriptions(arm)
 
     def left() -> int | None:
@@ -275,6 +272,8 @@ def optimize(
         spent = (remaining := left()) is not None and remaining <= 0
         return spent or (should_stop is not None and should_stop())
 
+    # One BLAS thread: the matrices are small, and idle BLAS threads spin on the cores that worker
+    # processes, or other runs, need.
     blas = threadpool_limits(1)
     try:
         every, stopped = schedule(jobs, local, _refine_task, seen, stop, workers, _worker_setup, (arm.xml,))

@@ -18,6 +18,7 @@ from ikbench.problem import distance_mm
 from ikbench.trajectory import blend, time_grid
 
 DETOUR_HARMONICS = 6
+KICKS = 8  # limit kicks of an optimum: 4 joints x 2 limits
 
 
 def spread(ik: IKSet, count: int) -> np.ndarray:
@@ -58,9 +59,10 @@ def start_set(tr: Transcription, ik: IKSet, count: int, rng: np.random.Generator
 
 
 def limit_kicks(samples: np.ndarray, lower: np.ndarray, upper: np.ndarray, span: int) -> np.ndarray:
-    """Starts ``(8, N, 4)`` near an optimum's samples ``(N, 4)`` rad: in each, one joint's ``span`` samples
-    after the first set to one of its limits (every joint and both limits), the rest unchanged."""
-    kicks = np.repeat(samples[None], 8, axis=0)
+    """:data:`KICKS` starts ``(8, N, 4)`` near an optimum's samples ``(N, 4)`` rad: in each, one joint's
+    ``span`` samples after the first set to one of its limits (every joint and both limits), the rest
+    unchanged."""
+    kicks = np.repeat(samples[None], KICKS, axis=0)
     for k, (joint, limit) in enumerate((j, lim) for j in range(4) for lim in (lower[j], upper[j])):
         kicks[k, 1 : 1 + span, joint] = limit
     return kicks
