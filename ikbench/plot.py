@@ -272,8 +272,11 @@ def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None, split:
         from ikbench.standby import forked
 
         drawing = forked(first)
-        mine = rest()
-        return [*drawing(), *mine]
+        try:
+            mine = rest()
+        finally:  # the other figures are complete (or their error raised) before this returns
+            theirs = drawing()
+        return [*theirs, *mine]
     return [*first(), *rest()]
 
 
