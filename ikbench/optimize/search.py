@@ -90,11 +90,12 @@ COARSE_PRECONDITION = False
 # where the coarse problems alias (at the samples, quadrature 0) their basins can all miss the one an
 # IK start leads to (rest, target (2, 0.5, 1), quadrature 0: 37.29 by the coarse phases, 35.08 direct).
 DIRECT_STARTS = 4
-# At the samples (quadrature 0) an optimum can whip a joint to its limit between the first samples,
-# where the energy is not evaluated; no coarse problem represents that, and neither IK blends nor
-# detours lead there reliably. So the best full-resolution optimum is refined again from limit kicks
-# (:func:`~ikbench.optimize.starts.limit_kicks`: each joint's first KICK_SPAN samples at each limit).
-# Rest, (2, 0.5, 1), quadrature 0: 35.080 without, 34.919 from joint 4 kicked to +90 degrees.
+# Last, the best full-resolution optimum is refined again from limit kicks (:func:`~ikbench.optimize.
+# starts.limit_kicks`: each joint's first KICK_SPAN samples at each of its limits). At the samples
+# (quadrature 0) an optimum can whip a joint to its limit between the first samples, which no coarse
+# problem represents: rest, (2, 0.5, 1), quadrature 0: 35.080 without, 34.919 from joint 4 kicked to
+# +90 degrees. On the physical benchmark they reach basins the seed's starts missed (suite instances
+# 08 and 22 at seed 0: 43.137 -> 42.847 and 32.873 -> 32.848, the shipped E*), for about 1.5-3 s more.
 KICK_SPAN = 2
 
 
@@ -114,12 +115,7 @@ def search_plan(problem: Problem, starts: int) -> list[Phase]:
 
 def search_size(problem: Problem, starts: int) -> int:
     """The most refinements :func:`optimize` runs (coarse starts and full-resolution refinements)."""
-    return sum(p.count + p.top for p in search_plan(problem, starts)) + DIRECT_STARTS + _kicks(problem)
-
-
-def _kicks(problem: Problem) -> int:
-    """How many limit kicks the search refines at the end (only at the samples: quadrature 0)."""
-    return KICKS if problem.quadrature == 0 else 0  # one per joint and limit
+    return sum(p.count + p.top for p in search_plan(problem, starts)) + DIRECT_STARTS + KICKS
 
 
 class Job(NamedTuple):
@@ -222,7 +218,7 @@ def optimize(
     evaluations = [0]
 
     full: list[LocalResult] = []
-    scheduled, kicked = [len(jobs)], [_kicks(problem) == 0]
+    scheduled, kicked = [len(jobs)], [False]
 
     def seen(j: int, outcome: tuple[LocalResult, int]) -> list[Job]:
         """Log a result; when a coarse phase is complete, its best distinct optima as full-problem jobs;
