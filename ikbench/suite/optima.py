@@ -39,8 +39,8 @@ WIDE: tuple[Search, ...] = (
     ("memetic", 300, 0),
     ("memetic", 300, 1),
     ("memetic", 300, 2),
-    # last, limit kicks from the best so far (optimize kicks only at quadrature 0), again from each
-    # better one, at most 3 rounds: on 19 they found 39.006 where 34 searches had 39.041
+    # last, limit kicks from the best so far (as optimize ends), again from each better one, at most
+    # 3 rounds: on 19 they found 39.006 where 34 searches had 39.041
     ("kicks", 3, 0),
 )
 # More searches where few of the wide ones reach E* (at most 4 of the 15 before the kicks, on 01, 06, 08,
