@@ -118,6 +118,7 @@ def wide_search(
             if "samples" not in out:
                 continue
             result, samples = kick_search(tr, np.asarray(out["samples"]), search[1])
+            result["seed"] = search[2]  # kicks draw nothing: the "seed" numbers a second pass
         else:
             result, samples = one_search(arm, spec, search, workers)
         out["searches"] = [*out["searches"], result]
