@@ -40,10 +40,8 @@ class Standby:
         self._asked = False
         if not hasattr(os, "fork"):
             return
-        for stream in (sys.stdout, sys.stderr):  # or the child would write out this one's buffers again
-            stream.flush()
         down, up = os.pipe(), os.pipe()  # (read, write): to the standby, and back
-        pid = os.fork()
+        pid = _fork()
         if pid == 0:  # the standby: never returns into the caller's code
             code = 1
             try:
@@ -120,15 +118,12 @@ def forked(task: Callable[[], Any]) -> Callable[[], Any]:
     instead (so its own error is the one raised)."""
     if not hasattr(os, "fork"):
         return task
-    for stream in (sys.stdout, sys.stderr):
-        stream.flush()
     read, write = os.pipe()
-    pid = os.fork()
+    pid = _fork()
     if pid == 0:  # the child: never returns into the caller's code
         code = 1
         try:
             os.close(read)
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
             if die_with_parent():
                 data = pickle.dumps((True, task()))
                 with os.fdopen(write, "wb") as out:
@@ -151,6 +146,18 @@ def forked(task: Callable[[], Any]) -> Callable[[], Any]:
     return result
 
 
+def _fork() -> int:
+    """``os.fork()``, this process's output flushed first (or the child would write its buffers out again);
+    the child leaves Ctrl-C to the parent and ends on SIGTERM."""
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    pid = os.fork()
+    if pid == 0:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    return pid
+
+
 def die_with_parent() -> bool:
     """Have this (child) process killed when its parent dies, even by kill -9 (Linux; elsewhere nothing is
     done); False if the parent has already died."""
@@ -170,11 +177,9 @@ def _named(name: str) -> Callable[..., Any]:
 
 
 def _stand_by(down: int, up: int, task: str, prepare: str | None) -> None:
-    """The standby process: leave Ctrl-C to the parent and die with it, import, prepare while nothing is
+    """The standby process (forked by :func:`_fork`): die with the parent, import, prepare while nothing is
     asked, then read one task's arguments and reply (ok, result); (False, None) if the task failed,
     so the parent runs it for its own error."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if not die_with_parent():
         return
     reply: tuple[bool, Any] = (False, None)
