@@ -1,6 +1,7 @@
 """Beyond the report's GA: exact reach, memetic polish, NSGA-II, CMA-ES, Silverman kernel widths."""
 
 import itertools
+import random
 
 import numpy as np
 import pytest
@@ -224,8 +225,9 @@ def test_bad_combinations_are_refused(settings_, message):
     st.sampled_from([3, 10, 1000]),
 )
 def test_fast_nsga2_selection_is_deaps_exactly(n, k, seed, levels):
-    """The survivors, their order, their crowding distances and the first front are DEAP's own, on random
-    populations whose objectives tie often (few distinct levels) or rarely."""
+    """The survivors, their order, their crowding distances, the first front (of all and of the survivors)
+    and every front are DEAP's own, on random populations whose objectives tie often (few distinct
+    levels) or rarely."""
     from deap import base, creator, tools
 
     from ikbench.solvers.nsga2 import select_nsga2, sort_nondominated
@@ -248,10 +250,48 @@ def test_fast_nsga2_selection_is_deaps_exactly(n, k, seed, levels):
         return out
 
     theirs = tools.selNSGA2(population(), k)
-    chosen, crowding = select_nsga2(values, k)
+    chosen, crowding, first = select_nsga2(values, k)
     assert chosen.tolist() == [ind[0] for ind in theirs]
     assert crowding.tolist() == [ind.fitness.crowding_dist for ind in theirs]
+    position = {id(ind): j for j, ind in enumerate(theirs)}
+    their_first = tools.sortNondominated(theirs, len(theirs), first_front_only=True)[0]
+    assert first.tolist() == [position[id(ind)] for ind in their_first]
     deap_first = tools.sortNondominated(population(), n, first_front_only=True)[0]
     assert sort_nondominated(values, n, first_front_only=True)[0].tolist() == [ind[0] for ind in deap_first]
     deap_all = tools.sortNondominated(population(), k)
     assert [f.tolist() for f in sort_nondominated(values, k)] == [[ind[0] for ind in f] for f in deap_all]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(1, 30),
+    st.integers(0, 2**31 - 1),
+    st.sampled_from([2, 5, 1000]),
+)
+def test_fast_dcd_tournament_is_deaps_exactly(quads, seed, levels):
+    """The parents NSGA-II draws are those of DEAP's ``selTournamentDCD`` on the same stream of ``random``, in
+    order, and the stream is left where DEAP leaves it: on random populations whose objectives and
+    crowding distances tie often (few levels, infinite ends: the ties draw) or rarely."""
+    from deap import base, creator, tools
+
+    from ikbench.solvers.base import DeapRandom
+
+    if not hasattr(creator, "IkIndividualTest"):
+        creator.create("IkFitnessTest", base.Fitness, weights=(-1.0, -1.0))
+        creator.create("IkIndividualTest", list, fitness=creator.IkFitnessTest)
+    n = 4 * quads
+    rng = np.random.default_rng(seed)
+    values = rng.integers(0, levels, (n, 2)).astype(float) / levels
+    crowding = rng.integers(0, levels, n).astype(float)
+    crowding[rng.random(n) < 0.2] = np.inf
+    population = []
+    for i, (v, d) in enumerate(zip(values.tolist(), crowding.tolist(), strict=True)):
+        ind = creator.IkIndividualTest([i])
+        ind.fitness.values = tuple(v)
+        ind.fitness.crowding_dist = d
+        population.append(ind)
+    deap_way, numpy_way = DeapRandom(seed), DeapRandom(seed)
+    theirs = [ind[0] for ind in deap_way.run(tools.selTournamentDCD, population, n)]
+    ours = numpy_way.tournament_dcd_indices(-values, crowding, n)
+    assert ours.tolist() == theirs
+    assert numpy_way.run(random.random) == deap_way.run(random.random)

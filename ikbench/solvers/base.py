@@ -186,6 +186,38 @@ class DeapRandom:
         entrants = drawn[accepted[:need]].astype(np.intp).reshape(n, tournsize)
         return entrants[np.arange(n), np.argmax(weighted[entrants], axis=1)]
 
+    def tournament_dcd_indices(self, weighted: np.ndarray, crowding: np.ndarray, k: int) -> np.ndarray:
+        """Exactly what DEAP's ``selTournamentDCD`` selects of individuals with weighted objective values
+        ``weighted`` ``(n, m)`` (values times DEAP's weights) and crowding distances ``(n,)``, as indices.
+
+        DEAP draws two permutations by ``random.sample``, then holds a tournament of each pair of
+        consecutive entrants (0, 1), (2, 3) of the first, the same of the second, four at a time:
+        the one that dominates wins, else the more crowded-out (larger distance), else a
+        ``random.random() <= 0.5`` draw for the first. Here the permutations are the same draws
+        (``sample`` picks by position alone), the tournaments are whole-array comparisons, and
+        only the ties draw, in DEAP's order. ``k`` must be a multiple of 4, at most ``n``.
+        """
+        n = len(weighted)
+        if k % 4 or k > n:
+            raise ValueError(f"selTournamentDCD: k must be a multiple of 4 and at most {n}, got {k}")
+        orders = np.array([self._random.sample(range(n), n), self._random.sample(range(n), n)])
+        quads = np.arange(0, k, 4)
+        first = np.stack([orders[0, quads], orders[0, quads + 2], orders[1, quads], orders[1, quads + 2]], 1).ravel()
+        second = np.stack([orders[0, quads + 1], orders[0, quads + 3], orders[1, quads + 1], orders[1, quads + 3]], 1)
+        second = second.ravel()
+        wa, wb = weighted[first], weighted[second]
+        # DEAP's ``dominates``: no objective worse, one better (a NaN is neither)
+        a_dominates = ~(wa < wb).any(1) & (wa > wb).any(1)
+        b_dominates = ~(wb < wa).any(1) & (wb > wa).any(1)
+        ca, cb = crowding[first], crowding[second]
+        a_wins = a_dominates | (~b_dominates & (ca > cb))
+        b_wins = b_dominates | (~a_dominates & (ca < cb))
+        winners = np.where(b_wins, second, first)
+        for j in np.flatnonzero(~a_wins & ~b_wins):  # a tie: DEAP's draw, in its order
+            if self._random.random() > 0.5:
+                winners[j] = second[j]
+        return winners
+
 
 def batch_step(genomes: np.ndarray, scores: Scores, sign: float) -> Step:
     """The step of an algorithm whose pick is the batch's best: the first of the highest ``sign * fitness``."""

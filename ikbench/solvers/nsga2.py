@@ -1,9 +1,11 @@
 """NSGA-II over the CGA's representation and operators: the error-energy trade-off as a front.
 
-Two objectives, both minimised: the error e (m^2) and the run's energy. DEAP supplies
-the multi-objective fitness, ``selTournamentDCD`` for the parents and ``selNSGA2`` for the
-(mu + lambda) survivors (:func:`select_nsga2`: DEAP's ``selNSGA2`` to the individual and its order,
-in numpy: two objectives need no pairwise loop in Python); the CGA supplies initialisation and
+Two objectives, both minimised: the error e (m^2) and the run's energy. The selection is DEAP's,
+to the individual and its order: ``selTournamentDCD`` for the parents
+(:meth:`~ikbench.solvers.base.DeapRandom.tournament_dcd_indices`, on the run's stream of ``random``)
+and ``selNSGA2`` for the (mu + lambda) survivors (:func:`select_nsga2`), both in numpy over the whole
+population: with two objectives a non-dominated sort needs no pairwise loop in Python, and the
+population needs no DEAP fitness object per individual. The CGA supplies initialisation and
 variation. Each generation's
 first front is reported with its hypervolume against a reference point fixed from the
 initial population, which never decreases (the survivors are elitist). The run's best
@@ -14,7 +16,7 @@ trajectory is the front member of least energy among those that reach the target
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
@@ -25,9 +27,6 @@ from ikbench.fitness import Objective, Scores
 from ikbench.problem import REACHED_M, Problem
 from ikbench.solvers.base import DeapRandom, Entry, Step
 from ikbench.solvers.cga import CGAVariation, VariationParams
-
-if TYPE_CHECKING:
-    from deap import base
 
 NAME = "nsga2"
 REFUSES = {
@@ -135,9 +134,10 @@ def crowding_distances(values: np.ndarray) -> np.ndarray:
     return distances
 
 
-def select_nsga2(values: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+def select_nsga2(values: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """DEAP's ``selNSGA2`` of ``k`` of the individuals with objective values ``(n, 2)``: the chosen
-    indices, in DEAP's order, and each one's crowding distance as DEAP sets it (within its front)."""
+    indices, in DEAP's order, and each one's crowding distance as DEAP sets it (within its front);
+    and the first front of the chosen (positions among them, in DEAP's order)."""
     fronts = sort_nondominated(values, k)
     chosen: list[np.ndarray] = []
     distances: list[np.ndarray] = []
@@ -148,25 +148,13 @@ def select_nsga2(values: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
             front, crowding = front[order], crowding[order]
         chosen.append(front)
         distances.append(crowding)
-    return np.concatenate(chosen), np.concatenate(distances)
-
-
-class _Member:
-    """An individual of the population as DEAP's ``selTournamentDCD`` reads it: a fitness with its
-    crowding distance, and the genome."""
-
-    __slots__ = ("fitness", "genome")
-
-    def __init__(self, fitness: base.Fitness, genome: np.ndarray) -> None:
-        self.fitness, self.genome = fitness, genome
-
-
-def _fitness_type() -> type:
-    from deap import base, creator  # on first use: checking a run's settings needs no DEAP (0.1 s)
-
-    if not hasattr(creator, "IkFitnessFront"):
-        creator.create("IkFitnessFront", base.Fitness, weights=(-1.0, -1.0))
-    return creator.IkFitnessFront
+    survivors = np.concatenate(chosen)
+    if len(fronts) > 1:
+        # the whole first front survived, first and in its order, and dominates every other survivor
+        first = np.arange(len(fronts[0]))
+    else:  # the first front cut to its k most crowded-out: its members are no longer in DEAP's order
+        first = sort_nondominated(values[survivors], k, first_front_only=True)[0]
+    return survivors, np.concatenate(distances), first
 
 
 @dataclass(frozen=True)
@@ -192,53 +180,44 @@ class NSGA2:
         self.variation = CGAVariation(params, self.encoding)
         self.objective = objective
         self._random = DeapRandom(seed)
-        self._fitness = _fitness_type()
-        self._population: list[_Member] = []
+        # the survivors: genomes, objective values (error, energy) and crowding distances, in DEAP's order
+        self._genomes = np.empty((0, self.encoding.n, 4))
         self._values = np.empty((0, 2))
+        self._crowding = np.empty(0)
         self._reference = (0.0, 0.0)
         self._index = 0
 
     def ask(self, rng: np.random.Generator) -> np.ndarray:
-        if not self._population:
+        if not len(self._values):
             return self.variation.initialize(rng)
-        from deap import tools
-
-        parents = self._random.run(tools.selTournamentDCD, self._population, len(self._population))
-        return self.variation.vary(np.stack([p.genome for p in parents]), rng)
+        # DEAP's selTournamentDCD (weights -1, -1), on the run's stream of ``random``
+        parents = self._random.tournament_dcd_indices(-self._values, self._crowding, len(self._values))
+        return self.variation.vary(self._genomes[parents], rng)
 
     def tell(self, genomes: np.ndarray, scores: Scores) -> Step:
-        members = []
-        for i, (e, f) in enumerate(zip(scores.error.tolist(), scores.energy.tolist(), strict=True)):
-            fitness = self._fitness()
-            fitness.values = (e, f)
-            members.append(_Member(fitness, genomes[i]))
         values = np.stack([scores.error, scores.energy], axis=1)
-        if not self._population:
+        if not len(self._values):
             self._reference = (
                 float(scores.error.max()) * REFERENCE_MARGIN,
                 float(scores.energy.max()) * REFERENCE_MARGIN,
             )
-            k = len(members)
+            k = len(values)
         else:
-            k = len(self._population)
-            members, values = self._population + members, np.concatenate([self._values, values])
-        chosen, crowding = select_nsga2(values, k)
-        self._population, self._values = [members[i] for i in chosen.tolist()], values[chosen]
-        for member, distance in zip(self._population, crowding.tolist(), strict=True):
-            member.fitness.crowding_dist = distance
+            k = len(self._values)
+            genomes, values = np.concatenate([self._genomes, genomes]), np.concatenate([self._values, values])
+        chosen, self._crowding, front = select_nsga2(values, k)
+        self._genomes, self._values = genomes[chosen], values[chosen]
         values = self._values
-        front = sort_nondominated(values, len(values), first_front_only=True)[0]
         points = values[front]
         near = points[:, 0] <= REACHED_M**2
         pick = int(np.argmin(np.where(near, points[:, 1], np.inf))) if near.any() else int(np.argmin(points[:, 0]))
-        chosen_member = self._population[int(front[pick])]
         e, f = (float(v) for v in values[front[pick]])
         record = FrontRecord(
             self._index, points[:, 0], points[:, 1], hypervolume_2d(points, self._reference), self._reference
         )
         self._index += 1
         return Step(
-            genome=chosen_member.genome,
+            genome=self._genomes[int(front[pick])].copy(),
             fitness=float(self.objective.combine(np.array([e]), np.array([f]))[0]),
             error=e,
             energy=f,
