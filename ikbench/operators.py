@@ -101,10 +101,16 @@ def cga_mutate(rng: np.random.Generator, genome: np.ndarray, pmi: float, pmc: fl
     """
     pop, samples, joints = genome.shape
     mutating = (rng.random((pop, 1)) < pmi) & (rng.random((pop, joints)) < pmc)
-    spread = genome.max(axis=1) - genome.min(axis=1)
-    alpha = rng.uniform(-1.0, 1.0, (pop, joints)) * spread * mutating
+    factor = rng.uniform(-1.0, 1.0, (pop, joints))
     mu, sigma = _bump_parameters(rng, (pop, joints), samples)
-    return genome + alpha[:, None, :] * gaussian_bump(_index(samples), mu, sigma)
+    # only the mutating rows change (a few in ten): elsewhere alpha is 0 and C + 0 M is C, to the bit
+    who, row = np.nonzero(mutating)
+    rows = genome[who, :, row]  # (K, N)
+    alpha = factor[who, row] * (rows.max(axis=1) - rows.min(axis=1))
+    bumps = gaussian_bump(_index(samples), mu[who, row, None], sigma[who, row, None])[..., 0]  # (K, N)
+    out = genome.copy()
+    out[who, :, row] = rows + alpha[:, None] * bumps
+    return out
 
 
 def sbx_crossover(rng: np.random.Generator, parents: np.ndarray, pci: float, pcc: float, eta: float) -> np.ndarray:
