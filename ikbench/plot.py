@@ -1,29 +1,34 @@
-"""Figures of a run, drawn from its log alone (``ikbench plot RUN.mcap``).
+"""Figures of a run, drawn from its log alone (``ikbench plot RUN.mcap``): what they show is read from the
+log by :mod:`ikbench.figures`, and drawn here with matplotlib (alone: a process that only draws
+imports nothing else heavy).
 
 - ``joints.png``: joint angles (deg) over time, dense q(t) and the samples, with limits.
 - ``arm.png``: the arm at the start and at the end with the target, side and top views
   (like the report's figures 4.2-4.4).
 - ``convergence.png``: best and mean fitness per generation; best error and energy.
-- ``starts.png`` (optimize), ``front.png`` (NSGA-II, ``--front``); a sweep's ``error_vs_energy.png``.
+- for ``optimize``, ``convergence.png`` shows its starts; ``front.png`` (NSGA-II, ``--front``); a sweep's
+  ``error_vs_energy.png``; a validation's ``torques.png`` and ``tracking.png``.
 """
 
 from __future__ import annotations
 
+import functools
 import io
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import FuncFormatter, MaxNLocator
 
-from ikbench.arm import Arm
-from ikbench.errors import InputError
+from ikbench.figures import ArmFigure, ConvergenceFigure, FrontFigure, JointsFigure, StartsFigure
 from ikbench.files import prepare_out_dir, write_atomic
-from ikbench.problem import ENERGIES, REACHED_M, distance_mm
-from ikbench.runlog import TOPIC_FRONT, TOPIC_START, RunLog, sampled
-from ikbench.trajectory import trajectory_from_dict
+from ikbench.problem import ENERGIES
+
+if TYPE_CHECKING:
+    from ikbench.runlog import RunLog
 
 JOINT_COLORS = ("tab:blue", "tab:green", "tab:red", "tab:purple")
 DPI = 110
@@ -50,10 +55,35 @@ def _title(ax: Axes, text: str) -> None:
     ax.set_title(text, y=1.0)
 
 
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def power_of_ten(value: float, _position: object = None) -> str:
+    """A log axis's tick label, 10ⁿ in plain text (matplotlib's own is typeset as math, which costs a
+    tenth of a second a figure); a tick off the powers of ten keeps its value."""
+    if not np.isfinite(value) or value <= 0:
+        return ""
+    exponent = float(np.log10(value))
+    if abs(exponent - round(exponent)) > 1e-9:
+        return f"{value:g}"
+    return "10" + str(round(exponent)).translate(_SUPERSCRIPT)
+
+
+def _log_scale(ax: Axes, x: bool = False, y: bool = True) -> None:
+    """Log scales on the axes asked for, with major ticks only, labelled by :func:`power_of_ten` (a log
+    axis's minor ticks are most of a figure's drawing time)."""
+    for on, axis, scale in ((x, ax.xaxis, ax.set_xscale), (y, ax.yaxis, ax.set_yscale)):
+        if on:
+            scale("log")
+            axis.set_major_formatter(FuncFormatter(power_of_ten))
+    ax.minorticks_off()
+
+
 def _save(fig: Figure, path: Path) -> Path:
-    """The figure as a PNG at ``path``, whole or not at all."""
+    """The figure as a PNG at ``path``, whole or not at all (zlib's fastest level: a third of the time of
+    its default, for files about 15% larger)."""
     image = io.BytesIO()
-    fig.savefig(image, dpi=DPI, format="png")
+    fig.savefig(image, dpi=DPI, format="png", pil_kwargs={"compress_level": 1})
     return write_atomic(path, image.getvalue())
 
 
@@ -73,47 +103,29 @@ def _finish_joint_panels(fig: Figure, axes: np.ndarray, title: str, path: Path) 
     return _save(fig, path)
 
 
-def plot_joints(run: RunLog, arm: Arm, path: Path) -> Path:
+def draw_joints(fig_: JointsFigure, path: Path) -> Path:
     """Joint angles in degrees over time, with the joint limits."""
-    msg = run.latest_trajectory()
-    traj = trajectory_from_dict(msg["representation"])
-    t = np.linspace(0.0, traj.duration, 400)
-    q = np.degrees(traj.evaluate(t)[0])
-    ts, qs, _, _ = sampled(msg, int(run.config["samples"]))
-    qs = np.degrees(qs)
     fig, axes = _joint_panels()
     for j, ax in enumerate(axes.flat):
-        ax.plot(t, q[:, j], color=JOINT_COLORS[j], label="q(t)")
-        ax.plot(ts, qs[:, j], "o", ms=3, color=JOINT_COLORS[j], label="samples")
-        for limit in (arm.lower[j], arm.upper[j]):
-            ax.axhline(np.degrees(limit), color="0.5", ls="--", lw=0.8)
+        ax.plot(fig_.t, fig_.q[:, j], color=JOINT_COLORS[j], label="q(t)")
+        ax.plot(fig_.ts, fig_.qs[:, j], "o", ms=3, color=JOINT_COLORS[j], label="samples")
+        for limit in (fig_.lower[j], fig_.upper[j]):
+            ax.axhline(limit, color="0.5", ls="--", lw=0.8)
         _title(ax, f"θ{j + 1}")
         ax.set_ylabel("deg")
-    title = f"Joint trajectories ({run.config['algorithm']}, seed {run.config['seed']})"
-    return _finish_joint_panels(fig, axes, title, path)
+    return _finish_joint_panels(fig, axes, fig_.title, path)
 
 
-def _in_plane(points: np.ndarray, theta1: float | np.ndarray) -> np.ndarray:
-    """Signed horizontal distance of ``points`` ``(..., 3)`` along the direction theta1."""
-    return points[..., 0] * np.cos(theta1) + points[..., 1] * np.sin(theta1)
-
-
-def plot_arm(run: RunLog, arm: Arm, path: Path) -> Path:
+def draw_arm(fig_: ArmFigure, path: Path) -> Path:
     """Side view (horizontal reach r vs z) and top view (x vs y) at start and end, with the target."""
-    msg = run.latest_trajectory()
-    q = sampled(msg, int(run.config["samples"]))[1]
-    target = np.asarray(run.config["target"], dtype=float)
-    effector_path = arm.effector(q)
     margins = {"left": 0.07, "right": 0.98, "bottom": 0.11, "top": 0.87, "wspace": 0.22}
-    fig, (side, top) = _figure(1, 2, (11, 5), margins)
-    for label, qk, style in (("start", q[0], "--"), ("end", q[-1], "-")):
-        pts = arm.joint_positions(qk)
-        side.plot(_in_plane(pts, qk[0]), pts[:, 2], style, marker="o", label=f"arm at {label}")
-        top.plot(pts[:, 0], pts[:, 1], style, marker="o", label=f"arm at {label}")
-    side.plot(_in_plane(effector_path, q[:, 0]), effector_path[:, 2], ":", color="0.4", label="effector path")
-    top.plot(effector_path[:, 0], effector_path[:, 1], ":", color="0.4", label="effector path")
-    side.plot(_in_plane(target, q[-1, 0]), target[2], "s", color="tab:purple", ms=10, label="target")
-    top.plot(target[0], target[1], "s", color="tab:purple", ms=10, label="target")
+    fig, axes = _figure(1, 2, (11, 5), margins)
+    for k, ax in enumerate(axes):
+        for label, views, style in (("start", fig_.start, "--"), ("end", fig_.end, "-")):
+            ax.plot(views[k].x, views[k].y, style, marker="o", label=f"arm at {label}")
+        ax.plot(fig_.path[k].x, fig_.path[k].y, ":", color="0.4", label="effector path")
+        ax.plot(fig_.target[k].x, fig_.target[k].y, "s", color="tab:purple", ms=10, label="target")
+    side, top = axes
     side.set_xlabel("r: horizontal distance along the arm's plane [m]")
     side.set_ylabel("z [m]")
     _title(side, "side view (in the arm's plane)")
@@ -124,117 +136,72 @@ def plot_arm(run: RunLog, arm: Arm, path: Path) -> Path:
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    distance = distance_mm(msg["error"])
-    fig.suptitle(f"Arm at start and end — final distance to target {distance:.1f} mm")
+    fig.suptitle(f"Arm at start and end — final distance to target {fig_.distance_mm:.1f} mm")
     return _save(fig, path)
 
 
-def _reference_line(ax: Axes, run: RunLog) -> None:
-    """E* (and the baseline) as horizontal lines, when the result carries a reference block."""
-    ref = (run.result or {}).get("reference")
-    if ref:
-        ax.axhline(ref["energy"], color="k", ls="--", lw=1, label=f"E* = {ref['energy']:.4g} (reference optimum)")
-        ax.axhline(ref["baseline"]["energy"], color="0.5", ls=":", lw=1, label="trivial baseline")
-
-
-def plot_starts(run: RunLog, path: Path) -> Path:
+def draw_starts(fig_: StartsFigure, path: Path) -> Path:
     """The reference optimiser's starts: each start's local optimum and the best so far."""
-    starts = run.contents.messages.get(TOPIC_START, [])
-    if not starts:
-        raise InputError(f"{run.path} has no {TOPIC_START} messages to plot")
     fig, ax = _figure(1, 1, (8, 4.5), {"left": 0.1, "right": 0.97, "bottom": 0.12, "top": 0.9})
-    i = np.array([s["index"] for s in starts])
-    energy = np.array([s["energy"] for s in starts])
-    feasible = np.array([s["feasible"] for s in starts])
-    ax.plot(i[feasible], energy[feasible], "o", label="local optimum of the start")
+    i, feasible = fig_.index, fig_.feasible
+    ax.plot(i[feasible], fig_.value[feasible], "o", label="local optimum of the start")
     if (~feasible).any():
-        ax.plot(i[~feasible], energy[~feasible], "x", color="tab:red", label="start that missed the target")
-    best = [s.get("best_energy", np.nan) for s in starts]  # absent until a full-resolution one is feasible
-    ax.step(i, best, where="post", color="k", label="best so far")
-    baseline = (run.result or {}).get("baseline")
-    if baseline:
-        ax.axhline(baseline["energy"], color="0.5", ls=":", lw=1, label="trivial baseline")
+        ax.plot(i[~feasible], fig_.value[~feasible], "x", color="tab:red", label="start that missed the target")
+    ax.step(i, fig_.best, where="post", color="k", label="best so far")
+    if fig_.baseline is not None:
+        ax.axhline(fig_.baseline, color="0.5", ls=":", lw=1, label="trivial baseline")
     ax.set_xlabel("start")
-    ax.set_ylabel(f"energy ({run.config['energy']})")
-    _title(ax, f"Reference optimiser: {len(starts)} starts")
+    ax.set_ylabel(f"energy ({fig_.energy})")
+    _title(ax, f"Reference optimiser: {len(i)} starts")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
 
 
-def plot_convergence(run: RunLog, path: Path) -> Path:
-    """Best and mean fitness per generation, and the best individual's error and energy (log scales).
-
-    A reference-optimiser log (no generations) gets its starts instead (:func:`plot_starts`).
-    """
-    gens = run.generations
-    if not gens and run.config.get("algorithm") == "optimize":
-        return plot_starts(run, path)
-    if not gens:
-        raise InputError(f"{run.path} has no /ikbench/generation messages to plot")
-    g = np.array([r["index"] for r in gens])
+def draw_convergence(fig_: ConvergenceFigure, path: Path) -> Path:
+    """Best and mean fitness per generation, and the best individual's error and energy (log scales)."""
+    g = fig_.generation
     margins = {"left": 0.07, "right": 0.98, "bottom": 0.12, "top": 0.9, "wspace": 0.2}
     fig, (fit, parts) = _figure(1, 2, (11, 4.5), margins)
-    best = np.array([r["best_fitness"] for r in gens])
-    mean = np.array([r["mean_fitness"] for r in gens])
-    fit.plot(g, best, label="best fitness")
-    fit.plot(g, mean, label="mean fitness")
-    if (best > 0).all() and (mean > 0).all():
-        fit.set_yscale("log")
+    fit.plot(g, fig_.best, label="best fitness")
+    fit.plot(g, fig_.mean, label="mean fitness")
+    _log_scale(fit, y=bool((fig_.best > 0).all() and (fig_.mean > 0).all()))
     fit.set_xlabel("generation")
-    _title(fit, f"fitness ({run.config['fitness']})")
-    parts.semilogy(g, np.maximum([r["best_error"] for r in gens], 1e-300), label="best: error e [m²]")
-    parts.semilogy(g, [r["best_simple_energy"] for r in gens], label="best: simple energy")
-    parts.semilogy(g, [r["best_torque_rms"] for r in gens], label="best: torque RMS [N m]")
-    _reference_line(parts, run)
+    _title(fit, f"fitness ({fig_.fitness})")
+    parts.plot(g, np.maximum(fig_.error, 1e-300), label="best: error e [m²]")
+    parts.plot(g, fig_.simple_energy, label="best: simple energy")
+    parts.plot(g, fig_.torque_rms, label="best: torque RMS [N m]")
+    _log_scale(parts)
+    if fig_.reference is not None:
+        energy, baseline = fig_.reference
+        parts.axhline(energy, color="k", ls="--", lw=1, label=f"E* = {energy:.4g} (reference optimum)")
+        parts.axhline(baseline, color="0.5", ls=":", lw=1, label="trivial baseline")
     parts.set_xlabel("generation")
     _title(parts, "best individual")
     for ax in (fit, parts):
-        ax.minorticks_off()  # a log axis's minor ticks are most of the figure's drawing time
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
 
 
-def plot_front(run: RunLog, path: Path) -> Path:
+def draw_front(fig_: FrontFigure, path: Path) -> Path:
     """NSGA-II's final front (error vs energy, log scales), with E* when the run was graded."""
-    fronts = run.contents.messages.get(TOPIC_FRONT, [])
-    reference = (run.result or {}).get("front")
-    if not fronts and not reference:
-        raise InputError(f"{run.path} has no {TOPIC_FRONT} messages or reference front to plot")
     fig, ax = _figure(1, 1, (8, 5.5), {"left": 0.11, "right": 0.97, "bottom": 0.1, "top": 0.92})
-    if reference:
-        ax.plot(
-            [p["energy"] for p in reference],
-            [max(p["error"], 1e-30) for p in reference],
-            "s--",
-            ms=4,
-            color="k",
-            label="reference front (epsilon-constraint, ikbench optimize --front)",
-        )
-    shown = ((fronts[0], "x", "initial front"), (fronts[-1], "o-", "final front")) if fronts else ()
-    for front, style, label in shown:
-        e = [max(m["error"], 1e-30) for m in front["members"]]
-        f = [m["energy"] for m in front["members"]]
-        note = f"generation {front['index']}, hypervolume {front['hypervolume']:.4g}"
-        ax.plot(f, e, style, ms=4, label=f"{label} ({note})")
-    if run.result:
-        ax.plot(
-            run.result[ENERGIES[run.config["energy"]].field],
-            max(run.result["error"], 1e-30),
-            "*",
-            ms=14,
-            color="tab:red",
-            label="the run's best (within 1 mm)",
-        )
-        ref = run.result.get("reference")
-        if ref:
-            ax.axvline(ref["energy"], color="k", ls="--", lw=1, label=f"E* = {ref['energy']:.4g} (exact reach)")
-    ax.axhline(REACHED_M**2, color="0.5", ls=":", lw=1, label=f"{REACHED_M * 1000:g} mm from the target")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.minorticks_off()
-    ax.set_xlabel(f"energy ({run.config['energy']})")
+    if fig_.reference_front is not None:
+        ref = fig_.reference_front
+        label = "reference front (epsilon-constraint, ikbench optimize --front)"
+        ax.plot(ref.energy, ref.error, "s--", ms=4, color="k", label=label)
+    for front, style, label in zip(fig_.fronts, ("x", "o-"), ("initial front", "final front"), strict=False):
+        ax.plot(front.energy, front.error, style, ms=4, label=f"{label} ({front.note})")
+    if fig_.best is not None:
+        ax.plot(*fig_.best, "*", ms=14, color="tab:red", label="the run's best (within 1 mm)")
+    if fig_.reference_energy is not None:
+        energy = fig_.reference_energy
+        ax.axvline(energy, color="k", ls="--", lw=1, label=f"E* = {energy:.4g} (exact reach)")
+    reached = f"{fig_.reached_m * 1000:g} mm from the target"
+    ax.axhline(fig_.reached_m**2, color="0.5", ls=":", lw=1, label=reached)
+    _log_scale(ax, x=True)
+    ax.set_xlabel(f"energy ({fig_.energy})")
     ax.set_ylabel("error e [m²]")
     _title(ax, "The error-energy front")
     ax.grid(alpha=0.3)
@@ -242,50 +209,53 @@ def plot_front(run: RunLog, path: Path) -> Path:
     return _save(fig, path)
 
 
+DRAWERS: dict[type, Callable[[Any, Path], Path]] = {
+    JointsFigure: draw_joints,
+    ArmFigure: draw_arm,
+    ConvergenceFigure: draw_convergence,
+    StartsFigure: draw_starts,
+    FrontFigure: draw_front,
+}
+
+
+def draw(figure: object, path: Path) -> Path:
+    """One figure of :mod:`ikbench.figures` as a PNG at ``path``."""
+    return DRAWERS[type(figure)](figure, path)
+
+
+def draw_figures(figures: dict[str, object], out_dir: str | Path, split: bool = False) -> list[Path]:
+    """Draw ``figures`` (file name -> figure, :func:`ikbench.figures.run_figures`) into ``out_dir``; returns
+    their paths, in order. With ``split`` each figure but the last is drawn by a forked process
+    beside this one (a figure is one core's work), and all are complete before this returns."""
+    out = prepare_out_dir(out_dir)
+    items = [(figure, out / name) for name, figure in figures.items()]
+    if not split or len(items) < 2:
+        return [draw(figure, path) for figure, path in items]
+    from ikbench.standby import forked
+
+    waiting = [forked(functools.partial(draw, figure, path)) for figure, path in items[:-1]]
+    try:
+        last = draw(*items[-1])
+    finally:  # the other figures are complete (or their error raised) before this returns
+        theirs = [wait() for wait in waiting]
+    return [*theirs, last]
+
+
 def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None, split: bool = False) -> list[Path]:
-    """Draw ``joints.png``, ``arm.png`` and ``convergence.png`` from a run log into ``out_dir`` (default:
-    beside the log); returns their paths. A path is read as a log from anywhere (checked,
-    :func:`ikbench.inputs.checked_run`); a log already read is trusted. With ``split`` a forked
-    process draws the first two while this one draws the rest (a figure is one core's work)."""
-    if isinstance(log, RunLog):
-        run = log
-        try:
-            arm = Arm.from_xml(run.model_xml)
-        except ValueError as exc:
-            raise InputError(f"{run.path}: the attached model cannot be used ({exc})") from None
-    else:
+    """Draw ``joints.png``, ``arm.png`` and ``convergence.png`` (and ``front.png`` for a run with fronts) from a
+    run log into ``out_dir`` (default: beside the log); returns their paths. A path is read as a log
+    from anywhere (checked, :func:`ikbench.inputs.checked_run`); a log already read is trusted. With
+    ``split``, on several processes (:func:`draw_figures`)."""
+    from ikbench.figures import run_figures
+
+    if isinstance(log, str | Path):
         from ikbench.inputs import checked_run
 
         run, _, arm = checked_run(log)
-    out = prepare_out_dir(out_dir if out_dir is not None else run.path.parent)
-
-    def first() -> list[Path]:
-        return [plot_joints(run, arm, out / "joints.png"), plot_arm(run, arm, out / "arm.png")]
-
-    def rest() -> list[Path]:
-        paths = [plot_convergence(run, out / "convergence.png")]
-        if run.contents.messages.get(TOPIC_FRONT) or (run.result or {}).get("front"):
-            paths.append(plot_front(run, out / "front.png"))
-        return paths
-
-    if split:
-        from ikbench.standby import forked
-
-        drawing = forked(first)
-        try:
-            mine = rest()
-        finally:  # the other figures are complete (or their error raised) before this returns
-            theirs = drawing()
-        return [*theirs, *mine]
-    return [*first(), *rest()]
-
-
-def plot_written(log_path: str | Path) -> list[Path]:
-    """:func:`plot_run` of a log this run has just written and closed (read, not checked again), on two
-    processes."""
-    from ikbench.runlog import read_run
-
-    return plot_run(read_run(log_path), split=True)
+        figures = run_figures(run, arm)
+    else:
+        run, figures = log, run_figures(log)
+    return draw_figures(figures, out_dir if out_dir is not None else run.path.parent, split)
 
 
 def warm_up() -> None:
@@ -365,9 +335,7 @@ def plot_cells(path: Path, name: str, axes: list[str], cells: list[dict]) -> Pat
             label=label,
         )
     if any(c["runs"] for c in cells):
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.minorticks_off()  # a log axis's minor ticks are most of the drawing time
+        _log_scale(ax, x=True)
     else:
         ax.text(0.5, 0.5, "no run completed", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel(f"{kind.label} (mean over seeds)")

@@ -37,6 +37,7 @@ from ikbench.runlog import (
     TOPIC_START,
     McapLog,
     foxglove_layout,
+    read_run,
 )
 from ikbench.scene import ArmScene
 from ikbench.solvers import NAMES, make_algorithm
@@ -154,9 +155,13 @@ def _figures_beside(figures: bool | Standby) -> Iterator[Standby | None]:
 
 
 def _with_figures(summary: dict, log_path: Path, painter: Standby | None) -> dict:
-    """The summary, with the figures drawn from the closed log beside it when asked."""
+    """The summary, with the figures read from the closed log here and drawn beside it, on several
+    processes, when asked."""
     if painter is not None:
-        summary["figures"] = [str(p) for p in painter.run(log_path)]
+        from ikbench.figures import run_figures
+
+        figures = run_figures(read_run(log_path))
+        summary["figures"] = [str(p) for p in painter.run(figures, log_path.parent, True)]
     return summary
 
 

@@ -107,9 +107,10 @@ class Standby:
 
 
 def plotting_standby() -> Standby:
-    """A standby that readies the plotting now and draws a run's figures later: ``run(log_path)`` is
-    :func:`ikbench.plot.plot_written`."""
-    return Standby("ikbench.plot:plot_written", prepare="ikbench.plot:warm_up")
+    """A standby that readies the plotting now and draws a run's figures later: ``run(figures, out_dir,
+    split)`` is :func:`ikbench.plot.draw_figures` (the figures read from the log by this process,
+    :func:`ikbench.figures.run_figures`, so that the standby imports matplotlib alone)."""
+    return Standby("ikbench.plot:draw_figures", prepare="ikbench.plot:warm_up")
 
 
 def forked(task: Callable[[], Any]) -> Callable[[], Any]:

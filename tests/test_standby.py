@@ -22,7 +22,7 @@ def test_the_standby_runs_the_task_in_its_own_process():
 
 
 def test_a_task_that_fails_in_the_standby_is_run_here_for_its_own_error():
-    with Standby("ikbench.plot:plot_written") as standby, pytest.raises(InputError, match="nothing-here"):
+    with Standby("ikbench.inputs:checked_run") as standby, pytest.raises(InputError, match="nothing-here"):
         standby.run("/nothing-here/run.mcap")
 
 
@@ -58,3 +58,40 @@ def test_figures_drawn_beside_the_run_on_two_processes_are_those_drawn_in_it(arm
     for a, b in zip(beside["figures"], drawn, strict=True):
         assert Path(a).read_bytes() == b.read_bytes()  # the same pixels from the same log
     assert here["torque_rms"] == beside["torque_rms"]
+
+
+def test_the_drawing_process_imports_matplotlib_but_not_the_log_reader_nor_mujoco():
+    """What the standby imports to draw (ikbench.plot, and ikbench.figures to unpickle what it is sent) leaves
+    out the run log's reader, the trajectory (scipy) and MuJoCo: those are the writing process's."""
+    import subprocess
+    import sys
+
+    code = "import sys, ikbench.plot, ikbench.figures; print(' '.join(sorted(sys.modules)))"
+    loaded = set(
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    )
+    assert "matplotlib.figure" in loaded
+    assert not {"ikbench.runlog", "ikbench.trajectory", "mujoco", "scipy", "mcap"} & loaded
+
+
+def test_log_axis_labels_are_powers_of_ten_in_plain_text():
+    from ikbench.plot import power_of_ten
+
+    assert [power_of_ten(v) for v in (1e-3, 1.0, 100.0, 1e12)] == ["10⁻³", "10⁰", "10²", "10¹²"]
+    assert power_of_ten(2.0) == "2" and power_of_ten(0.0) == "" and power_of_ten(float("inf")) == ""
+
+
+def test_four_figures_drawn_on_four_processes_are_those_drawn_on_one(arm, tmp_path):
+    from ikbench.figures import run_figures
+    from ikbench.plot import draw_figures
+    from ikbench.runlog import read_run
+
+    cfg = make_config({**SMALL, "algorithm": "nsga2"}, arm)
+    evolve(cfg, tmp_path / "run", arm, figures=False)
+    figures = run_figures(read_run(tmp_path / "run" / "run.mcap"))
+    assert list(figures) == ["joints.png", "arm.png", "convergence.png", "front.png"]
+    split = draw_figures(figures, tmp_path / "split", split=True)
+    one = draw_figures(figures, tmp_path / "one")
+    assert [p.name for p in split] == list(figures)
+    for a, b in zip(split, one, strict=True):
+        assert a.read_bytes() == b.read_bytes()
