@@ -258,18 +258,6 @@ def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None, split:
     return draw_figures(figures, out_dir if out_dir is not None else run.path.parent, split)
 
 
-def warm_up() -> None:
-    """Load what a process's first figure loads (fonts, the renderer, a log axis's labels) by drawing a
-    small one: a standby does this while the run it will draw for is still searching."""
-    fig, ax = _figure(1, 1, (2, 2), {})
-    ax.semilogy([0.0, 1.0], [1.0, 10.0], "o-", label="x")
-    ax.set_xlabel("t [s]")
-    _title(ax, "θ1 [m²]")
-    ax.legend(fontsize=8)
-    fig.suptitle("—")
-    fig.savefig(io.BytesIO(), dpi=DPI, format="png")
-
-
 def plot_torques(
     path: Path,
     ts: np.ndarray,

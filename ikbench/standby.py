@@ -13,7 +13,6 @@ import contextlib
 import importlib
 import os
 import pickle
-import select
 import signal
 import sys
 import time
@@ -24,15 +23,15 @@ _EXIT_WAIT_S = 5.0  # how long a standby that was given its task may take to exi
 
 
 class Standby:
-    """One forked process that imports the module of ``task`` ("package.module:function") at once, runs
-    ``prepare`` (a function, by name) if :meth:`run` has not asked yet, then ``task(*args)`` when it asks.
+    """One forked process that imports the module of ``task`` ("package.module:function") at once, then runs
+    ``task(*args)`` when :meth:`run` asks.
 
     Named rather than passed, so that this process need not import what the standby does. Where
     there is no fork (or the process fails), :meth:`run` does the task here instead, so the
     result, or the task's own error, is the same either way. Use it as a context manager: leaving
     it ends the process (on Linux it also dies with this one)."""
 
-    def __init__(self, task: str, prepare: str | None = None) -> None:
+    def __init__(self, task: str) -> None:
         self.task = task
         self.pid: int | None = None
         self._to: int | None = None  # our ends of the two pipes
@@ -47,7 +46,7 @@ class Standby:
             try:
                 os.close(down[1])
                 os.close(up[0])
-                _stand_by(down[0], up[1], task, prepare)
+                _stand_by(down[0], up[1], task)
                 code = 0
             finally:
                 os._exit(code)
@@ -110,7 +109,7 @@ def plotting_standby() -> Standby:
     """A standby that readies the plotting now and draws a run's figures later: ``run(figures, out_dir,
     split)`` is :func:`ikbench.plot.draw_figures` (the figures read from the log by this process,
     :func:`ikbench.figures.run_figures`, so that the standby imports matplotlib alone)."""
-    return Standby("ikbench.plot:draw_figures", prepare="ikbench.plot:warm_up")
+    return Standby("ikbench.plot:draw_figures")
 
 
 def forked(task: Callable[[], Any]) -> Callable[[], Any]:
@@ -177,17 +176,15 @@ def _named(name: str) -> Callable[..., Any]:
     return getattr(importlib.import_module(module), function)
 
 
-def _stand_by(down: int, up: int, task: str, prepare: str | None) -> None:
-    """The standby process (forked by :func:`_fork`): die with the parent, import, prepare while nothing is
-    asked, then read one task's arguments and reply (ok, result); (False, None) if the task failed,
-    so the parent runs it for its own error."""
+def _stand_by(down: int, up: int, task: str) -> None:
+    """The standby process (forked by :func:`_fork`): die with the parent, import, then read one task's
+    arguments and reply (ok, result); (False, None) if the task failed, so the parent runs it for its
+    own error."""
     if not die_with_parent():
         return
     reply: tuple[bool, Any] = (False, None)
     try:
         run = _named(task)
-        if prepare is not None and not select.select([down], [], [], 0)[0]:  # nothing asked yet
-            _named(prepare)()
         with os.fdopen(down, "rb") as asked:
             args = pickle.load(asked)
         reply = (True, run(*args))

@@ -26,11 +26,15 @@ def test_a_task_that_fails_in_the_standby_is_run_here_for_its_own_error():
         standby.run("/nothing-here/run.mcap")
 
 
-def test_an_unused_standby_ends_at_once_even_while_it_prepares():
+def test_an_unused_standby_is_ended_at_once_not_waited_for_while_it_imports(tmp_path, monkeypatch):
+    """A refused run closes its standby unused: the process is killed then, even mid-import (here an import
+    that would take a minute)."""
+    (tmp_path / "slow_to_import.py").write_text("import time\ntime.sleep(60)\ndef task():\n    return 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
     start = time.perf_counter()
-    with Standby("os:getpid", prepare="time:sleep") as standby:  # sleep() with no argument: a TypeError
-        pass
-    assert time.perf_counter() - start < 2.0 and standby.pid is None
+    with Standby("slow_to_import:task") as standby:
+        time.sleep(0.2)  # the standby is importing
+    assert time.perf_counter() - start < 3.0 and standby.pid is None  # waiting would take 5 s, then kill
 
 
 def test_a_forked_task_runs_beside_this_process_and_fails_over_to_it():
