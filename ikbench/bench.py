@@ -267,6 +267,29 @@ def load_ratios(idle: dict, loaded: dict) -> dict:
     return out
 
 
+def best_of(rounds: list[dict]) -> dict:
+    """The first round's figures, each time figure (:func:`_timings`) the smallest over the ``rounds``."""
+    out, timed = dict(rounds[0]), _timings(rounds[0])
+    for key, value in out.items():
+        if isinstance(value, dict):
+            out[key] = best_of([r[key] for r in rounds])
+        elif key in timed:
+            out[key] = min(r[key] for r in rounds)
+    return out
+
+
+def idle_and_loaded(measure: Callable[[], dict], rounds: int = 2) -> tuple[dict, dict]:
+    """``measure()``'s figures idle and beside a busy core (:func:`busy_core`), in alternated rounds, each
+    time figure the best of its rounds: this machine's slow spells (they last minutes) then fall on
+    both, not on one."""
+    idle, loaded = [], []
+    for _ in range(rounds):
+        idle.append(measure())
+        with busy_core():
+            loaded.append(measure())
+    return best_of(idle), best_of(loaded)
+
+
 def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
     """The suite's instance API against the bare energy it wraps, on batches of ``population`` (exact
     formulation, the default instance): each per evaluation (us), the difference (within the machine's
@@ -300,23 +323,28 @@ def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
 def bench_all(quick: bool = False) -> dict:
     """Every figure of ``ikbench bench`` (``quick``: the dynamics only, few repeats, a smoke test): the
     speed and quality figures, the whole processes a user waits for, and every time figure again
-    beside another busy process, as ratios to the idle ones."""
+    beside another busy process, as ratios to the idle ones (idle and loaded alternated, each the best
+    of two rounds)."""
     arm = Arm.load()
-    figures: dict = {"dynamics": bench_dynamics(arm, repeats=3 if quick else 20)}
-    figures["suite_api"] = bench_suite_api(arm, repeats=3 if quick else 30)
     if quick:
-        return figures
-    figures["ga_loop_seconds"] = bench_ga_speed(arm)
+        return {"dynamics": bench_dynamics(arm, repeats=3), "suite_api": bench_suite_api(arm, repeats=3)}
+    figures: dict = {"suite_api": bench_suite_api(arm)}
     figures["quality_seeds_1_4"] = bench_quality(arm)
-    figures["optimize"] = bench_optimize(arm)
     figures["graded_rest_torque_rms_quadrature4"] = bench_graded(arm)
-    figures["process_seconds"] = bench_process()
-    with busy_core():
-        loaded = {
+
+    def timed() -> dict:
+        return {
             "dynamics": bench_dynamics(arm),
             "ga_loop_seconds": bench_ga_speed(arm),
             "optimize": bench_optimize(arm),
             "process_seconds": bench_process(),
         }
-    figures["under_load_ratio"] = load_ratios(figures, loaded)
-    return figures
+
+    idle, loaded = idle_and_loaded(timed)
+    order = ("dynamics", "suite_api", "ga_loop_seconds", "quality_seeds_1_4", "optimize")
+    return {
+        **{key: {**figures, **idle}[key] for key in order},
+        "graded_rest_torque_rms_quadrature4": figures["graded_rest_torque_rms_quadrature4"],
+        "process_seconds": idle["process_seconds"],
+        "under_load_ratio": load_ratios(idle, loaded),
+    }

@@ -52,3 +52,15 @@ def test_the_readme_python_examples_run_as_written(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "('cga', 'poly', 'nsga2', 'cmaes', 'random')" in out.stdout
     assert (tmp_path / "runs" / "from-python" / "run.mcap").is_file()
+
+
+def test_bench_keeps_each_time_figure_best_over_its_rounds_and_under_load_as_a_ratio():
+    from ikbench.bench import best_of, load_ratios
+
+    rounds = [
+        {"a_s": 2.0, "n": {"b_us_per_x": 5.0, "workers": 2}, "energy": 1.5},
+        {"a_s": 1.0, "n": {"b_us_per_x": 7.0, "workers": 3}, "energy": 9.0},
+    ]
+    best = best_of(rounds)
+    assert best == {"a_s": 1.0, "n": {"b_us_per_x": 5.0, "workers": 2}, "energy": 1.5}  # other figures: round 1
+    assert load_ratios(best, {"a_s": 1.5, "n": {"b_us_per_x": 10.0}}) == {"a_s": 1.5, "n": {"b_us_per_x": 2.0}}
