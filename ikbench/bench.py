@@ -323,8 +323,8 @@ def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
 def bench_all(quick: bool = False) -> dict:
     """Every figure of ``ikbench bench`` (``quick``: the dynamics only, few repeats, a smoke test): the
     speed and quality figures, the whole processes a user waits for, and every time figure again
-    beside another busy process, as ratios to the idle ones (idle and loaded alternated, each the best
-    of two rounds)."""
+    beside another busy process, as ratios to the idle ones (each group of figures idle and loaded in
+    alternated rounds, each figure the best of two)."""
     arm = Arm.load()
     if quick:
         return {"dynamics": bench_dynamics(arm, repeats=3), "suite_api": bench_suite_api(arm, repeats=3)}
@@ -332,15 +332,15 @@ def bench_all(quick: bool = False) -> dict:
     figures["quality_seeds_1_4"] = bench_quality(arm)
     figures["graded_rest_torque_rms_quadrature4"] = bench_graded(arm)
 
-    def timed() -> dict:
-        return {
-            "dynamics": bench_dynamics(arm),
-            "ga_loop_seconds": bench_ga_speed(arm),
-            "optimize": bench_optimize(arm),
-            "process_seconds": bench_process(),
-        }
-
-    idle, loaded = idle_and_loaded(timed)
+    timed: dict[str, Callable[[], dict]] = {
+        "dynamics": lambda: bench_dynamics(arm),
+        "ga_loop_seconds": lambda: bench_ga_speed(arm),
+        "optimize": lambda: bench_optimize(arm),
+        "process_seconds": bench_process,
+    }
+    idle, loaded = {}, {}
+    for key, measure in timed.items():  # each group idle and loaded side by side: seconds apart, not minutes
+        idle[key], loaded[key] = idle_and_loaded(measure)
     order = ("dynamics", "suite_api", "ga_loop_seconds", "quality_seeds_1_4", "optimize")
     return {
         **{key: {**figures, **idle}[key] for key in order},
