@@ -203,11 +203,28 @@ def _command_s(args: list[str], cwd: Path, repeats: int = 3) -> float:
     return float(best)
 
 
+def _summary_s(args: list[str], cwd: Path, repeats: int = 3) -> float:
+    """Best wall time (s) until ``ikbench ARGS`` prints its first line (its summary), of ``repeats``."""
+    best = np.inf
+    for k in range(repeats):
+        argv = [a.replace("{k}", str(k)) for a in args]
+        t0 = time.perf_counter()
+        with subprocess.Popen(
+            [sys.executable, "-m", "ikbench.cli", *argv], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL
+        ) as process:
+            assert process.stdout is not None
+            process.stdout.readline()
+            best = min(best, time.perf_counter() - t0)
+            process.stdout.read()
+    return float(best)
+
+
 def bench_process() -> dict:
     """What a user waits for, whole processes from start to prompt (best of three): ``evolve`` on its
-    defaults (the run, its log and its figures), ``--help``, a refusal of bad input, ``sweep table-4.2
-    --workers 2`` (best of two, its reference optimum cached), and the import of the run module
-    beyond the interpreter's own start."""
+    defaults (the run, its log and its figures; and until its summary is printed, the figures then
+    still being drawn), ``--help``, a refusal of bad input, ``sweep table-4.2 --workers 2`` (best of
+    two, its reference optimum cached), and the import of the run module beyond the interpreter's
+    own start."""
     with tempfile.TemporaryDirectory() as tmp:
         cwd = Path(tmp)
         python = [sys.executable, "-c"]
@@ -222,6 +239,7 @@ def bench_process() -> dict:
 
         return {
             "evolve_defaults_s": _command_s(["evolve", "--out", "e{k}"], cwd),
+            "evolve_defaults_summary_s": _summary_s(["evolve", "--out", "v{k}"], cwd),
             "help_s": _command_s(["--help"], cwd),
             "refusal_s": _command_s(["evolve", "--lambda", "2"], cwd),
             "import_run_module_s": interpreter("import ikbench.run") - interpreter("pass"),

@@ -131,17 +131,23 @@ def _settings(args: argparse.Namespace, options: dict[str, tuple[str, dict]]) ->
     return settings
 
 
-def _report_run(args: argparse.Namespace, summary: dict, stop: Stop) -> int:
-    """After evolve or optimize: ``--validate`` in MuJoCo if asked, the summary printed; the exit code
-    (128 + the signal for an interrupted run, 1 for a failed validation)."""
-    code = stop.exit_code(summary["status"] == "interrupted" or stop.stop)  # a stop after the search counts too
+def _report_run(args: argparse.Namespace, summary: dict, stop: Stop) -> None:
+    """After evolve or optimize's search, while the figures are drawn: ``--validate`` in MuJoCo if asked,
+    the summary printed."""
     if args.validate and not stop.stop:
         from ikbench.validate import validate
 
         summary["validation"] = validate(summary["log"])
-        if not summary["validation"]["passed"] and code == 0:
-            code = 1
     _print_run(args, summary)
+    sys.stdout.flush()  # seen now, not once the figures are drawn
+
+
+def _run_exit_code(summary: dict, stop: Stop) -> int:
+    """128 + the signal for an interrupted run (a stop after the search counts too), 1 for a failed
+    validation, else 0."""
+    code = stop.exit_code(summary["status"] == "interrupted" or stop.stop)
+    if code == 0 and not summary.get("validation", {"passed": True})["passed"]:
+        return 1
     return code
 
 
@@ -172,6 +178,11 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     arm = Arm.load()
     bar = Bar(None, "start")  # the total comes with the first refinement
     with Stop() as stop:
+
+        def report(summary: dict) -> None:
+            bar.close()
+            _report_run(args, summary, stop)
+
         try:
             summary = optimize_run(
                 cfg,
@@ -182,10 +193,11 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
                 should_stop=lambda: stop.stop,
                 front=args.front,
                 workers=args.workers,
+                on_summary=report,
             )
         finally:
             bar.close()
-    return _report_run(args, summary, stop)
+    return _run_exit_code(summary, stop)
 
 
 def _cmd_evolve(args: argparse.Namespace) -> int:
@@ -206,6 +218,11 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
             bar.update(record.index + 1, f"best {record.best_fitness:.5g}, e {record.best_error:.2e} m^2")
 
         with Stop() as stop:
+
+            def report(summary: dict) -> None:  # the summary while the figures are drawn
+                bar.close()
+                _report_run(args, summary, stop)
+
             try:
                 summary = evolve(
                     cfg,
@@ -216,10 +233,11 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
                     should_stop=lambda: stop.stop,
                     figures=painter,
                     reference=args.reference,
+                    on_summary=report,
                 )
             finally:
                 bar.close()
-    return _report_run(args, summary, stop)
+    return _run_exit_code(summary, stop)
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:

@@ -154,14 +154,26 @@ def _figures_beside(figures: bool | Standby) -> Iterator[Standby | None]:
         yield painter
 
 
-def _with_figures(summary: dict, log_path: Path, painter: Standby | None) -> dict:
+def _with_figures(
+    summary: dict, log_path: Path, painter: Standby | None, on_summary: Callable[[dict], None] | None
+) -> dict:
     """The summary, with the figures read from the closed log here and drawn beside it, on several
-    processes, when asked."""
-    if painter is not None:
-        from ikbench.figures import run_figures
+    processes, when asked; ``on_summary(summary)`` runs while they are drawn (they are complete when
+    this returns, whatever it does)."""
+    if painter is None:
+        if on_summary is not None:
+            on_summary(summary)
+        return summary
+    from ikbench.figures import run_figures
 
-        figures = run_figures(read_run(log_path))
-        summary["figures"] = [str(p) for p in painter.run(figures, log_path.parent, True)]
+    figures = run_figures(read_run(log_path))
+    summary["figures"] = [str(log_path.parent / name) for name in figures]
+    drawn = painter.ask(figures, log_path.parent, True)
+    try:
+        if on_summary is not None:
+            on_summary(summary)
+    finally:
+        summary["figures"] = [str(p) for p in drawn()]
     return summary
 
 
@@ -334,6 +346,7 @@ def evolve(
     figures: bool | Standby = True,
     reference: bool = False,
     observers: Sequence[Observer] = (),
+    on_summary: Callable[[dict], None] | None = None,
 ) -> dict:
     """Run the algorithm of ``cfg``, log it to ``out_dir/run.mcap``, draw figures; return the summary.
 
@@ -343,6 +356,8 @@ def evolve(
     torque_rms_dense (1 ms grid), fitness_value, generations, evaluations, polish_evaluations,
     elapsed_s (search wall time) and log (path); with ``reference`` also the ``reference`` block.
     ``progress`` sees every generation's record; ``observers`` watch the run beside the log.
+    ``on_summary(summary)`` runs once the log is closed, while the figures are drawn (a command
+    prints the summary, or validates the log, meanwhile); they are complete when this returns.
     """
     budget = _algorithm_params(cfg).budget()  # refused before the log is made
     with _figures_beside(figures) as painter:
@@ -362,7 +377,7 @@ def evolve(
                 elapsed_s=outcome.elapsed_s,
             )
             _close_with_result(log, cfg, arm, outcome.best, summary, reference, should_stop)
-        return _with_figures(summary, log_path, painter)
+        return _with_figures(summary, log_path, painter, on_summary)
 
 
 def bests_of_samples(cfg: RunConfig, arm: Arm, samples: np.ndarray, fitness: Sequence[float]) -> list[Best]:
@@ -425,6 +440,7 @@ def optimize_run(
     workers: int | None = 1,
     on_start: Callable[[int, Any], None] | None = None,
     budget: int | None = None,
+    on_summary: Callable[[dict], None] | None = None,
 ) -> dict:
     """The reference optimum of ``cfg``'s problem as a run: ``run.mcap`` like evolve's, figures, summary.
 
@@ -437,7 +453,7 @@ def optimize_run(
     (m) and baseline (the trivial baseline's energy, both energies and error). Each refinement
     is logged on ``/ikbench/start`` (and seen by ``on_start(i, result)``, an
     :class:`~ikbench.optimize.LocalResult`, if given). ``budget`` caps the trajectories the search
-    evaluates (:func:`~ikbench.optimize.optimize`).
+    evaluates (:func:`~ikbench.optimize.optimize`). ``on_summary`` as :func:`evolve`'s.
     """
     from ikbench.optimize import LocalResult, optimize, reference_front, search_size
 
@@ -512,4 +528,4 @@ def optimize_run(
             if front:
                 summary["front"] = reference_front(arm, opt)
             _close_with_result(log, cfg, arm, best, summary, reference=False)
-        return _with_figures(summary, log_path, painter)
+        return _with_figures(summary, log_path, painter, on_summary)

@@ -56,22 +56,37 @@ class Standby:
 
     def run(self, *args: Any) -> Any:
         """``task(*args)``: by the standby process if it is there and sound, else in this one."""
-        if self._to is not None and self._from is not None:
-            self._asked = True
+        return self.ask(*args)()
+
+    def ask(self, *args: Any) -> Callable[[], Any]:
+        """Hand ``task(*args)`` to the standby process now; the function returned waits for its result (or,
+        if the standby is not there or fails, runs the task here), so this process can go on meanwhile."""
+        if self._to is None or self._from is None:
+            return lambda: _named(self.task)(*args)
+        self._asked = True
+        try:
+            with os.fdopen(self._to, "wb") as out:
+                self._to = None
+                pickle.dump(args, out)
+        except OSError:
+            self.close()
+            return lambda: _named(self.task)(*args)
+
+        def answer() -> Any:
             try:
-                with os.fdopen(self._to, "wb") as out:
-                    self._to = None
-                    pickle.dump(args, out)
-                with os.fdopen(self._from, "rb") as back:
-                    self._from = None
-                    ok, result = pickle.load(back)
-                if ok:
-                    return result
+                if self._from is not None:
+                    with os.fdopen(self._from, "rb") as back:
+                        self._from = None
+                        ok, result = pickle.load(back)
+                    if ok:
+                        return result
             except (EOFError, OSError, pickle.UnpicklingError):
                 pass
             finally:
                 self.close()
-        return _named(self.task)(*args)
+            return _named(self.task)(*args)
+
+        return answer
 
     def close(self) -> None:
         """End the standby process: at once if it was given no task (a refused or failed run must not wait

@@ -99,3 +99,20 @@ def test_four_figures_drawn_on_four_processes_are_those_drawn_on_one(arm, tmp_pa
     assert [p.name for p in split] == list(figures)
     for a, b in zip(split, one, strict=True):
         assert a.read_bytes() == b.read_bytes()
+
+
+def test_the_summary_is_handed_on_while_the_figures_are_drawn_and_they_are_complete_on_return(arm, tmp_path):
+    """``on_summary`` gets the finished summary (figure paths included) while the standby draws; evolve
+    returns, or re-raises what the hook raised, only once every figure is written."""
+    cfg = make_config(SMALL, arm)
+    seen: list[dict] = []
+    summary = evolve(cfg, tmp_path / "a", arm, on_summary=lambda s: seen.append(dict(s)))
+    assert seen[0]["torque_rms"] == summary["torque_rms"] and seen[0]["figures"] == summary["figures"]
+    assert all(Path(p).stat().st_size > 10_000 for p in summary["figures"])
+
+    def fails(_: dict) -> None:
+        raise RuntimeError("the hook failed")
+
+    with pytest.raises(RuntimeError, match="the hook failed"):
+        evolve(cfg, tmp_path / "b", arm, on_summary=fails)
+    assert sorted(p.name for p in (tmp_path / "b").glob("*.png")) == ["arm.png", "convergence.png", "joints.png"]
