@@ -222,9 +222,9 @@ def _summary_s(args: list[str], cwd: Path, repeats: int = 3) -> float:
 def bench_process() -> dict:
     """What a user waits for, whole processes from start to prompt (best of three): ``evolve`` on its
     defaults (the run, its log and its figures; and until its summary is printed, the figures then
-    still being drawn), ``--help``, a refusal of bad input, ``sweep table-4.2 --workers 2`` (best of
-    two, its reference optimum cached), and the import of the run module beyond the interpreter's
-    own start."""
+    still being drawn), ``validate`` of that run (the replay, its log and its figures), ``--help``, a
+    refusal of bad input, ``sweep table-4.2 --workers 2`` (best of two, its reference optimum
+    cached), and the import of the run module beyond the interpreter's own start."""
     with tempfile.TemporaryDirectory() as tmp:
         cwd = Path(tmp)
         python = [sys.executable, "-c"]
@@ -240,6 +240,7 @@ def bench_process() -> dict:
         return {
             "evolve_defaults_s": _command_s(["evolve", "--out", "e{k}"], cwd),
             "evolve_defaults_summary_s": _summary_s(["evolve", "--out", "v{k}"], cwd),
+            "validate_defaults_s": _command_s(["validate", "e0/run.mcap", "--out", "val{k}"], cwd),
             "help_s": _command_s(["--help"], cwd),
             "refusal_s": _command_s(["evolve", "--lambda", "2"], cwd),
             "import_run_module_s": interpreter("import ikbench.run") - interpreter("pass"),

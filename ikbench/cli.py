@@ -241,9 +241,12 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from ikbench.validate import validate
+    from ikbench.standby import plotting_standby
 
-    summary = validate(args.log, args.out, args.tolerance, args.kp, args.kd, args.render)
+    with plotting_standby() as painter:  # first: it imports the plotting while this process imports the replay
+        from ikbench.validate import validate
+
+        summary = validate(args.log, args.out, args.tolerance, args.kp, args.kd, args.render, painter)
     if args.json:
         print(_json(summary))
     else:

@@ -103,6 +103,29 @@ class FrontFigure:
     reached_m: float  # the distance to the target within which a run reaches it
 
 
+@dataclass(frozen=True)
+class TorquesFigure:
+    """``torques.png`` of a validation: the analytic torques (ours, at the samples) against MuJoCo's (at the
+    samples and dense), per joint, N m."""
+
+    ts: np.ndarray  # (N,) s
+    analytic: np.ndarray  # (N, 4)
+    mujoco: np.ndarray  # (N, 4)
+    t_dense: np.ndarray  # (T,) s
+    mujoco_dense: np.ndarray  # (T, 4)
+
+
+@dataclass(frozen=True)
+class TrackingFigure:
+    """``tracking.png`` of a validation: the planned against the forward-simulated joint angles, deg."""
+
+    t: np.ndarray  # (T,) s
+    planned: np.ndarray  # (T, 4) deg
+    simulated: np.ndarray  # (T, 4) deg
+    lower: np.ndarray  # (4,) deg
+    upper: np.ndarray  # (4,) deg
+
+
 def _in_plane(points: np.ndarray, theta1: float | np.ndarray) -> np.ndarray:
     """Signed horizontal distance of ``points`` ``(..., 3)`` along the direction theta1."""
     return points[..., 0] * np.cos(theta1) + points[..., 1] * np.sin(theta1)

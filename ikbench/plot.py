@@ -23,7 +23,15 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
-from ikbench.figures import ArmFigure, ConvergenceFigure, FrontFigure, JointsFigure, StartsFigure
+from ikbench.figures import (
+    ArmFigure,
+    ConvergenceFigure,
+    FrontFigure,
+    JointsFigure,
+    StartsFigure,
+    TorquesFigure,
+    TrackingFigure,
+)
 from ikbench.files import prepare_out_dir, write_atomic
 from ikbench.problem import ENERGIES
 
@@ -209,12 +217,39 @@ def draw_front(fig_: FrontFigure, path: Path) -> Path:
     return _save(fig, path)
 
 
+def draw_torques(fig_: TorquesFigure, path: Path) -> Path:
+    """Analytic (ours, at the samples) vs MuJoCo (dense curve and samples) torques per joint."""
+    fig, axes = _joint_panels()
+    for j, ax in enumerate(axes.flat):
+        ax.plot(fig_.t_dense, fig_.mujoco_dense[:, j], color=JOINT_COLORS[j], lw=1, label="MuJoCo, dense")
+        ax.plot(fig_.ts, fig_.mujoco[:, j], "o", ms=6, mfc="none", color="k", label="MuJoCo, samples")
+        ax.plot(fig_.ts, fig_.analytic[:, j], "x", ms=5, color=JOINT_COLORS[j], label="analytic (17), samples")
+        _title(ax, f"joint {j + 1}")
+        ax.set_ylabel("τ [N m]")
+    return _finish_joint_panels(fig, axes, "Joint torques: Lagrangian model vs MuJoCo inverse dynamics", path)
+
+
+def draw_tracking(fig_: TrackingFigure, path: Path) -> Path:
+    """Planned vs simulated joint angles (deg) over time."""
+    fig, axes = _joint_panels()
+    for j, ax in enumerate(axes.flat):
+        ax.plot(fig_.t, fig_.planned[:, j], color=JOINT_COLORS[j], label="planned")
+        ax.plot(fig_.t, fig_.simulated[:, j], "--", color="k", lw=1, label="simulated (MuJoCo)")
+        for limit in (fig_.lower[j], fig_.upper[j]):
+            ax.axhline(limit, color="0.5", ls=":", lw=0.8)
+        _title(ax, f"θ{j + 1}")
+        ax.set_ylabel("deg")
+    return _finish_joint_panels(fig, axes, "Tracking: planned vs forward-simulated motion", path)
+
+
 DRAWERS: dict[type, Callable[[Any, Path], Path]] = {
     JointsFigure: draw_joints,
     ArmFigure: draw_arm,
     ConvergenceFigure: draw_convergence,
     StartsFigure: draw_starts,
     FrontFigure: draw_front,
+    TorquesFigure: draw_torques,
+    TrackingFigure: draw_tracking,
 }
 
 
@@ -256,40 +291,6 @@ def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None, split:
     else:
         run, figures = log, run_figures(log)
     return draw_figures(figures, out_dir if out_dir is not None else run.path.parent, split)
-
-
-def plot_torques(
-    path: Path,
-    ts: np.ndarray,
-    tau_analytic: np.ndarray,
-    tau_mujoco: np.ndarray,
-    t_dense: np.ndarray,
-    tau_dense: np.ndarray,
-) -> Path:
-    """Analytic (ours, at the samples) vs MuJoCo (dense curve and samples) torques per joint."""
-    fig, axes = _joint_panels()
-    for j, ax in enumerate(axes.flat):
-        ax.plot(t_dense, tau_dense[:, j], color=JOINT_COLORS[j], lw=1, label="MuJoCo, dense")
-        ax.plot(ts, tau_mujoco[:, j], "o", ms=6, mfc="none", color="k", label="MuJoCo, samples")
-        ax.plot(ts, tau_analytic[:, j], "x", ms=5, color=JOINT_COLORS[j], label="analytic (17), samples")
-        _title(ax, f"joint {j + 1}")
-        ax.set_ylabel("τ [N m]")
-    return _finish_joint_panels(fig, axes, "Joint torques: Lagrangian model vs MuJoCo inverse dynamics", path)
-
-
-def plot_tracking(
-    path: Path, t: np.ndarray, q_plan: np.ndarray, q_sim: np.ndarray, lower_deg: np.ndarray, upper_deg: np.ndarray
-) -> Path:
-    """Planned vs simulated joint angles (deg) over time."""
-    fig, axes = _joint_panels()
-    for j, ax in enumerate(axes.flat):
-        ax.plot(t, np.degrees(q_plan[:, j]), color=JOINT_COLORS[j], label="planned")
-        ax.plot(t, np.degrees(q_sim[:, j]), "--", color="k", lw=1, label="simulated (MuJoCo)")
-        for limit in (lower_deg[j], upper_deg[j]):
-            ax.axhline(limit, color="0.5", ls=":", lw=0.8)
-        _title(ax, f"θ{j + 1}")
-        ax.set_ylabel("deg")
-    return _finish_joint_panels(fig, axes, "Tracking: planned vs forward-simulated motion", path)
 
 
 def plot_cells(path: Path, name: str, axes: list[str], cells: list[dict]) -> Path:

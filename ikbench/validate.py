@@ -25,6 +25,7 @@ import numpy as np
 
 from ikbench.arm import Arm, integral_rms, torque_rms_of
 from ikbench.errors import InputError
+from ikbench.figures import TorquesFigure, TrackingFigure
 from ikbench.files import prepare_out_dir
 from ikbench.inputs import checked_run
 from ikbench.model import inverse_dynamics
@@ -39,6 +40,7 @@ from ikbench.runlog import (
     sampled,
 )
 from ikbench.scene import ArmScene
+from ikbench.standby import Standby
 from ikbench.trajectory import Trajectory, evaluation_nodes, trajectory_from_dict
 
 VALIDATION_LOG_NAME = "validation.mcap"
@@ -117,9 +119,12 @@ def validate(
     kp: float = DEFAULT_KP,
     kd: float = DEFAULT_KD,
     render: str | Path | None = None,
-    figures: bool = True,
+    figures: bool | Standby = True,
 ) -> dict:
-    """Validate ``log`` (a run.mcap) in MuJoCo; write validation.mcap and figures; return the summary."""
+    """Validate ``log`` (a run.mcap) in MuJoCo; write validation.mcap and figures; return the summary.
+
+    The figures are drawn by a standby process (``figures``, or one started here) that imports the
+    plotting while the log is checked and replayed, one figure per process."""
     if not (np.isfinite(tolerance) and tolerance > 0):
         raise InputError(f"tolerance must be a positive number, got {tolerance}")
     for name, gain in (("kp", kp), ("kd", kd)):
@@ -129,6 +134,11 @@ def validate(
         from ikbench.render import check_render_path
 
         check_render_path(render)
+    if figures is True:
+        from ikbench.standby import plotting_standby
+
+        with plotting_standby() as painter:
+            return validate(log, out_dir, tolerance, kp, kd, render, painter)
     run, cfg, arm = checked_run(log)
     out = prepare_out_dir(out_dir if out_dir is not None else run.path.parent)
     plan, run_status = run.latest_trajectory(), run.status
@@ -211,15 +221,14 @@ def validate(
     if run.recovery:
         summary["recovered"] = run.recovery
     _write_log(out / VALIDATION_LOG_NAME, run, arm, summary, ts, tau_an, tau_mj, closed, target)
-    if figures:
-        from ikbench.plot import plot_torques, plot_tracking
-
-        summary["figures"] = [
-            str(plot_torques(out / "torques.png", ts, tau_an, tau_mj, td, tau_dense)),
-            str(
-                plot_tracking(out / "tracking.png", td, q_dense, closed.q, np.degrees(arm.lower), np.degrees(arm.upper))
+    if isinstance(figures, Standby):
+        drawn = {
+            "torques.png": TorquesFigure(ts, tau_an, tau_mj, td, tau_dense),
+            "tracking.png": TrackingFigure(
+                td, np.degrees(q_dense), np.degrees(closed.q), np.degrees(arm.lower), np.degrees(arm.upper)
             ),
-        ]
+        }
+        summary["figures"] = [str(p) for p in figures.run(drawn, out, True)]
     if render is not None:
         from ikbench.render import render_motion
 
