@@ -282,7 +282,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     run, _, _ = checked_run(args.log)
     if run.recovery:
         print(f"{run.path}: {run.recovery}", file=sys.stderr)
-    for path in plot_run(run, args.out):
+    for path in plot_run(run, args.out, split=True):
         print(path)
     return 0
 
