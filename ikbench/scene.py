@@ -54,20 +54,32 @@ def stamp(ns: int) -> Timestamp:
     return Timestamp(seconds=int(ns // 1_000_000_000), nanos=int(ns % 1_000_000_000))
 
 
+# The messages are built from Python floats (``tolist``): indexing a numpy array one element at a time
+# costs more than the message, and a run builds one for each new best.
+
+
 def _vec(v: np.ndarray) -> Vector3:
-    return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+    x, y, z = np.asarray(v, dtype=float).tolist()
+    return Vector3(x=x, y=y, z=z)
 
 
 def _point(v: np.ndarray) -> Point3:
-    return Point3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+    x, y, z = np.asarray(v, dtype=float).tolist()
+    return Point3(x=x, y=y, z=z)
 
 
 def _quat(wxyz: np.ndarray) -> Quaternion:
-    return Quaternion(x=float(wxyz[1]), y=float(wxyz[2]), z=float(wxyz[3]), w=float(wxyz[0]))
+    w, x, y, z = np.asarray(wxyz, dtype=float).tolist()
+    return Quaternion(x=x, y=y, z=z, w=w)
 
 
 def _pose(position: np.ndarray, wxyz: np.ndarray | None = None) -> Pose:
-    return Pose(position=_vec(position), orientation=_quat(np.array([1.0, 0, 0, 0]) if wxyz is None else wxyz))
+    """A pose at ``position`` (m), turned by the quaternion ``wxyz`` (none: not turned)."""
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = np.asarray(position, dtype=float).tolist()
+    w, x, y, z = (1.0, 0.0, 0.0, 0.0) if wxyz is None else np.asarray(wxyz, dtype=float).tolist()
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = x, y, z, w
+    return pose
 
 
 def _color(rgba: tuple[float, float, float, float]) -> Color:
@@ -77,14 +89,17 @@ def _color(rgba: tuple[float, float, float, float]) -> Color:
 def _line(points: np.ndarray, thickness: float, scale_invariant: bool, color: Color) -> LinePrimitive:
     """A line strip through ``points`` ``(K, 3)`` m in its entity's frame (thickness in m, or in pixels
     if ``scale_invariant``)."""
-    return LinePrimitive(
+    line = LinePrimitive(
         type=LinePrimitive.Type.LINE_STRIP,
         pose=_pose(np.zeros(3)),
         thickness=thickness,
         scale_invariant=scale_invariant,
-        points=[_point(p) for p in points],
         color=color,
     )
+    add = line.points.add  # in place: a third of the cost of Point3 objects copied in
+    for x, y, z in np.asarray(points, dtype=float).tolist():
+        add(x=x, y=y, z=z)
+    return line
 
 
 def _quat_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -143,26 +158,18 @@ class ArmScene:
         each link's rotation, the body's own times the joint's turn, for all K at once."""
         half = 0.5 * np.asarray(q, dtype=float)[..., None]  # (K, 4, 1)
         turn = np.concatenate([np.cos(half), np.sin(half) * self.axes], axis=-1)  # (K, 4, 4): w, x, y, z
-        rot = _quat_product(self.body_quats, turn)
+        rot = _quat_product(self.body_quats, turn).tolist()  # built in place from Python floats, as _line
         out = []
         for k, t in enumerate(ns):
             when = stamp(t)
-            out.append(
-                FrameTransforms(
-                    transforms=[
-                        FrameTransform(
-                            timestamp=when,
-                            parent_frame_id=parent,
-                            child_frame_id=name,
-                            translation=offset,
-                            rotation=_quat(rot[k, j]),
-                        )
-                        for j, (name, parent, offset) in enumerate(
-                            zip(self.frames, self.parents, self.offsets, strict=True)
-                        )
-                    ]
-                )
-            )
+            message = FrameTransforms()
+            for j, (name, parent, offset) in enumerate(zip(self.frames, self.parents, self.offsets, strict=True)):
+                w, x, y, z = rot[k][j]
+                transform = message.transforms.add(parent_frame_id=parent, child_frame_id=name)
+                transform.timestamp.CopyFrom(when)
+                transform.translation.CopyFrom(offset)
+                transform.rotation.x, transform.rotation.y, transform.rotation.z, transform.rotation.w = x, y, z, w
+            out.append(message)
         return out
 
     def static_transforms(self, ns: int) -> FrameTransforms:

@@ -291,3 +291,35 @@ def test_recover_on_the_command_line(logs, tmp_path):
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["recovered"] == str(tmp_path / "run.recovered.mcap")
     assert cli("validate", str(tmp_path / "run.recovered.mcap"), "--out", str(tmp_path / "v")).returncode == 0
+
+
+def test_the_logged_frames_place_the_effector_where_mujoco_does_and_the_path_is_the_effectors(arm):
+    """Composed from the world frame down, /tf's transforms (and the fixed effector one) put the effector
+    where MuJoCo's kinematics does, for random configurations; the scene's path line holds the effector
+    positions it was given."""
+    import mujoco
+
+    from ikbench.scene import ArmScene
+
+    def rotate(wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
+        w, u = wxyz[0], wxyz[1:]
+        return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+    scene = ArmScene(arm.model)
+    data = mujoco.MjData(arm.model)
+    rng = np.random.default_rng(3)
+    q = rng.uniform(arm.lower, arm.upper, (12, 4))
+    (fixed,) = scene.static_transforms(0).transforms
+    for k, message in enumerate(scene.motion(q, list(range(12)))):
+        position, turn = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+        for t in [*message.transforms, fixed]:
+            local = np.array([t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z])
+            position = position + rotate(turn, np.array([t.translation.x, t.translation.y, t.translation.z]))
+            w1, u1, w2, u2 = turn[0], turn[1:], local[0], local[1:]
+            turn = np.array([w1 * w2 - u1 @ u2, *(w1 * u2 + w2 * u1 + np.cross(u1, u2))])
+        data.qpos[:] = q[k]
+        mujoco.mj_kinematics(arm.model, data)
+        np.testing.assert_allclose(position, data.site_xpos[-1], atol=1e-12)
+    path = arm.effector(q)
+    (line,) = next(e for e in scene.scene(np.ones(3), 0, path=path).entities if e.id == "effector_path").lines
+    assert [[p.x, p.y, p.z] for p in line.points] == path.tolist()
