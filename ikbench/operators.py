@@ -103,7 +103,8 @@ def cga_mutate(rng: np.random.Generator, genome: np.ndarray, pmi: float, pmc: fl
     mutating = (rng.random((pop, 1)) < pmi) & (rng.random((pop, joints)) < pmc)
     factor = rng.uniform(-1.0, 1.0, (pop, joints))
     mu, sigma = _bump_parameters(rng, (pop, joints), samples)
-    # only the mutating rows change (a few in ten): elsewhere alpha is 0 and C + 0 M is C, to the bit
+    # only the mutating rows change (pmi x pmc of them: 1 in 20 at the defaults): elsewhere alpha is 0,
+    # and C + 0 M is C to the bit
     who, row = np.nonzero(mutating)
     rows = genome[who, :, row]  # (K, N)
     alpha = factor[who, row] * (rows.max(axis=1) - rows.min(axis=1))

@@ -29,7 +29,6 @@ from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
 from foxglove_schemas_protobuf.KeyValuePair_pb2 import KeyValuePair
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from foxglove_schemas_protobuf.Log_pb2 import Log
-from foxglove_schemas_protobuf.Point3_pb2 import Point3
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
 from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
@@ -61,11 +60,6 @@ def stamp(ns: int) -> Timestamp:
 def _vec(v: np.ndarray) -> Vector3:
     x, y, z = np.asarray(v, dtype=float).tolist()
     return Vector3(x=x, y=y, z=z)
-
-
-def _point(v: np.ndarray) -> Point3:
-    x, y, z = np.asarray(v, dtype=float).tolist()
-    return Point3(x=x, y=y, z=z)
 
 
 def _quat(wxyz: np.ndarray) -> Quaternion:
