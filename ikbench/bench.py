@@ -192,19 +192,9 @@ def bench_graded(arm: Arm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
     return out
 
 
-def _command_s(args: list[str], cwd: Path, repeats: int = 3) -> float:
-    """Best wall time (s) of ``repeats`` whole processes ``ikbench ARGS``, started as a shell starts them."""
-    best = np.inf
-    for k in range(repeats):
-        argv = [a.replace("{k}", str(k)) for a in args]
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "ikbench.cli", *argv], cwd=cwd, capture_output=True, check=False)
-        best = min(best, time.perf_counter() - t0)
-    return float(best)
-
-
-def _summary_s(args: list[str], cwd: Path, repeats: int = 3) -> float:
-    """Best wall time (s) until ``ikbench ARGS`` prints its first line (its summary), of ``repeats``."""
+def _command_s(args: list[str], cwd: Path, repeats: int = 3, first_line: bool = False) -> float:
+    """Best wall time (s) of ``repeats`` whole processes ``ikbench ARGS``, started as a shell starts them;
+    with ``first_line``, until the process prints its first line (its summary)."""
     best = np.inf
     for k in range(repeats):
         argv = [a.replace("{k}", str(k)) for a in args]
@@ -213,9 +203,12 @@ def _summary_s(args: list[str], cwd: Path, repeats: int = 3) -> float:
             [sys.executable, "-m", "ikbench.cli", *argv], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL
         ) as process:
             assert process.stdout is not None
-            process.stdout.readline()
-            best = min(best, time.perf_counter() - t0)
+            if first_line:
+                process.stdout.readline()
+                best = min(best, time.perf_counter() - t0)
             process.stdout.read()
+        if not first_line:  # leaving the block waited for the process
+            best = min(best, time.perf_counter() - t0)
     return float(best)
 
 
@@ -239,7 +232,7 @@ def bench_process() -> dict:
 
         return {
             "evolve_defaults_s": _command_s(["evolve", "--out", "e{k}"], cwd),
-            "evolve_defaults_summary_s": _summary_s(["evolve", "--out", "v{k}"], cwd),
+            "evolve_defaults_summary_s": _command_s(["evolve", "--out", "v{k}"], cwd, first_line=True),
             "validate_defaults_s": _command_s(["validate", "e0/run.mcap", "--out", "val{k}"], cwd),
             "help_s": _command_s(["--help"], cwd),
             "refusal_s": _command_s(["evolve", "--lambda", "2"], cwd),
@@ -347,10 +340,9 @@ def bench_all(quick: bool = False) -> dict:
     arm = Arm.load()
     if quick:
         return {"dynamics": bench_dynamics(arm, repeats=3), "suite_api": bench_suite_api(arm, repeats=3)}
-    figures: dict = {"suite_api": bench_suite_api(arm)}
-    figures["quality_seeds_1_4"] = bench_quality(arm)
-    figures["graded_rest_torque_rms_quadrature4"] = bench_graded(arm)
-
+    suite_api = bench_suite_api(arm)
+    quality = bench_quality(arm)
+    graded = bench_graded(arm)
     timed: dict[str, Callable[[], dict]] = {
         "dynamics": lambda: bench_dynamics(arm),
         "ga_loop_seconds": lambda: bench_ga_speed(arm),
@@ -360,10 +352,13 @@ def bench_all(quick: bool = False) -> dict:
     idle, loaded = {}, {}
     for key, measure in timed.items():  # each group idle and loaded side by side: seconds apart, not minutes
         idle[key], loaded[key] = idle_and_loaded(measure)
-    order = ("dynamics", "suite_api", "ga_loop_seconds", "quality_seeds_1_4", "optimize")
     return {
-        **{key: {**figures, **idle}[key] for key in order},
-        "graded_rest_torque_rms_quadrature4": figures["graded_rest_torque_rms_quadrature4"],
+        "dynamics": idle["dynamics"],
+        "suite_api": suite_api,
+        "ga_loop_seconds": idle["ga_loop_seconds"],
+        "quality_seeds_1_4": quality,
+        "optimize": idle["optimize"],
+        "graded_rest_torque_rms_quadrature4": graded,
         "process_seconds": idle["process_seconds"],
         "under_load_ratio": load_ratios(idle, loaded),
     }

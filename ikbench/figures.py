@@ -253,12 +253,9 @@ def run_figures(run: RunLog, arm: Arm | None = None) -> dict[str, object]:
     from ikbench.runlog import TOPIC_FRONT
 
     if arm is None:
-        from ikbench.arm import Arm
+        from ikbench.inputs import attached_arm
 
-        try:
-            arm = Arm.from_xml(run.model_xml)
-        except ValueError as exc:
-            raise InputError(f"{run.path}: the attached model cannot be used ({exc})") from None
+        arm = attached_arm(run)
     figures: dict[str, object] = {
         "joints.png": joints_figure(run, arm),
         "arm.png": arm_figure(run, arm),

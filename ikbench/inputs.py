@@ -51,10 +51,7 @@ def checked_run(path: str | Path) -> tuple[RunLog, RunConfig, Arm]:
     model; InputError naming the file, the channel and the field otherwise."""
     run = read_run(path)
     where = str(run.path)
-    try:
-        arm = Arm.from_xml(run.model_xml)
-    except ValueError as exc:
-        raise InputError(f"{where}: the attached model cannot be used ({str(exc)[:300]})") from None
+    arm = attached_arm(run)
     _check(run.config, CONFIG_SCHEMA, f"{where}: {TOPIC_CONFIG}")
     try:
         cfg = make_config({k: v for k, v in run.config.items() if v is not None})
@@ -72,6 +69,14 @@ def checked_run(path: str | Path) -> tuple[RunLog, RunConfig, Arm]:
         topic = TOPIC_RESULT if run.result else TOPIC_BEST
         _check_trajectory(run.latest_trajectory(), cfg, arm, f"{where}: {topic}")
     return run, cfg, arm
+
+
+def attached_arm(run: RunLog) -> Arm:
+    """The arm of the model a log carries; InputError naming the file if it cannot be used."""
+    try:
+        return Arm.from_xml(run.model_xml)
+    except ValueError as exc:
+        raise InputError(f"{run.path}: the attached model cannot be used ({str(exc)[:300]})") from None
 
 
 def _check_trajectory(message: dict, cfg: RunConfig, arm: Arm, where: str) -> None:

@@ -31,6 +31,7 @@ from ikbench.figures import (
     StartsFigure,
     TorquesFigure,
     TrackingFigure,
+    run_figures,
 )
 from ikbench.files import prepare_out_dir, write_atomic
 from ikbench.problem import ENERGIES
@@ -281,8 +282,6 @@ def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None, split:
     run log into ``out_dir`` (default: beside the log); returns their paths. A path is read as a log
     from anywhere (checked, :func:`ikbench.inputs.checked_run`); a log already read is trusted. With
     ``split``, on several processes (:func:`draw_figures`)."""
-    from ikbench.figures import run_figures
-
     if isinstance(log, str | Path):
         from ikbench.inputs import checked_run
 

@@ -43,7 +43,7 @@ from ikbench.scene import ArmScene
 from ikbench.solvers import NAMES, make_algorithm
 from ikbench.solvers.base import Params
 from ikbench.solvers.driver import Best, Generation, Observer, Outcome, drive
-from ikbench.standby import Standby, plotting_standby
+from ikbench.standby import Standby, plotting_beside
 from ikbench.trajectory import SplineTrajectory, Trajectory, spline_operators, time_grid
 from ikbench.urdf import urdf
 from ikbench.workers import worker_count
@@ -143,17 +143,6 @@ class Progress(Observer):
         self.report(record)
 
 
-@contextmanager
-def _figures_beside(figures: bool | Standby) -> Iterator[Standby | None]:
-    """With ``figures``, a standby that readies the plotting while the run searches and draws the figures
-    once the log is closed (``figures`` may be one started earlier); None without figures."""
-    if not isinstance(figures, Standby) and not figures:
-        yield None
-        return
-    with figures if isinstance(figures, Standby) else plotting_standby() as painter:
-        yield painter
-
-
 def _with_figures(
     summary: dict, log_path: Path, painter: Standby | None, on_summary: Callable[[dict], None] | None
 ) -> dict:
@@ -167,13 +156,13 @@ def _with_figures(
     from ikbench.figures import run_figures
 
     figures = run_figures(read_run(log_path))
-    summary["figures"] = [str(log_path.parent / name) for name in figures]
+    summary["figures"] = [str(log_path.parent / name) for name in figures]  # the paths they are drawn to
     drawn = painter.ask(figures, log_path.parent, True)
     try:
         if on_summary is not None:
             on_summary(summary)
     finally:
-        summary["figures"] = [str(p) for p in drawn()]
+        drawn()
     return summary
 
 
@@ -360,7 +349,7 @@ def evolve(
     prints the summary, or validates the log, meanwhile); they are complete when this returns.
     """
     budget = _algorithm_params(cfg).budget()  # refused before the log is made
-    with _figures_beside(figures) as painter:
+    with plotting_beside(figures) as painter:
         arm = arm or Arm.load()
         check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach or reference)  # grading needs E*
         log_path = _claim(cfg, out_dir)
@@ -457,7 +446,7 @@ def optimize_run(
     """
     from ikbench.optimize import LocalResult, optimize, reference_front, search_size
 
-    with _figures_beside(figures) as painter:
+    with plotting_beside(figures) as painter:
         arm = arm or Arm.load()
         check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach)
         workers = worker_count(workers)

@@ -16,7 +16,7 @@ import pickle
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 _EXIT_WAIT_S = 5.0  # how long a standby that was given its task may take to exit before it is killed
@@ -61,8 +61,12 @@ class Standby:
     def ask(self, *args: Any) -> Callable[[], Any]:
         """Hand ``task(*args)`` to the standby process now; the function returned waits for its result (or,
         if the standby is not there or fails, runs the task here), so this process can go on meanwhile."""
+
+        def here() -> Any:
+            return _named(self.task)(*args)
+
         if self._to is None or self._from is None:
-            return lambda: _named(self.task)(*args)
+            return here
         self._asked = True
         try:
             with os.fdopen(self._to, "wb") as out:
@@ -70,7 +74,7 @@ class Standby:
                 pickle.dump(args, out)
         except OSError:
             self.close()
-            return lambda: _named(self.task)(*args)
+            return here
 
         def answer() -> Any:
             try:
@@ -84,7 +88,7 @@ class Standby:
                 pass
             finally:
                 self.close()
-            return _named(self.task)(*args)
+            return here()
 
         return answer
 
@@ -125,6 +129,20 @@ def plotting_standby() -> Standby:
     split)`` is :func:`ikbench.plot.draw_figures` (the figures read from the log by this process,
     :func:`ikbench.figures.run_figures`, so that the standby imports matplotlib alone)."""
     return Standby("ikbench.plot:draw_figures")
+
+
+@contextlib.contextmanager
+def plotting_beside(figures: bool | Standby) -> Iterator[Standby | None]:
+    """The standby to draw a command's figures: ``figures`` itself if it is one (started earlier, so that it
+    imported beside more of the work), a new :func:`plotting_standby` if True, None for no figures."""
+    if isinstance(figures, Standby):
+        with figures:
+            yield figures
+    elif figures:
+        with plotting_standby() as painter:
+            yield painter
+    else:
+        yield None
 
 
 def forked(task: Callable[[], Any]) -> Callable[[], Any]:

@@ -40,7 +40,7 @@ from ikbench.runlog import (
     sampled,
 )
 from ikbench.scene import ArmScene
-from ikbench.standby import Standby
+from ikbench.standby import Standby, plotting_beside
 from ikbench.trajectory import Trajectory, evaluation_nodes, trajectory_from_dict
 
 VALIDATION_LOG_NAME = "validation.mcap"
@@ -134,11 +134,20 @@ def validate(
         from ikbench.render import check_render_path
 
         check_render_path(render)
-    if figures is True:
-        from ikbench.standby import plotting_standby
+    with plotting_beside(figures) as painter:
+        return _replay(log, out_dir, tolerance, kp, kd, render, painter)
 
-        with plotting_standby() as painter:
-            return validate(log, out_dir, tolerance, kp, kd, render, painter)
+
+def _replay(
+    log: str | Path,
+    out_dir: str | Path | None,
+    tolerance: float,
+    kp: float,
+    kd: float,
+    render: str | Path | None,
+    painter: Standby | None,
+) -> dict:
+    """:func:`validate` of settings it checked, its figures drawn by ``painter`` (None: no figures)."""
     run, cfg, arm = checked_run(log)
     out = prepare_out_dir(out_dir if out_dir is not None else run.path.parent)
     plan, run_status = run.latest_trajectory(), run.status
@@ -221,14 +230,14 @@ def validate(
     if run.recovery:
         summary["recovered"] = run.recovery
     _write_log(out / VALIDATION_LOG_NAME, run, arm, summary, ts, tau_an, tau_mj, closed, target)
-    if isinstance(figures, Standby):
+    if painter is not None:
         drawn = {
             "torques.png": TorquesFigure(ts, tau_an, tau_mj, td, tau_dense),
             "tracking.png": TrackingFigure(
                 td, np.degrees(q_dense), np.degrees(closed.q), np.degrees(arm.lower), np.degrees(arm.upper)
             ),
         }
-        summary["figures"] = [str(p) for p in figures.run(drawn, out, True)]
+        summary["figures"] = [str(p) for p in painter.run(drawn, out, True)]
     if render is not None:
         from ikbench.render import render_motion
 
