@@ -256,17 +256,26 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from ikbench.sweep import load_grid, sweep
+    from ikbench.standby import plotting_standby
 
-    grid = load_grid(args.grid)
-    bar = Bar(len(grid.runs), "run")
-    with Stop() as stop:
-        try:
-            result = sweep(
-                grid, args.out, args.workers, args.scheduler, lambda done, _: bar.update(done), lambda: stop.stop
-            )
-        finally:
-            bar.close()
+    with plotting_standby() as painter:  # first: it imports the plotting while this process imports the runs
+        from ikbench.sweep import load_grid, sweep
+
+        grid = load_grid(args.grid)
+        bar = Bar(len(grid.runs), "run")
+        with Stop() as stop:
+            try:
+                result = sweep(
+                    grid,
+                    args.out,
+                    args.workers,
+                    args.scheduler,
+                    lambda done, _: bar.update(done),
+                    lambda: stop.stop,
+                    painter,
+                )
+            finally:
+                bar.close()
     if args.json:
         print(_json(result))
     else:

@@ -126,6 +126,60 @@ class TrackingFigure:
     upper: np.ndarray  # (4,) deg
 
 
+@dataclass(frozen=True)
+class CellPoint:
+    """One cell of a sweep: its label (the axes' values) and the means and stds over its seeds."""
+
+    label: str
+    energy: float
+    energy_std: float
+    error: float  # m^2
+    error_std: float
+
+
+@dataclass(frozen=True)
+class SweepFigure:
+    """``error_vs_energy.png`` of a sweep: each cell's mean error against its mean energy, with the E* and
+    trivial baseline of each problem."""
+
+    name: str  # the sweep's
+    energy: str  # the energy axis's label
+    cells: tuple[CellPoint, ...]  # the cells with a completed run
+    references: tuple[tuple[float, float], ...]  # (E*, the baseline's energy) of each problem on this energy
+    legend: bool  # few enough cells to name each
+
+
+def sweep_figure(name: str, axes: list[str], cells: list[dict]) -> SweepFigure:
+    """The figure of a sweep ``name`` over ``axes`` from its cells' statistics
+    (:func:`ikbench.sweep.tables.cell_statistics`). The energy axis is the one the cells optimised (the
+    simple energy when they differ)."""
+    from ikbench.problem import ENERGIES
+
+    kinds = {c.get("energy_kind", "simple") for c in cells}
+    kind = ENERGIES[kinds.pop() if len(kinds) == 1 else "simple"]
+    references: dict[float, float] = {}
+    for c in cells:
+        if c.get("energy_kind") == kind.name:
+            references.setdefault(float(c["reference_energy"]), float(c["baseline_energy"]))
+    return SweepFigure(
+        name=name,
+        energy=f"{kind.label} (mean over seeds)",
+        cells=tuple(
+            CellPoint(
+                label=", ".join(f"{k}={v}" for k, v in c.items() if k in axes),
+                energy=float(c[f"{kind.field}_mean"]),
+                energy_std=float(c[f"{kind.field}_std"]),
+                error=float(c["error_mean"]),
+                error_std=float(c["error_std"]),
+            )
+            for c in cells
+            if c["runs"]  # a cell with no completed run has nothing to draw
+        ),
+        references=tuple(references.items()),
+        legend=len(cells) <= 20,
+    )
+
+
 def _in_plane(points: np.ndarray, theta1: float | np.ndarray) -> np.ndarray:
     """Signed horizontal distance of ``points`` ``(..., 3)`` along the direction theta1."""
     return points[..., 0] * np.cos(theta1) + points[..., 1] * np.sin(theta1)

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
@@ -29,12 +30,12 @@ from ikbench.figures import (
     FrontFigure,
     JointsFigure,
     StartsFigure,
+    SweepFigure,
     TorquesFigure,
     TrackingFigure,
     run_figures,
 )
 from ikbench.files import prepare_out_dir, write_atomic
-from ikbench.problem import ENERGIES
 
 if TYPE_CHECKING:
     from ikbench.runlog import RunLog
@@ -243,6 +244,39 @@ def draw_tracking(fig_: TrackingFigure, path: Path) -> Path:
     return _finish_joint_panels(fig, axes, "Tracking: planned vs forward-simulated motion", path)
 
 
+def draw_sweep(fig_: SweepFigure, path: Path) -> Path:
+    """A sweep's cells: mean error vs mean energy (log-log) with std bars; E* and the baseline as lines.
+
+    The bars of all cells are two line collections, not one ``errorbar`` per cell (seven artists each,
+    and a legend entry as many): a third of the figure's time."""
+    fig, ax = _figure(1, 1, (11, 6), {"left": 0.08, "right": 0.7, "bottom": 0.09, "top": 0.93})
+    for k, (energy, baseline) in enumerate(fig_.references):
+        ax.axvline(energy, color="k", ls="--", lw=1, label=None if k else "E* (reference optimum)")
+        ax.axvline(baseline, color="0.5", ls=":", lw=1, label=None if k else "trivial baseline")
+    if fig_.cells:
+        colors = [f"C{k % 10}" for k in range(len(fig_.cells))] * 2
+        x, xe, y, ye = (
+            np.array([getattr(c, f) for c in fig_.cells]) for f in ("energy", "energy_std", "error", "error_std")
+        )
+        for c, color in zip(fig_.cells, colors, strict=False):
+            ax.plot(c.energy, c.error, "o", color=color, zorder=3, label=c.label)
+        bars = [*zip(np.c_[x - xe, y], np.c_[x + xe, y], strict=True)]  # x bars, then y bars
+        bars += [*zip(np.c_[x, y - ye], np.c_[x, y + ye], strict=True)]
+        ax.add_collection(LineCollection(bars, colors=colors, linewidths=1.5))
+        ax.scatter(np.r_[x - xe, x + xe], np.r_[y, y], s=16, marker="|", c=colors, linewidths=1.5)  # the caps
+        ax.scatter(np.r_[x, x], np.r_[y - ye, y + ye], s=16, marker="_", c=colors, linewidths=1.5)
+        _log_scale(ax, x=True)
+    else:
+        ax.text(0.5, 0.5, "no run completed", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel(fig_.energy)
+    ax.set_ylabel("error e [m²] (mean over seeds)")
+    _title(ax, f"Sweep {fig_.name}: error vs energy per cell")
+    ax.grid(alpha=0.3)
+    if fig_.legend:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the data, never over it
+    return _save(fig, path)
+
+
 DRAWERS: dict[type, Callable[[Any, Path], Path]] = {
     JointsFigure: draw_joints,
     ArmFigure: draw_arm,
@@ -251,6 +285,7 @@ DRAWERS: dict[type, Callable[[Any, Path], Path]] = {
     FrontFigure: draw_front,
     TorquesFigure: draw_torques,
     TrackingFigure: draw_tracking,
+    SweepFigure: draw_sweep,
 }
 
 
@@ -290,46 +325,3 @@ def plot_run(log: str | Path | RunLog, out_dir: str | Path | None = None, split:
     else:
         run, figures = log, run_figures(log)
     return draw_figures(figures, out_dir if out_dir is not None else run.path.parent, split)
-
-
-def plot_cells(path: Path, name: str, axes: list[str], cells: list[dict]) -> Path:
-    """A sweep's figure: mean error vs mean energy per cell (log-log), with std bars; E* and the baseline
-    as lines. ``name`` is the sweep's, ``axes`` its axis names (each cell's label).
-
-    The energy axis is the one the cells optimised (the simple energy when they differ).
-    """
-    kinds = {c.get("energy_kind", "simple") for c in cells}
-    kind = ENERGIES[kinds.pop() if len(kinds) == 1 else "simple"]
-    field = kind.field
-    fig, ax = _figure(1, 1, (11, 6), {"left": 0.08, "right": 0.7, "bottom": 0.09, "top": 0.93})
-    drawn: set[float] = set()
-    for c in cells:
-        if c.get("energy_kind") == kind.name and c["reference_energy"] not in drawn:
-            first = not drawn
-            drawn.add(c["reference_energy"])
-            ax.axvline(
-                c["reference_energy"], color="k", ls="--", lw=1, label="E* (reference optimum)" if first else None
-            )
-            ax.axvline(c["baseline_energy"], color="0.5", ls=":", lw=1, label="trivial baseline" if first else None)
-    for c in (c for c in cells if c["runs"]):  # a cell with no completed run has nothing to draw
-        label = ", ".join(f"{k}={v}" for k, v in c.items() if k in axes)
-        ax.errorbar(
-            c[f"{field}_mean"],
-            c["error_mean"],
-            xerr=c[f"{field}_std"],
-            yerr=c["error_std"],
-            fmt="o",
-            capsize=2,
-            label=label,
-        )
-    if any(c["runs"] for c in cells):
-        _log_scale(ax, x=True)
-    else:
-        ax.text(0.5, 0.5, "no run completed", ha="center", va="center", transform=ax.transAxes)
-    ax.set_xlabel(f"{kind.label} (mean over seeds)")
-    ax.set_ylabel("error e [m²] (mean over seeds)")
-    _title(ax, f"Sweep {name}: error vs energy per cell")
-    ax.grid(alpha=0.3)
-    if len(cells) <= 20:
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the data, never over it
-    return _save(fig, path)

@@ -7,6 +7,8 @@ from pathlib import Path
 import pytest
 from commands import cli
 
+from ikbench.figures import sweep_figure
+from ikbench.plot import draw
 from ikbench.sweep import builtin_grids, load_grid, run_dir, sweep
 
 GRID = """
@@ -73,6 +75,33 @@ def test_local_runs_write_the_tables_and_resume(grid_file, tmp_path, arm):
     again = sweep(grid, tmp_path / "out", workers=1)
     assert again["runs"] == 8 and again["skipped"] == 6
     assert _figures(again) == rows
+
+
+def test_the_sweep_figure_shows_each_completed_cell_on_its_energy_with_each_problems_optimum(tmp_path):
+    def cell(lam, runs, e_star, kind="torque-rms"):
+        return {
+            "lambda": lam,
+            "pmc": 0.1,
+            "runs": runs,
+            "energy_kind": kind,
+            "reference_energy": e_star,
+            "baseline_energy": 10 * e_star,
+            **{
+                f"{f}_{s}": v
+                for f, v in (("error", 1e-4), ("simple_energy", 3.0), ("torque_rms", 2.0))
+                for s in ("mean", "std")
+            },
+        }
+
+    cells = [cell(0.1, 4, 1.5), cell(0.01, 0, 1.5), cell(0.001, 2, 1.7)]
+    fig = sweep_figure("mine", ["lambda"], cells)
+    assert [c.label for c in fig.cells] == ["lambda=0.1", "lambda=0.001"]  # the cell without a run is left out
+    assert {c.energy for c in fig.cells} == {2.0} and fig.energy.startswith("torque RMS")  # the energy optimised
+    assert fig.references == ((1.5, 15.0), (1.7, 17.0))  # each problem's E* and baseline, once
+    mixed = sweep_figure("mine", ["lambda"], [cells[0], cell(0.2, 1, 9.0, kind="simple")])
+    assert {c.energy for c in mixed.cells} == {3.0} and mixed.references == ((9.0, 90.0),)  # on the simple energy
+    path = draw(fig, tmp_path / "error_vs_energy.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.mark.slow

@@ -5,7 +5,7 @@
 - :mod:`~ikbench.sweep.tables`: grading each run, per-cell statistics, ``summary.csv`` and ``table.md``.
 
 Results: ``summary.csv`` (one row per run), ``table.md`` (mean +- std per cell) and
-``error_vs_energy.png`` (:func:`ikbench.plot.plot_cells`).
+``error_vs_energy.png`` (:func:`ikbench.figures.sweep_figure`, drawn by :func:`ikbench.plot.draw_sweep`).
 """
 
 from ikbench.sweep.execute import default_sweep_dir, reusable_result, run_one, sweep

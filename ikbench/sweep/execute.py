@@ -18,13 +18,16 @@ from ikbench import __version__
 from ikbench.arm import Arm
 from ikbench.config import RunConfig, make_config
 from ikbench.errors import InputError
+from ikbench.figures import sweep_figure
 from ikbench.files import exclusive, prepare_out_dir
 from ikbench.run import RUN_LOG_NAME, evolve
 from ikbench.runlog import read_run
-from ikbench.standby import Standby
+from ikbench.standby import Standby, plotting_standby
 from ikbench.sweep.grid import Grid, run_dir
 from ikbench.sweep.tables import ROW_FIELDS, cell_statistics, grade_rows, write_csv, write_table
 from ikbench.workers import run_on_dask, schedule, worker_count
+
+FIGURE_NAME = "error_vs_energy.png"
 
 
 def _row(result: dict, log: Path, skipped: bool) -> dict:
@@ -117,20 +120,23 @@ def sweep(
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    painter: Standby | None = None,
 ) -> dict:
-    """Run every (cell, seed) of ``grid`` not already complete in ``out_dir``; write the tables.
+    """Run every (cell, seed) of ``grid`` not already complete in ``out_dir``; write the tables and the figure.
 
     A complete run already in ``out_dir`` is reused only if it was made with exactly this
     cell's settings (InputError otherwise, before any work). ``progress(done, total)``
     sees each finished run; once ``should_stop()`` is true no run starts any more and the
     tables cover what completed (``status`` "interrupted"). Returns the paths written,
-    the per-cell means and the sweep's wall time.
+    the per-cell means and the sweep's wall time. ``painter``: the plotting standby to draw the figure
+    (:func:`ikbench.standby.plotting_standby`, started earlier so that it imports beside more of the
+    work), else one is started here.
     """
     workers = worker_count(workers)
     # resolved: a Dask worker's working folder is not ours
     out = prepare_out_dir(out_dir if out_dir is not None else default_sweep_dir(grid)).resolve()
-    with exclusive(out, f"ikbench sweep {grid.name}"):
-        return _sweep(grid, out, workers, scheduler, progress, should_stop)
+    with exclusive(out, f"ikbench sweep {grid.name}"), painter or plotting_standby() as standby:
+        return _sweep(grid, out, workers, scheduler, progress, should_stop, standby)
 
 
 def _sweep(
@@ -140,6 +146,7 @@ def _sweep(
     scheduler: str | None,
     progress: Callable[[int, int], None] | None,
     should_stop: Callable[[], bool] | None,
+    painter: Standby,
 ) -> dict:
     arm = Arm.load()
     runs = grid.runs
@@ -166,13 +173,12 @@ def _sweep(
 
     if progress is not None:
         progress(finished[0], len(runs))
-    with Standby("ikbench.plot:plot_cells") as painter:  # imports the plotting while the runs run
-        _execute(tasks, worker_count(workers, len(tasks)), scheduler, stop, on_row)
-        complete = [r for r in rows if r is not None]
-        references = grade_rows(grid, complete, arm)
-        wall = time.perf_counter() - started
-        cells = cell_statistics(grid, complete, references)
-        figure = painter.run(out / "error_vs_energy.png", grid.name, list(grid.axes), cells)
+    _execute(tasks, worker_count(workers, len(tasks)), scheduler, stop, on_row)
+    complete = [r for r in rows if r is not None]
+    references = grade_rows(grid, complete, arm)
+    wall = time.perf_counter() - started
+    cells = cell_statistics(grid, complete, references)
+    (figure,) = painter.run({FIGURE_NAME: sweep_figure(grid.name, list(grid.axes), cells)}, out, False)
     paths = {
         "summary_csv": str(write_csv(out / "summary.csv", grid, complete)),
         "table_md": str(write_table(out / "table.md", grid, cells)),

@@ -1,5 +1,6 @@
 """A sweep's results: every run graded against its problem's reference optimum, per-cell statistics,
-``summary.csv`` and ``table.md`` (the figure is :func:`ikbench.plot.plot_cells`)."""
+``summary.csv`` and ``table.md`` (the figure is :func:`ikbench.figures.sweep_figure`, drawn by
+:func:`ikbench.plot.draw_sweep`)."""
 
 from __future__ import annotations
 
