@@ -8,21 +8,26 @@ imports nothing else heavy).
 - ``convergence.png``: best and mean fitness per generation; best error and energy.
 - for ``optimize``, ``convergence.png`` shows its starts; ``front.png`` (NSGA-II, ``--front``); a sweep's
   ``error_vs_energy.png``; a validation's ``torques.png`` and ``tracking.png``.
+
+Each is rendered by Agg and written by :func:`png`; pixels are those ``savefig`` gives.
 """
 
 from __future__ import annotations
 
 import functools
-import io
+import struct
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import matplotlib
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
-from matplotlib.ticker import FuncFormatter, MaxNLocator
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator
 
 from ikbench.figures import (
     ArmFigure,
@@ -44,18 +49,39 @@ JOINT_COLORS = ("tab:blue", "tab:green", "tab:red", "tab:purple")
 DPI = 110
 
 
+class _InView:
+    """A locator's ticks within the view only: matplotlib makes a tick (five artists) for every location its
+    locator gives, and most locators give one beyond each end, never drawn."""
+
+    axis: Any
+
+    def __call__(self) -> Any:
+        locs = np.asarray(super().__call__())  # type: ignore[misc]
+        lo, hi = sorted(self.axis.get_view_interval())
+        slack = 1e-10 * max(abs(lo), abs(hi), hi - lo)  # as matplotlib's own test of a tick in the view
+        return locs[(locs >= lo - slack) & (locs <= hi + slack)]
+
+
+class _Linear(_InView, MaxNLocator):
+    pass
+
+
+class _Log(_InView, LogLocator):
+    pass
+
+
 def _figure(
     rows: int, cols: int, size: tuple[float, float], margins: dict[str, float], **kw: Any
 ) -> tuple[Figure, Any]:
     """A figure of ``rows`` x ``cols`` panels with fixed ``margins`` (fractions of the figure, as
     ``subplots_adjust`` takes them): no pyplot state, and no layout engine, which cost more than the
     drawing (a third of a second a figure)."""
-    fig = Figure(figsize=size)
+    fig = Figure(figsize=size, dpi=DPI)
     axes = fig.subplots(rows, cols, **kw)
     fig.subplots_adjust(**margins)
     for ax in np.atleast_1d(axes).flat:  # fewer, rounder ticks: each tick is several artists to draw
         for axis in (ax.xaxis, ax.yaxis):
-            axis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
+            axis.set_major_locator(_Linear(nbins=6, steps=[1, 2, 2.5, 5, 10]))
     return fig, axes
 
 
@@ -85,16 +111,49 @@ def _log_scale(ax: Axes, x: bool = False, y: bool = True) -> None:
     for on, axis, scale in ((x, ax.xaxis, ax.set_xscale), (y, ax.yaxis, ax.set_yscale)):
         if on:
             scale("log")
+            axis.set_major_locator(_Log())
             axis.set_major_formatter(FuncFormatter(power_of_ten))
     ax.minorticks_off()
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    """The figure as a PNG at ``path``, whole or not at all (zlib's fastest level: a third of the time of
-    its default, for files about 15% larger)."""
-    image = io.BytesIO()
-    fig.savefig(image, dpi=DPI, format="png", pil_kwargs={"compress_level": 1})
-    return write_atomic(path, image.getvalue())
+    """The figure as a PNG at ``path``, whole or not at all."""
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return write_atomic(path, png(np.asarray(canvas.buffer_rgba())))
+
+
+_SOFTWARE = f"Software\0matplotlib {matplotlib.__version__} (ikbench)".encode("latin-1")
+
+
+def png(rgba: np.ndarray) -> bytes:
+    """An image ``(H, W, 4)`` uint8 as PNG bytes (8-bit RGBA).
+
+    Each row is stored as its difference from the row above (PNG's "Up" filter: a figure's rows are mostly
+    like their neighbours) and compressed at zlib's fastest level. Pillow, which savefig uses, tries
+    five filters on every row: three times the time, for files of about the same size."""
+    height, width, channels = rgba.shape
+    if channels != 4 or rgba.dtype != np.uint8:
+        raise ValueError(f"expected an (H, W, 4) uint8 image, got {rgba.shape} {rgba.dtype}")
+    rows = np.ascontiguousarray(rgba).reshape(height, 4 * width)
+    filtered = np.empty((height, 4 * width + 1), np.uint8)
+    filtered[:, 0] = 2  # Up; the first row is stored as it is (filter 0)
+    filtered[0, 0], filtered[0, 1:] = 0, rows[0]
+    np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])  # modulo 256, as PNG's filters are
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    header = struct.pack(">IIBBBBB", width, height, 8, 6, 0, 0, 0)  # 8 bits, RGBA, deflate, filtered, whole
+    return b"".join(
+        (
+            b"\x89PNG\r\n\x1a\n",
+            chunk(b"IHDR", header),
+            chunk(b"tEXt", _SOFTWARE),
+            chunk(b"IDAT", zlib.compress(filtered.tobytes(), 1)),
+            chunk(b"IEND", b""),
+        )
+    )
 
 
 def _joint_panels() -> tuple[Figure, np.ndarray]:

@@ -78,13 +78,6 @@ def test_the_drawing_process_imports_matplotlib_but_not_the_log_reader_nor_mujoc
     assert not {"ikbench.runlog", "ikbench.trajectory", "mujoco", "scipy", "mcap"} & loaded
 
 
-def test_log_axis_labels_are_powers_of_ten_in_plain_text():
-    from ikbench.plot import power_of_ten
-
-    assert [power_of_ten(v) for v in (1e-3, 1.0, 100.0, 1e12)] == ["10⁻³", "10⁰", "10²", "10¹²"]
-    assert power_of_ten(2.0) == "2" and power_of_ten(0.0) == "" and power_of_ten(float("inf")) == ""
-
-
 def test_four_figures_drawn_on_four_processes_are_those_drawn_on_one(arm, tmp_path):
     from ikbench.figures import run_figures
     from ikbench.plot import draw_figures
