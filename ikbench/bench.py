@@ -212,12 +212,23 @@ def _command_s(args: list[str], cwd: Path, repeats: int = 3, first_line: bool = 
     return float(best)
 
 
+def bytecode_cached() -> bool:
+    """Whether ikbench's modules load from bytecode: ``pip install .`` writes it, but an editable install
+    where PYTHONDONTWRITEBYTECODE is set compiles every module at each start (about 0.1 s a command)."""
+    import importlib.util
+
+    import ikbench.run
+
+    return Path(importlib.util.cache_from_source(ikbench.run.__file__)).is_file()
+
+
 def bench_process() -> dict:
     """What a user waits for, whole processes from start to prompt (best of three): ``evolve`` on its
     defaults (the run, its log and its figures; and until its summary is printed, the figures then
     still being drawn), ``validate`` of that run (the replay, its log and its figures), ``--help``, a
     refusal of bad input, ``sweep table-4.2 --workers 2`` (best of two, its reference optimum
-    cached), and the import of the run module beyond the interpreter's own start."""
+    cached), and the import of the run module beyond the interpreter's own start; and whether these
+    processes ran from bytecode (:func:`bytecode_cached`)."""
     with tempfile.TemporaryDirectory() as tmp:
         cwd = Path(tmp)
         python = [sys.executable, "-c"]
@@ -240,6 +251,7 @@ def bench_process() -> dict:
             "sweep_table_4_2_workers_2_s": _command_s(
                 ["sweep", "table-4.2", "--workers", "2", "--out", "s{k}"], cwd, 2
             ),
+            "from_bytecode": bytecode_cached(),
         }
 
 
