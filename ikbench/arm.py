@@ -43,13 +43,15 @@ _CUMULATE = np.triu(np.ones((3, 3)))
 
 
 def _rows(x: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """``x @ m`` for a constant matrix ``m``, as one product over all of ``x``'s rows.
+    """``x @ m`` for a constant matrix or vector ``m``, as one product over all of ``x``'s rows.
 
-    numpy multiplies a stack of small matrices one small product at a time; for the
-    ``(..., 4, 3)`` stacks of the dynamics that is 4-5x slower than one product, and the
-    same numbers.
+    numpy multiplies a stack (``x`` of three or more axes) one small product at a time: for a
+    population's ``(P, N, 4)`` trajectories that is 2-5x slower than one product, for the same
+    numbers.
     """
-    return (x.reshape(-1, x.shape[-1]) @ m).reshape(*x.shape[:-1], m.shape[-1])
+    if x.ndim <= 2:
+        return x @ m
+    return (x.reshape(-1, x.shape[-1]) @ m).reshape(*x.shape[:-1], *m.shape[1:])
 
 
 def _sum3(x: np.ndarray) -> np.ndarray:
@@ -268,15 +270,19 @@ class Arm:
 
     # -- kinematics ---------------------------------------------------------------
     def _planar(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return cos_sin(q @ _PLANAR)
+        return cos_sin(_rows(q, _PLANAR))
 
     def joint_positions(self, q: object) -> np.ndarray:
         """Foot, shoulder, elbow, wrist, effector positions (m), ``(..., 4)`` -> ``(..., 5, 3)``."""
         q = as_array(q, "q", (4,))
         c, s = self._planar(q)
-        rho = np.concatenate([np.zeros((*q.shape[:-1], 2)), (self._L * c) @ _CUMULATE], axis=-1)
+        rho = np.concatenate([np.zeros((*q.shape[:-1], 2)), _rows(self._L * c, _CUMULATE)], axis=-1)
         z = np.concatenate(
-            [np.full((*q.shape[:-1], 1), -self.lengths[0]), np.zeros((*q.shape[:-1], 1)), (self._L * s) @ _CUMULATE],
+            [
+                np.full((*q.shape[:-1], 1), -self.lengths[0]),
+                np.zeros((*q.shape[:-1], 1)),
+                _rows(self._L * s, _CUMULATE),
+            ],
             axis=-1,
         )
         c1, s1 = np.cos(q[..., :1]), np.sin(q[..., :1])
@@ -288,19 +294,19 @@ class Arm:
 
     def _effector(self, q: np.ndarray) -> np.ndarray:
         c, s = self._planar(q)
-        r = c @ self._L
-        return np.stack([np.cos(q[..., 0]) * r, np.sin(q[..., 0]) * r, s @ self._L], axis=-1)
+        r = _rows(c, self._L)
+        return np.stack([np.cos(q[..., 0]) * r, np.sin(q[..., 0]) * r, _rows(s, self._L)], axis=-1)
 
     def effector_jacobian(self, q: np.ndarray) -> np.ndarray:
         """d effector / d q (m/rad), ``(..., 4)`` -> ``(..., 3, 4)``. No input checks."""
         c, s = self._planar(q)
         c1, s1 = np.cos(q[..., :1]), np.sin(q[..., :1])
-        r = c @ self._L
-        dr = -(s * self._L) @ _CUMULATE.T  # d r / d q_2..q_4: r = sum_a L_a cos(phi_a)
+        r = _rows(c, self._L)
+        dr = _rows(-(s * self._L), _CUMULATE.T)  # d r / d q_2..q_4: r = sum_a L_a cos(phi_a)
         jac = np.empty((*q.shape[:-1], 3, 4))
         jac[..., 0, 0], jac[..., 1, 0], jac[..., 2, 0] = -s1[..., 0] * r, c1[..., 0] * r, 0.0
         jac[..., 0, 1:], jac[..., 1, 1:] = c1 * dr, s1 * dr
-        jac[..., 2, 1:] = (c * self._L) @ _CUMULATE.T
+        jac[..., 2, 1:] = _rows(c * self._L, _CUMULATE.T)
         return jac
 
     # -- dynamics -------------------------------------------------------------------
@@ -309,7 +315,7 @@ class Arm:
         q = as_array(q, "q", (4,))
         c, s = self._planar(q)
         M = np.zeros((*q.shape[:-1], 4, 4))
-        M[..., 0, 0] = self._m11(c, s, c @ self._E)
+        M[..., 0, 0] = self._m11(c, s, _rows(c, self._E))
         cos_ab = c[..., :, None] * c[..., None, :] + s[..., :, None] * s[..., None, :]
         S = np.tril(np.ones((3, 3)))
         M[..., 1:, 1:] = S.T @ (self._D * cos_ab) @ S
@@ -343,15 +349,15 @@ class Arm:
         of the torques once more (complex steps cost 8-12 times as much).
         """
         c, s = self._planar(q)
-        w = qd @ _PLANAR
-        a = qdd @ _PLANAR
+        w = _rows(qd, _PLANAR)
+        a = _rows(qdd, _PLANAR)
         w1, a1 = qd[..., :1], qdd[..., :1]
         w2 = w * w
         # The planar joints: the four vectors of their equations, each times D; Q_b the generalised
         # force of absolute angle b (tau_a = sum of Q_b for b >= a). The base: M11(phi) a1 plus the
         # Coriolis terms through dM11 / dphi.
         caD, saD, cwD, swD = (_rows(v, self._D) for v in (c * a, s * a, c * w2, s * w2))
-        Ec = c @ self._E
+        Ec = _rows(c, self._E)
         half_dM11 = self._K * c - Ec
         dM11 = 2.0 * s * half_dM11
         along_c = caD - swD + self.params.gravity * self._G  # Q's factors of c and of s
@@ -359,10 +365,10 @@ class Arm:
         Q = c * along_c + s * along_s - 0.5 * w1 * w1 * dM11
         m11 = self._m11(c, s, Ec)[..., None]
         dm_w = _sum3(dM11 * w)
-        tau = np.concatenate([m11 * a1 + w1 * dm_w, Q @ _CUMULATE.T], axis=-1)
+        tau = np.concatenate([m11 * a1 + w1 * dm_w, _rows(Q, _CUMULATE.T)], axis=-1)
 
         def pull(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            g0, gQ = g[..., :1], g[..., 1:] @ _CUMULATE
+            g0, gQ = g[..., :1], _rows(g[..., 1:], _CUMULATE)
             # tau_0 = m11 a1 + w1 (dM11 . w) and Q, into dM11, w1 and w
             g_dM11 = g0 * w1 * w - 0.5 * w1 * w1 * gQ
             g_w1 = g0 * dm_w - w1 * _sum3(gQ * dM11)
@@ -373,13 +379,13 @@ class Arm:
             g_w = g0 * w1 * dM11 + 2.0 * w * (gsD * c - gcD * s)
             # c and s: through Q, V, dM11 = 2 s (K c - E c) and m11 = c E c + K s^2
             sg = s * g_dM11
-            gc = gQ * along_c + gcD * a + gsD * w2 + 2.0 * self._K * sg - 2.0 * sg @ self._E + 2.0 * g0 * a1 * Ec
+            gc = gQ * along_c + gcD * a + gsD * w2 + 2.0 * self._K * sg - _rows(2.0 * sg, self._E) + 2.0 * g0 * a1 * Ec
             gs = gQ * along_s + gsD * a - gcD * w2 + 2.0 * g_dM11 * half_dM11 + 2.0 * g0 * a1 * self._K * s
             g_phi = c * gs - s * gc
-            gq = g_phi @ _PLANAR.T
-            gqd = g_w @ _PLANAR.T
+            gq = _rows(g_phi, _PLANAR.T)
+            gqd = _rows(g_w, _PLANAR.T)
             gqd[..., :1] += g_w1
-            gqdd = g_a @ _PLANAR.T
+            gqdd = _rows(g_a, _PLANAR.T)
             gqdd[..., :1] += g0 * m11
             return gq, gqd, gqdd
 
@@ -400,7 +406,7 @@ class Arm:
 
     def _simple_energy(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         v2 = self.speeds_squared(q, qd)
-        return (np.abs(np.diff(v2, axis=-2)) @ self.params.masses[1:]).sum(-1)
+        return _rows(np.abs(np.diff(v2, axis=-2)), self.params.masses[1:]).sum(-1)
 
     def speeds_squared(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """v_i^2 (m^2/s^2) of the elbow, wrist and effector (ends of links 2-4): ``(..., 4)`` -> ``(..., 3)``.
@@ -416,22 +422,22 @@ class Arm:
         qd of sum(g * v^2), each ``(..., 4)`` (reverse mode, by hand). No input checks; the value is
         complex-safe."""
         c, s = self._planar(q)
-        w = qd @ _PLANAR
+        w = _rows(qd, _PLANAR)
         cL, sL = c * self._L, s * self._L
-        rho = cL @ _CUMULATE
-        rho_dot = (sL * w) @ _CUMULATE  # sign dropped: only its square is used
-        z_dot = (cL * w) @ _CUMULATE
+        rho = _rows(cL, _CUMULATE)
+        rho_dot = _rows(sL * w, _CUMULATE)  # sign dropped: only its square is used
+        z_dot = _rows(cL * w, _CUMULATE)
         w1 = qd[..., 0:1]
         v2 = rho_dot * rho_dot + z_dot * z_dot + rho * rho * (w1 * w1)
 
         def pull(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            g_sLw = (2.0 * rho_dot * g) @ _CUMULATE.T  # into sL * w
-            g_cLw = (2.0 * z_dot * g) @ _CUMULATE.T  # into cL * w
-            g_cL = (2.0 * rho * w1 * w1 * g) @ _CUMULATE.T + g_cLw * w
+            g_sLw = _rows(2.0 * rho_dot * g, _CUMULATE.T)  # into sL * w
+            g_cLw = _rows(2.0 * z_dot * g, _CUMULATE.T)  # into cL * w
+            g_cL = _rows(2.0 * rho * w1 * w1 * g, _CUMULATE.T) + g_cLw * w
             g_phi = (c * g_sLw * w - s * g_cL) * self._L
-            gqd = (g_sLw * sL + g_cLw * cL) @ _PLANAR.T
+            gqd = _rows(g_sLw * sL + g_cLw * cL, _PLANAR.T)
             gqd[..., :1] += 2.0 * w1 * _sum3(rho * rho * g)
-            return g_phi @ _PLANAR.T, gqd
+            return _rows(g_phi, _PLANAR.T), gqd
 
         return v2, pull
 
