@@ -58,7 +58,9 @@ class _InView:
     def __call__(self) -> Any:
         locs = np.asarray(super().__call__())  # type: ignore[misc]
         lo, hi = sorted(self.axis.get_view_interval())
-        slack = 1e-10 * max(abs(lo), abs(hi), hi - lo)  # as matplotlib's own test of a tick in the view
+        # looser than matplotlib's own test of a tick in view (1e-10 of the view, on linear or log axes): a
+        # tick it draws is never dropped, and one too many is only not drawn
+        slack = 1e-6 * max(abs(lo), abs(hi))
         return locs[(locs >= lo - slack) & (locs <= hi + slack)]
 
 
