@@ -118,11 +118,18 @@ def _log_scale(ax: Axes, x: bool = False, y: bool = True) -> None:
     ax.minorticks_off()
 
 
-def _save(fig: Figure, path: Path) -> Path:
-    """The figure as a PNG at ``path``, whole or not at all."""
-    canvas = FigureCanvasAgg(fig)
-    canvas.draw()
-    return write_atomic(path, png(np.asarray(canvas.buffer_rgba())))
+def save_figure(fig: Figure, path: Path, dpi: float | None = None) -> Path:
+    """The figure as a PNG at ``path``, whole or not at all, rendered at ``dpi`` (None: the figure's own),
+    as ``savefig`` renders it."""
+    own = fig.dpi
+    if dpi is not None:
+        fig.set_dpi(dpi)
+    try:
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        return write_atomic(path, png(np.asarray(canvas.buffer_rgba())))
+    finally:
+        fig.set_dpi(own)
 
 
 _SOFTWARE = f"Software\0matplotlib {matplotlib.__version__} (ikbench)".encode("latin-1")
@@ -171,7 +178,7 @@ def _finish_joint_panels(fig: Figure, axes: np.ndarray, title: str, path: Path) 
         ax.set_xlabel("t [s]")
     axes[0, 0].legend(loc="best", fontsize=8)
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def draw_joints(fig_: JointsFigure, path: Path) -> Path:
@@ -208,7 +215,7 @@ def draw_arm(fig_: ArmFigure, path: Path) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     fig.suptitle(f"Arm at start and end — final distance to target {fig_.distance_mm:.1f} mm")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def draw_starts(fig_: StartsFigure, path: Path) -> Path:
@@ -226,7 +233,7 @@ def draw_starts(fig_: StartsFigure, path: Path) -> Path:
     _title(ax, f"Reference optimiser: {len(i)} starts")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def draw_convergence(fig_: ConvergenceFigure, path: Path) -> Path:
@@ -252,7 +259,7 @@ def draw_convergence(fig_: ConvergenceFigure, path: Path) -> Path:
     for ax in (fit, parts):
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def draw_front(fig_: FrontFigure, path: Path) -> Path:
@@ -277,7 +284,7 @@ def draw_front(fig_: FrontFigure, path: Path) -> Path:
     _title(ax, "The error-energy front")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def draw_torques(fig_: TorquesFigure, path: Path) -> Path:
@@ -335,7 +342,7 @@ def draw_sweep(fig_: SweepFigure, path: Path) -> Path:
     ax.grid(alpha=0.3)
     if fig_.legend:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the data, never over it
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 DRAWERS: dict[type, Callable[[Any, Path], Path]] = {

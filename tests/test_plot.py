@@ -8,7 +8,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.ticker import MaxNLocator
 from PIL import Image
 
-from ikbench.plot import _figure, _log_scale, png, power_of_ten
+from ikbench.plot import _figure, _log_scale, png, power_of_ten, save_figure
 
 
 def test_png_writes_the_pixels_pillow_reads_back():
@@ -22,6 +22,15 @@ def test_png_writes_the_pixels_pillow_reads_back():
         assert "matplotlib" in decoded.info["Software"]
     with pytest.raises(ValueError, match="uint8"):
         png(np.zeros((4, 4, 3), np.uint8))
+
+
+def test_a_figure_is_saved_at_the_dpi_asked_and_keeps_its_own(tmp_path):
+    fig, ax = _figure(1, 1, (4, 3), {})
+    ax.plot([0, 1], [0, 1])
+    own = fig.dpi
+    assert Image.open(save_figure(fig, tmp_path / "a.png", dpi=50)).size == (200, 150)
+    assert fig.dpi == own
+    assert Image.open(save_figure(fig, tmp_path / "b.png")).size == (round(4 * own), round(3 * own))
 
 
 def test_ticks_are_made_only_inside_the_view_with_the_labels_a_plain_locator_gives():

@@ -102,6 +102,8 @@ def plot_ecdf(path: Path, records: Sequence[dict]) -> Path:
     """The runtime ECDF figure (one curve per algorithm, evaluations on a log axis)."""
     from matplotlib.figure import Figure
 
+    from ikbench.plot import save_figure
+
     budget = max(r["budget"] for r in records)
     grid = np.unique(np.logspace(0, math.log10(budget), 200).astype(int))
     fig = Figure(figsize=(7.5, 4.8))
@@ -118,9 +120,7 @@ def plot_ecdf(path: Path, records: Sequence[dict]) -> Path:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
-    fig.savefig(path.with_suffix(".tmp.png"), dpi=110)
-    path.with_suffix(".tmp.png").replace(path)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def final_results(records: Sequence[dict]) -> dict[str, list[tuple[float, float]]]:
@@ -145,6 +145,8 @@ def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: 
     E / E* (circled in red where its median run ends more than 1 mm from the target)."""
     from matplotlib.colors import LogNorm
     from matplotlib.figure import Figure
+
+    from ikbench.plot import save_figure
 
     ratios: dict[str, dict[str, list[float]]] = {}
     for r in records:
@@ -186,9 +188,7 @@ def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: 
             ax.set_title(f"{label}, {names}{extra}", fontsize=8)
             fig.colorbar(sc, ax=ax, label="median E / E*")
     fig.tight_layout()
-    fig.savefig(path.with_suffix(".tmp.png"), dpi=100)
-    path.with_suffix(".tmp.png").replace(path)
-    return path
+    return save_figure(fig, path, dpi=100)
 
 
 def report(out: str | Path, peers: Sequence[str]) -> dict:
