@@ -38,6 +38,7 @@ from ikbench.runlog import (
     McapLog,
     foxglove_layout,
     read_run,
+    to_json,
 )
 from ikbench.scene import ArmScene
 from ikbench.solvers import NAMES, make_algorithm
@@ -114,11 +115,21 @@ class RunLogObserver(Observer):
         self.scene = ArmScene(arm.model)
         self.target = np.asarray(cfg.problem.target, dtype=float)
         self._shown: Best | None = None
+        self._encoded: tuple[Best | None, bytes] = (None, b"")  # a best's message without its generation
+
+    def _best_message(self, best: Best, generation: int) -> bytes:
+        """The ``ikbench.Trajectory`` of ``best`` at ``generation``, as JSON: encoded once per best (a best
+        stays for many generations), its generation added last, as :func:`trajectory_message` orders it."""
+        if self._encoded[0] is not best:
+            message = trajectory_message(best, self.cfg, self.arm, generation)
+            del message["generation"]
+            self._encoded = (best, to_json(message)[:-1])  # without its closing brace
+        return self._encoded[1] + b',"generation":%d}' % generation  # to_json's separators
 
     def generation(self, record: Generation, best: Best) -> None:
         ns = search_time(self.log, record.evaluations / self.budget)
         self.log.write(TOPIC_GENERATION, "ikbench.Generation", record.to_dict(), ns)
-        self.log.write(TOPIC_BEST, "ikbench.Trajectory", trajectory_message(best, self.cfg, self.arm, record.index), ns)
+        self.log.write(TOPIC_BEST, "ikbench.Trajectory", self._best_message(best, record.index), ns)
         if best is not self._shown:
             show_pose(self.log, self.scene, best.q[-1], self.target, self.arm.effector(best.q), ns)
             self._shown = best

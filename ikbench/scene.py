@@ -141,6 +141,7 @@ class ArmScene:
         self.effector_offset = model.site_pos[site].copy()
         foot = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "foot")
         self.floor_z = float(model.site_pos[foot][2])
+        self._fixed: tuple[bytes, list[SceneEntity]] | None = None  # (target, its fixed entities)
 
     def transforms(self, q: np.ndarray, ns: int) -> FrameTransforms:
         """``foxglove.FrameTransforms`` of the moving frames (the links) at configuration ``q`` ``(4,)`` rad,
@@ -208,30 +209,42 @@ class ArmScene:
         URDF's (:mod:`ikbench.urdf`); with ``ghost`` (RGBA) the links are drawn too, a translucent
         envelope :data:`GHOST_SCALE` times the visual capsules, around the arm they are compared with."""
         entities = self._ghost(ns, ghost) if ghost is not None else []
-        target_entity = self._entity(ns, self.root, "target", "target", frame_locked=False)
-        target_entity.spheres.append(
-            SpherePrimitive(
-                pose=_pose(target), size=Vector3(x=0.12, y=0.12, z=0.12), color=_color((0.9, 0.2, 0.2, 0.8))
-            )
-        )
-        entities.append(target_entity)
-        floor = self._entity(ns, self.root, "floor", "floor at the foot of the base", frame_locked=False)
-        floor.cubes.append(
-            CubePrimitive(
-                pose=_pose(np.array([0.0, 0.0, self.floor_z - 0.005])),
-                size=Vector3(x=FLOOR_SIZE_M, y=FLOOR_SIZE_M, z=0.01),
-                color=_color((0.8, 0.82, 0.85, 0.6)),
-            )
-        )
-        entities.append(floor)
+        update = SceneUpdate(entities=entities)
+        when = stamp(ns)
+        for fixed in self._fixed_entities(target):  # copies of ready-made entities, stamped
+            entity = update.entities.add()
+            entity.CopyFrom(fixed)
+            entity.timestamp.CopyFrom(when)
         if path is not None:
-            trail = self._entity(ns, self.root, "effector_path", "effector path", frame_locked=False)
+            trail = update.entities.add()
+            trail.CopyFrom(self._entity(ns, self.root, "effector_path", "effector path", frame_locked=False))
             trail.lines.append(_line(path, 0.01, False, _color((0.2, 0.5, 0.9, 1.0))))
-            entities.append(trail)
             miss = float(np.linalg.norm(path[-1] - target))
             if miss > MISS_SHOWN_M:
-                entities.append(self._miss(ns, path[-1], target, miss))
-        return SceneUpdate(entities=entities)
+                update.entities.append(self._miss(ns, path[-1], target, miss))
+        return update
+
+    def _fixed_entities(self, target: np.ndarray) -> list[SceneEntity]:
+        """The target and the floor, unstamped: made once for a target (a run shows its scene at every new
+        best)."""
+        key = np.asarray(target, dtype=float).tobytes()
+        if self._fixed is None or self._fixed[0] != key:
+            target_entity = self._entity(0, self.root, "target", "target", frame_locked=False)
+            target_entity.spheres.append(
+                SpherePrimitive(
+                    pose=_pose(target), size=Vector3(x=0.12, y=0.12, z=0.12), color=_color((0.9, 0.2, 0.2, 0.8))
+                )
+            )
+            floor = self._entity(0, self.root, "floor", "floor at the foot of the base", frame_locked=False)
+            floor.cubes.append(
+                CubePrimitive(
+                    pose=_pose(np.array([0.0, 0.0, self.floor_z - 0.005])),
+                    size=Vector3(x=FLOOR_SIZE_M, y=FLOOR_SIZE_M, z=0.01),
+                    color=_color((0.8, 0.82, 0.85, 0.6)),
+                )
+            )
+            self._fixed = (key, [target_entity, floor])
+        return self._fixed[1]
 
     def _ghost(self, ns: int, rgba: tuple[float, float, float, float]) -> list[SceneEntity]:
         """One entity per link, in its frame: each visual capsule as a cylinder :data:`GHOST_SCALE` times

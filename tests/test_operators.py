@@ -13,6 +13,7 @@ from ikbench.operators import (
     cga_mutate,
     gaussian_mutation,
     regularize,
+    repair,
     sbx_crossover,
 )
 from ikbench.trajectory import polynomial_basis, time_grid
@@ -38,6 +39,26 @@ def test_cga_fixed_entries_and_limits_survive_every_operator(cga, arm):
             assert (g >= arm.lower).all() and (g <= arm.upper).all()
     # the free final angles do move
     assert np.ptp(genome[:, -1, 1:], axis=0).min() > 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 9), st.integers(2, 12), st.integers(0, 2**32 - 1), st.booleans())
+def test_repair_is_saturation_then_the_fixed_entries_to_the_bit(pop, samples, seed, strided):
+    """(26) then the fixed entries, as the plain formula gives them, signed zeros, NaN and strided genomes included."""
+    rng = np.random.default_rng(seed)
+    genome = rng.normal(0.0, 2.0, (2 * pop if strided else pop, samples, 4))
+    genome[rng.random(genome.shape) < 0.1] = -0.0
+    genome[rng.random(genome.shape) < 0.02] = np.nan
+    genome = genome[::2] if strided else genome
+    lower, upper = rng.uniform(-1.5, 0.0, 4), rng.uniform(0.0, 1.5, 4)
+    lower[0] = 0.0  # a bound at zero: -0.0 saturates to +0.0, as np.clip gives it
+    fixed = rng.random((samples, 4)) < 0.3
+    values = rng.normal(size=(samples, 4))
+    before = genome.copy()
+    out = repair(genome, lower, upper, fixed, values)
+    want = np.where(fixed, values, np.clip(genome, lower, upper))
+    np.testing.assert_array_equal(out.view(np.int64), want.view(np.int64))
+    np.testing.assert_array_equal(genome, before)  # the input is left alone
 
 
 def test_cga_on_a_target_on_the_vertical_axis_keeps_theta1(arm):

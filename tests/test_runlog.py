@@ -192,12 +192,17 @@ def test_the_run_metadata_at_close_says_what_ran_and_how_it_ended(logs, which):
     assert meta["target_m"] == ", ".join(f"{v:g}" for v in run.result["target"]) and meta["ikbench"]
 
 
-def test_chunks_are_small_and_compressed(logs):
+def test_chunks_are_small_while_the_run_goes_and_the_playback_is_one(logs):
     with logs["run"].open("rb") as f:
         summary = make_reader(f).get_summary()
     chunks = summary.chunk_indexes
     assert len(chunks) > 3 and all(c.compression == "zstd" for c in chunks)
-    assert max(c.uncompressed_size for c in chunks) < 4 * CHUNK_SIZE
+    motion = min(c.message_start_time for c in chunks) + round(MOTION_START_S * 1e9)
+    search = [c for c in chunks if c.message_start_time < motion]
+    played = [c for c in chunks if c.message_end_time >= motion]
+    assert max(c.uncompressed_size for c in search) < 4 * CHUNK_SIZE  # a crash loses about a generation
+    assert len(played) == 1 and played[0] is chunks[-1] and played[0].message_start_time == motion
+    assert played[0].uncompressed_size > 4 * CHUNK_SIZE  # written at once: not cut at the run's chunk size
     assert summary.statistics.message_count == sum(summary.statistics.channel_message_counts.values())
 
 

@@ -79,6 +79,7 @@ PLAN = ArmTopics.under("/plan")  # the run's arm (run.mcap)
 SIM = ArmTopics.under("/sim")  # MuJoCo's simulated arm (validation.mcap)
 CHUNK_SIZE = 8 * 1024  # bytes: about one generation's messages (a best trajectory is ~7 kB of JSON)
 WHOLE_FILE_CHUNK_SIZE = 1024 * 1024  # a log written in one go (validation.mcap): MCAP's default
+MESSAGE_RECORD_BYTES = 31  # an MCAP message record's bytes beside its data (opcode, length, header)
 
 
 def foxglove_layout() -> Path:
@@ -137,8 +138,18 @@ class McapLog:
             raise InputError(f"{self.path} already exists; choose another --out (nothing was overwritten)") from None
         except OSError as exc:
             raise InputError(f"cannot create the log {self.path}: {exc.strerror or exc}") from None
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True)
+        # The writer's own limit is the whole-file one: this log ends its chunks itself (_add), at
+        # ``chunk_size`` while a run goes and in one chunk for what is written at once (:meth:`at_once`).
+        self._writer = Writer(
+            self._file,
+            chunk_size=max(chunk_size, WHOLE_FILE_CHUNK_SIZE),
+            compression=CompressionType.ZSTD,
+            enable_crcs=True,
+        )
         self._writer.start(profile="", library=f"ikbench {versions()['ikbench']}")
+        self.chunk_size = chunk_size
+        self._open_bytes = 0  # message bytes in the open chunk
+        self._whole = False
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._json_schemas = {**SCHEMAS, **(schemas or {})}
@@ -168,9 +179,25 @@ class McapLog:
         ns = self.last_ns if ns is None else int(ns)  # unstamped: with the latest message
         self._writer.add_message(channel, log_time=ns, data=data, publish_time=time.time_ns())
         self.last_ns = max(self.last_ns, ns)
-        if self._file.tell() != self._flushed:  # a chunk was completed: put it on disk
+        self._open_bytes += MESSAGE_RECORD_BYTES + len(data)
+        if self._open_bytes > self.chunk_size and not self._whole:
+            self.flush()  # the chunk is complete: on disk
+        elif self._file.tell() != self._flushed:  # the writer completed one (its whole-file limit)
             self._file.flush()
             self._flushed = self._file.tell()
+
+    @contextmanager
+    def at_once(self) -> Iterator[None]:
+        """Messages written in one go (a playback) go into one chunk, finished and on disk at the end; what
+        came before is put on disk first. Fewer, larger chunks: the same messages, read and compressed
+        in fewer steps."""
+        self.flush()
+        self._whole = True
+        try:
+            yield
+        finally:
+            self._whole = False
+        self.flush()
 
     @contextmanager
     def _naming_the_file(self) -> Iterator[None]:
@@ -182,9 +209,9 @@ class McapLog:
                 raise
             raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
 
-    def write(self, topic: str, schema: str, message: dict, ns: int | None = None) -> None:
+    def write(self, topic: str, schema: str, message: dict | bytes, ns: int | None = None) -> None:
         """Write one JSON message on ``topic`` (``schema`` a name of the log's JSON Schemas) at ``ns`` (by
-        default the latest message's time)."""
+        default the latest message's time); ``message`` a dict, or the bytes :func:`to_json` makes of one."""
         with self._naming_the_file():
             channel = self._channel(
                 topic,
@@ -192,7 +219,7 @@ class McapLog:
                 "json",
                 lambda: self._writer.register_schema(schema, "jsonschema", to_json(self._json_schemas[schema])),
             )
-            self._add(channel, ns, to_json(message))
+            self._add(channel, ns, message if isinstance(message, bytes) else to_json(message))
 
     def write_proto(self, topic: str, message: Any, ns: int | None = None) -> None:
         """Write one Foxglove protobuf message on ``topic`` at ``ns``."""
@@ -229,11 +256,12 @@ class McapLog:
         """The scene once, then the frames and joint states for ``q``, ``qd``, ``tau`` ``(K, 4)`` at times
         ``t`` (s after ``start_ns``), on ``topics``. ``path`` ``(K', 3)`` m, if given, is drawn as the
         effector's path; ``ghost`` (RGBA), if given, draws the links too (:meth:`ArmScene.scene`)."""
-        self.write_proto(topics.scene, scene.scene(target, start_ns, ghost=ghost, path=path), start_ns)
         times = [start_ns + round(float(tk) * 1e9) for tk in t]
-        for k, (ns, frames) in enumerate(zip(times, scene.motion(q, times), strict=True)):
-            self.write_proto(topics.tf, frames, ns)
-            self.write_proto(topics.joint_states, scene.joint_states(q[k], qd[k], tau[k], ns), ns)
+        with self.at_once():
+            self.write_proto(topics.scene, scene.scene(target, start_ns, ghost=ghost, path=path), start_ns)
+            for k, (ns, frames) in enumerate(zip(times, scene.motion(q, times), strict=True)):
+                self.write_proto(topics.tf, frames, ns)
+                self.write_proto(topics.joint_states, scene.joint_states(q[k], qd[k], tau[k], ns), ns)
 
     def add_metadata(self, name: str, values: dict[str, object]) -> None:
         """A metadata record ``name`` (values as text; MCAP metadata is string to string)."""
@@ -247,6 +275,7 @@ class McapLog:
             self._writer.flush()
             self._file.flush()
             self._flushed = self._file.tell()
+            self._open_bytes = 0
 
     def close(self) -> None:
         """Write the last chunk, the summary and the footer; the file is then complete."""
