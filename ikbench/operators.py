@@ -26,14 +26,22 @@ def _index(samples: int) -> np.ndarray:
     return np.arange(1, samples + 1, dtype=float)[None, :, None]
 
 
+def _per_sample(x: np.ndarray, samples: int) -> np.ndarray:
+    """``x`` ``(P, J)`` repeated for each sample: ``(P, N, J)``, contiguous. numpy broadcasts a ``(P, 1, J)``
+    operand J values at a time (about 2x slower here, for the same numbers)."""
+    return np.repeat(x, samples, axis=0).reshape(len(x), samples, x.shape[1])
+
+
 def tanh_step(i: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     """W = (1 + tanh((i - mu) / (2 sigma^2))) / 2, (7) and (10); mu, sigma ``(P, 4)``."""
-    return 0.5 * (1.0 + np.tanh((i - mu[:, None, :]) / (2.0 * sigma[:, None, :] ** 2)))
+    n = i.shape[-2]
+    return 0.5 * (1.0 + np.tanh((i - _per_sample(mu, n)) / _per_sample(2.0 * sigma**2, n)))
 
 
 def gaussian_bump(i: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     """exp(-(i - mu)^2 / (2 sigma^2)), (6) and (13); mu, sigma ``(P, 4)``."""
-    return np.exp(-((i - mu[:, None, :]) ** 2) / (2.0 * sigma[:, None, :] ** 2))
+    n = i.shape[-2]
+    return np.exp(-((i - _per_sample(mu, n)) ** 2) / _per_sample(2.0 * sigma**2, n))
 
 
 def repair(
@@ -93,7 +101,8 @@ def cga_crossover(rng: np.random.Generator, parents: np.ndarray, pci: float, pcc
     a, b = parents[0 : 2 * pairs : 2], parents[1 : 2 * pairs : 2]
     crossing = (rng.random((pairs, 1)) < pci) & (rng.random((pairs, joints)) < pcc)
     mu, sigma = _bump_parameters(rng, (pairs, joints), samples)
-    w = np.where(crossing[:, None, :], tanh_step(_index(samples), mu, sigma), 1.0)
+    w = tanh_step(_index(samples), mu, sigma)
+    w.transpose(0, 2, 1)[~crossing] = 1.0  # the rows that do not cross: W = 1 keeps each parent
     children = parents.copy()
     children[0 : 2 * pairs : 2] = w * a + (1.0 - w) * b
     children[1 : 2 * pairs : 2] = (1.0 - w) * a + w * b

@@ -12,6 +12,7 @@ import shutil
 import time
 from collections.abc import Callable
 from datetime import UTC, datetime
+from functools import cache
 from pathlib import Path
 
 from ikbench import __version__
@@ -66,6 +67,12 @@ def reusable_result(log: Path, cfg: RunConfig, arm: Arm) -> dict | None:
     return run.result
 
 
+@cache
+def default_arm() -> Arm:
+    """The bundled arm, loaded once per process: a sweep's runs all use it (a load is a model compile)."""
+    return Arm.load()
+
+
 def run_one(settings: dict, out_dir: str, should_stop: Callable[[], bool] | None = None) -> dict:
     """Run one evolve (no figures) into ``out_dir``, replacing a leftover of an interrupted sweep.
 
@@ -74,7 +81,7 @@ def run_one(settings: dict, out_dir: str, should_stop: Callable[[], bool] | None
     out = Path(out_dir)
     if out.exists():
         shutil.rmtree(out)
-    done = evolve(make_config(settings), out, figures=False, should_stop=should_stop)
+    done = evolve(make_config(settings), out, arm=default_arm(), figures=False, should_stop=should_stop)
     return _row(done, out / RUN_LOG_NAME, False)
 
 
@@ -148,7 +155,7 @@ def _sweep(
     should_stop: Callable[[], bool] | None,
     painter: Standby,
 ) -> dict:
-    arm = Arm.load()
+    arm = default_arm()
     runs = grid.runs
     rows: list[dict | None] = [None] * len(runs)
     tasks: list[tuple[int, dict, str]] = []
