@@ -229,6 +229,20 @@ class Arm:
         self._K = p.inertia_axial[1:] - p.inertia_other[1:]
         self._M11_const = p.inertia_other[1:].sum() + p.inertia_joint[0]
         self._L = L
+        self._filled: dict[tuple[int, tuple[int, ...]], np.ndarray] = {}
+
+    def _full(self, v: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+        """The constant ``v`` (an attribute of this arm) broadcast to ``shape``, contiguous, made once per shape
+        (a population's shape repeats every generation): numpy multiplies by a broadcast ``(3,)`` vector
+        three values at a time, 8x slower than by an array of the same shape, for the same numbers."""
+        key = (id(v), shape)
+        out = self._filled.get(key)
+        if out is None:
+            if len(self._filled) >= 16:  # a few shapes are in use at a time
+                self._filled.clear()
+            out = self._filled[key] = np.broadcast_to(v, shape).copy()
+            out.setflags(write=False)
+        return out
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> Arm:
@@ -423,7 +437,8 @@ class Arm:
         complex-safe."""
         c, s = self._planar(q)
         w = _rows(qd, _PLANAR)
-        cL, sL = c * self._L, s * self._L
+        L = self._full(self._L, c.shape)
+        cL, sL = c * L, s * L
         rho = _rows(cL, _CUMULATE)
         rho_dot = _rows(sL * w, _CUMULATE)  # sign dropped: only its square is used
         z_dot = _rows(cL * w, _CUMULATE)
@@ -434,7 +449,7 @@ class Arm:
             g_sLw = _rows(2.0 * rho_dot * g, _CUMULATE.T)  # into sL * w
             g_cLw = _rows(2.0 * z_dot * g, _CUMULATE.T)  # into cL * w
             g_cL = _rows(2.0 * rho * w1 * w1 * g, _CUMULATE.T) + g_cLw * w
-            g_phi = (c * g_sLw * w - s * g_cL) * self._L
+            g_phi = (c * g_sLw * w - s * g_cL) * L
             gqd = _rows(g_sLw * sL + g_cLw * cL, _PLANAR.T)
             gqd[..., :1] += 2.0 * w1 * _sum3(rho * rho * g)
             return _rows(g_phi, _PLANAR.T), gqd

@@ -234,19 +234,25 @@ class EvaluationGrid:
     stacked: np.ndarray  # (3 M, N): b0, b1 and b2 one above the other
 
     def apply(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, qd, qdd ``(..., M, 4)`` on the grid of samples ``(..., N, 4)`` (rad, rad/s, rad/s^2).
+        """q, qd, qdd ``(..., M, 4)`` on the grid of samples ``(..., N, 4)`` (rad, rad/s, rad/s^2); with
+        quadrature 0, q is ``samples`` itself (a view, not a copy).
 
         One matrix product for the whole batch: numpy would multiply ``b1 @ samples`` one
         trajectory at a time (4-5x slower for a population; the same numbers).
         """
         m = len(self.t)
+        # On the samples' own grid (quadrature 0) q is the samples themselves, not a product by b0 = I.
+        stacked = self.stacked[m:] if self.quadrature == 0 else self.stacked
         if samples.ndim == 2:
-            out = self.stacked @ samples
-            return out[:m], out[m : 2 * m], out[2 * m :]
-        lead, (n, j) = samples.shape[:-2], samples.shape[-2:]
-        out = self.stacked @ np.moveaxis(samples, -2, 0).reshape(n, -1)
-        out = np.moveaxis(out.reshape(3, m, *lead, j), 1, -2)
-        return out[0], out[1], out[2]
+            out = stacked @ samples
+            parts = [out[k * m : (k + 1) * m] for k in range(len(stacked) // m)]
+        else:
+            lead, (n, j) = samples.shape[:-2], samples.shape[-2:]
+            out = stacked @ np.moveaxis(samples, -2, 0).reshape(n, -1)
+            parts = list(np.moveaxis(out.reshape(len(stacked) // m, m, *lead, j), 1, -2))
+        if self.quadrature == 0:
+            parts.insert(0, samples)
+        return parts[0], parts[1], parts[2]
 
 
 def evaluation_nodes(samples: int, duration: float, quadrature: int) -> tuple[np.ndarray, np.ndarray]:
