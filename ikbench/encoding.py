@@ -66,6 +66,7 @@ class SplineEncoding:
         self.fixed = np.zeros((n, 4), dtype=bool)
         self.fixed[0] = True
         self.fixed[-1, 0] = True
+        self._lower_rows, self._upper_rows = np.tile(self.lower, (n, 1)), np.tile(self.upper, (n, 1))  # per sample
         self.values = np.zeros((n, 4))
         self.values[0] = self.start
         self.values[-1, 0] = base_angles(self.target, self.start[0])[0]  # atan2(y, x)
@@ -78,7 +79,7 @@ class SplineEncoding:
 
     def repair(self, genome: np.ndarray) -> np.ndarray:
         """Saturation (26) to the limits, the fixed entries restored."""
-        return repair(genome, self.lower, self.upper, self.fixed, self.values)
+        return repair(genome, self._lower_rows, self._upper_rows, self.fixed, self.values)
 
     def reached(self, samples: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Exact reach: the genome of samples ``(P, N, 4)`` whose final sample is rebuilt from ``u`` ``(P,)``."""

@@ -47,7 +47,8 @@ def gaussian_bump(i: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> np.ndarra
 def repair(
     genome: np.ndarray, lower: np.ndarray, upper: np.ndarray, fixed: np.ndarray, values: np.ndarray
 ) -> np.ndarray:
-    """Saturation (26) to the joint limits, then the fixed entries restored.
+    """Saturation (26) to the joint limits ``lower``, ``upper`` (rad, ``(4,)`` or per sample ``(N, 4)``), then
+    the fixed entries restored.
 
     ``fixed`` ``(N, 4)`` bool marks entries that never change (the start sample, theta_1's
     final sample); ``values`` ``(N, 4)`` holds them.
@@ -55,7 +56,9 @@ def repair(
     # Each genome as one row of N x 4 values against bounds tiled to that row: numpy broadcasts a
     # (4,) array over (P, N, 4) four values at a time (2-3x slower, for the same numbers).
     samples, joints = genome.shape[-2:]
-    out = np.clip(genome.reshape(-1, samples * joints), np.tile(lower, samples), np.tile(upper, samples))
+    rows = (samples, joints)
+    lo, hi = (np.broadcast_to(b, rows).reshape(-1) for b in (lower, upper))  # no copy for bounds given (N, 4)
+    out = np.clip(genome.reshape(-1, samples * joints), lo, hi)
     where = np.flatnonzero(fixed)
     out[:, where] = values.reshape(-1)[where]
     return out.reshape(genome.shape)

@@ -98,8 +98,8 @@ def _line(points: np.ndarray, thickness: float, scale_invariant: bool, color: Co
 
 def _quat_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The Hamilton products a b of quaternions (w, x, y, z) along the last axis (broadcast)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    aw, ax, ay, az = (a[..., k] for k in range(4))
+    bw, bx, by, bz = (b[..., k] for k in range(4))
     return np.stack(
         [
             aw * bw - ax * bx - ay * by - az * bz,

@@ -241,17 +241,20 @@ class EvaluationGrid:
         trajectory at a time (4-5x slower for a population; the same numbers).
         """
         m = len(self.t)
-        # On the samples' own grid (quadrature 0) q is the samples themselves, not a product by b0 = I.
-        stacked = self.stacked[m:] if self.quadrature == 0 else self.stacked
         if samples.ndim == 2:
-            out = stacked @ samples
-            parts = [out[k * m : (k + 1) * m] for k in range(len(stacked) // m)]
+            out = self.stacked @ samples
+            parts = [out[:m], out[m : 2 * m], out[2 * m :]]
         else:
             lead, (n, j) = samples.shape[:-2], samples.shape[-2:]
-            out = stacked @ np.moveaxis(samples, -2, 0).reshape(n, -1)
-            parts = list(np.moveaxis(out.reshape(len(stacked) // m, m, *lead, j), 1, -2))
+            d = len(lead)  # the samples' axis first, then back before the joints (transposes: moveaxis checks
+            # its arguments at a cost beyond the transposes')
+            out = self.stacked @ samples.transpose(d, *range(d), d + 1).reshape(n, -1)
+            parts = list(out.reshape(3, m, *lead, j).transpose(0, *range(2, d + 2), 1, d + 2))
         if self.quadrature == 0:
-            parts.insert(0, samples)
+            # On the samples' own grid q is the samples (b0 = I gives them back, to the bit but a zero's
+            # sign): the products by constant matrices that follow take them without a transposing copy.
+            # The full product stays: BLAS sums a row the same way only where the row is in the same place.
+            parts[0] = samples
         return parts[0], parts[1], parts[2]
 
 

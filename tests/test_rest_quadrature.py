@@ -94,6 +94,22 @@ def test_grid_operators_are_the_splines_values_at_the_nodes(boundary):
     np.testing.assert_allclose(at_samples.weights, 1 / 9)
 
 
+@pytest.mark.parametrize("quadrature", [0, 3])
+@pytest.mark.parametrize("lead", [(), (1,), (5,), (2, 3)])
+def test_grid_apply_is_the_operators_products_for_any_batch(quadrature, lead):
+    """One product for a batch of any shape gives each trajectory's b @ samples; on the samples' own grid q
+    is the samples themselves."""
+    rng = np.random.default_rng(3)
+    samples = rng.normal(size=(*lead, 9, 4))
+    grid = evaluation_grid(9, 1.5, "rest", quadrature)
+    out = grid.apply(samples)
+    for part, b in zip(out, (grid.b0, grid.b1, grid.b2), strict=True):
+        assert part.shape == (*lead, len(grid.t), 4)
+        np.testing.assert_allclose(part, np.einsum("mn,...nj->...mj", b, samples), rtol=1e-13, atol=1e-13)
+    if quadrature == 0:
+        assert out[0] is samples
+
+
 def test_quadrature_torque_rms_is_the_integral_the_samples_alias(arm):
     """K = 4 nodes per segment give the dense (1 ms) torque RMS; the samples do not for a wiggly q(t)."""
     rng = np.random.default_rng(5)
