@@ -106,9 +106,14 @@ def cga_crossover(rng: np.random.Generator, parents: np.ndarray, pci: float, pcc
     mu, sigma = _bump_parameters(rng, (pairs, joints), samples)
     w = tanh_step(_index(samples), mu, sigma)
     w.transpose(0, 2, 1)[~crossing] = 1.0  # the rows that do not cross: W = 1 keeps each parent
-    children = parents.copy()
-    children[0 : 2 * pairs : 2] = w * a + (1.0 - w) * b
-    children[1 : 2 * pairs : 2] = (1.0 - w) * a + w * b
+    v = 1.0 - w
+    children = np.empty_like(parents)
+    children[2 * pairs :] = parents[2 * pairs :]  # an odd population's last individual
+    first, second = children[0 : 2 * pairs : 2], children[1 : 2 * pairs : 2]
+    np.multiply(w, a, out=first)  # each child written in place: W P1 + (1 - W) P2, (1 - W) P1 + W P2
+    first += v * b
+    np.multiply(v, a, out=second)
+    second += w * b
     return children
 
 

@@ -142,6 +142,11 @@ class ArmScene:
         foot = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "foot")
         self.floor_z = float(model.site_pos[foot][2])
         self._fixed: tuple[bytes, list[SceneEntity]] | None = None  # (target, its fixed entities)
+        # What every pose's messages share (names, the links' offsets): copied, then stamped and turned.
+        self._frames = FrameTransforms()
+        for name, parent, offset in zip(self.frames, self.parents, self.offsets, strict=True):
+            self._frames.transforms.add(parent_frame_id=parent, child_frame_id=name).translation.CopyFrom(offset)
+        self._joint_names = JointStates(joints=[JointState(name=n) for n in self.joint_names])
 
     def transforms(self, q: np.ndarray, ns: int) -> FrameTransforms:
         """``foxglove.FrameTransforms`` of the moving frames (the links) at configuration ``q`` ``(4,)`` rad,
@@ -155,14 +160,12 @@ class ArmScene:
         turn = np.concatenate([np.cos(half), np.sin(half) * self.axes], axis=-1)  # (K, 4, 4): w, x, y, z
         rot = _quat_product(self.body_quats, turn).tolist()  # built in place from Python floats, as _line
         out = []
-        for k, t in enumerate(ns):
+        for turns, t in zip(rot, ns, strict=True):
             when = stamp(t)
             message = FrameTransforms()
-            for j, (name, parent, offset) in enumerate(zip(self.frames, self.parents, self.offsets, strict=True)):
-                w, x, y, z = rot[k][j]
-                transform = message.transforms.add(parent_frame_id=parent, child_frame_id=name)
+            message.CopyFrom(self._frames)
+            for transform, (w, x, y, z) in zip(message.transforms, turns, strict=True):
                 transform.timestamp.CopyFrom(when)
-                transform.translation.CopyFrom(offset)
                 transform.rotation.x, transform.rotation.y, transform.rotation.z, transform.rotation.w = x, y, z, w
             out.append(message)
         return out
@@ -180,11 +183,13 @@ class ArmScene:
 
     def joint_states(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, ns: int) -> JointStates:
         """``foxglove.JointStates``: MuJoCo's joint names, position (rad), velocity (rad/s), effort (N m)."""
-        joints = [
-            JointState(name=n, position=float(a), velocity=float(v), effort=float(e))
-            for n, a, v, e in zip(self.joint_names, q, qd, tau, strict=True)
-        ]
-        return JointStates(timestamp=stamp(ns), joints=joints)
+        message = JointStates()
+        message.CopyFrom(self._joint_names)
+        message.timestamp.CopyFrom(stamp(ns))
+        values = zip(message.joints, *(np.asarray(v, dtype=float).tolist() for v in (q, qd, tau)), strict=True)
+        for joint, a, v, e in values:
+            joint.position, joint.velocity, joint.effort = a, v, e
+        return message
 
     def _entity(self, ns: int, frame: str, name: str, what: str, frame_locked: bool = True) -> SceneEntity:
         return SceneEntity(
