@@ -17,9 +17,10 @@ and simulated alike, plays from :data:`MOTION_START_S`. Each message's publish t
 wall clock when it was written.
 
 Files are what MCAP's own writers make and Foxglove expects: chunked, zstd-compressed,
-with message indexes, a summary section and CRCs. Chunks are small
+with message indexes, a summary section and CRCs. While a run goes, chunks are small
 (:data:`CHUNK_SIZE`, about one generation's messages), and the file is flushed as each
-chunk completes, so a crash loses at most the open chunk. Reading them back: :mod:`ikbench.runlog.read`.
+chunk completes, so a crash loses at most the open chunk; what is written at once (the
+playback) is one chunk (:meth:`McapLog.at_once`). Reading them back: :mod:`ikbench.runlog.read`.
 """
 
 from __future__ import annotations
