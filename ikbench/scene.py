@@ -221,9 +221,9 @@ class ArmScene:
             entity.CopyFrom(fixed)
             entity.timestamp.CopyFrom(when)
         if path is not None:
-            trail = update.entities.add()
-            trail.CopyFrom(self._entity(ns, self.root, "effector_path", "effector path", frame_locked=False))
+            trail = self._entity(ns, self.root, "effector_path", "effector path", frame_locked=False)
             trail.lines.append(_line(path, 0.01, False, _color((0.2, 0.5, 0.9, 1.0))))
+            update.entities.append(trail)
             miss = float(np.linalg.norm(path[-1] - target))
             if miss > MISS_SHOWN_M:
                 update.entities.append(self._miss(ns, path[-1], target, miss))
