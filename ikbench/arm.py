@@ -229,18 +229,17 @@ class Arm:
         self._K = p.inertia_axial[1:] - p.inertia_other[1:]
         self._M11_const = p.inertia_other[1:].sum() + p.inertia_joint[0]
         self._L = L
-        self._filled: dict[tuple[int, tuple[int, ...]], np.ndarray] = {}
+        self._lengths_by_shape: dict[tuple[int, ...], np.ndarray] = {}
 
-    def _full(self, v: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-        """The constant ``v`` (an attribute of this arm) broadcast to ``shape``, contiguous, made once per shape
-        (a population's shape repeats every generation): numpy multiplies by a broadcast ``(3,)`` vector
-        three values at a time, 8x slower than by an array of the same shape, for the same numbers."""
-        key = (id(v), shape)
-        out = self._filled.get(key)
+    def _lengths(self, shape: tuple[int, ...]) -> np.ndarray:
+        """L2..L4 (m) broadcast to ``shape`` ``(..., 3)``, contiguous and read-only, made once per shape (a
+        population's shape repeats every generation): numpy multiplies by a broadcast ``(3,)`` vector three
+        values at a time, 8x slower than by an array of the same shape, for the same numbers."""
+        out = self._lengths_by_shape.get(shape)
         if out is None:
-            if len(self._filled) >= 16:  # a few shapes are in use at a time
-                self._filled.clear()
-            out = self._filled[key] = np.broadcast_to(v, shape).copy()
+            if len(self._lengths_by_shape) >= 16:  # a few shapes are in use at a time
+                self._lengths_by_shape.clear()
+            out = self._lengths_by_shape[shape] = np.broadcast_to(self._L, shape).copy()
             out.setflags(write=False)
         return out
 
@@ -437,7 +436,7 @@ class Arm:
         complex-safe."""
         c, s = self._planar(q)
         w = _rows(qd, _PLANAR)
-        L = self._full(self._L, c.shape)
+        L = self._lengths(c.shape)
         cL, sL = c * L, s * L
         rho = _rows(cL, _CUMULATE)
         rho_dot = _rows(sL * w, _CUMULATE)  # sign dropped: only its square is used
