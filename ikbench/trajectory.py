@@ -246,8 +246,9 @@ class EvaluationGrid:
             parts = [out[:m], out[m : 2 * m], out[2 * m :]]
         else:
             lead, (n, j) = samples.shape[:-2], samples.shape[-2:]
-            d = len(lead)  # the samples' axis first, then back before the joints (transposes: moveaxis checks
-            # its arguments at a cost beyond the transposes')
+            # The samples' axis first, then back before the joints: transposes, not moveaxis, whose
+            # argument checks cost more than the transposes.
+            d = len(lead)
             out = self.stacked @ samples.transpose(d, *range(d), d + 1).reshape(n, -1)
             parts = list(out.reshape(3, m, *lead, j).transpose(0, *range(2, d + 2), 1, d + 2))
         if self.quadrature == 0:
