@@ -58,7 +58,11 @@ def repair(
     samples, joints = genome.shape[-2:]
     rows = (samples, joints)
     lo, hi = (np.broadcast_to(b, rows).reshape(-1) for b in (lower, upper))  # no copy for bounds given (N, 4)
-    out = np.clip(genome.reshape(-1, samples * joints), lo, hi)
+    # np.clip's loop is scalar; maximum and minimum are vectorised (2-4x faster). The bound goes second:
+    # where the two compare equal (0.0 and -0.0) each returns its second operand, the bound, as np.clip
+    # does, and a NaN passes through both (the test holds them to np.clip's bits).
+    out = np.maximum(genome.reshape(-1, samples * joints), lo)
+    np.minimum(out, hi, out=out)
     where = np.flatnonzero(fixed)
     out[:, where] = values.reshape(-1)[where]
     return out.reshape(genome.shape)

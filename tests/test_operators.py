@@ -48,10 +48,12 @@ def test_repair_is_saturation_then_the_fixed_entries_to_the_bit(pop, samples, se
     rng = np.random.default_rng(seed)
     genome = rng.normal(0.0, 2.0, (2 * pop if strided else pop, samples, 4))
     genome[rng.random(genome.shape) < 0.1] = -0.0
+    genome[rng.random(genome.shape) < 0.1] = 0.0
     genome[rng.random(genome.shape) < 0.02] = np.nan
     genome = genome[::2] if strided else genome
     lower, upper = rng.uniform(-1.5, 0.0, 4), rng.uniform(0.0, 1.5, 4)
-    lower[0] = 0.0  # a bound at zero: -0.0 saturates to +0.0, as np.clip gives it
+    lower[0] = 0.0  # bounds at zero: -0.0 saturates to +0.0 below, +0.0 to -0.0 above, as np.clip gives them
+    lower[1], upper[1] = -1.0, -0.0
     fixed = rng.random((samples, 4)) < 0.3
     values = rng.normal(size=(samples, 4))
     before = genome.copy()
