@@ -162,9 +162,10 @@ def _sweep(
     for i, (cell, seed) in enumerate(runs):
         settings = grid.settings(cell, seed)
         folder = run_dir(out, cell, seed)
-        done = reusable_result(folder / RUN_LOG_NAME, make_config(settings, arm), arm)
+        log = folder / RUN_LOG_NAME
+        done = reusable_result(log, make_config(settings, arm), arm) if log.is_file() else None  # a new sweep: none
         if done is not None:
-            rows[i] = {**cell, "seed": seed, **_row(done, folder / RUN_LOG_NAME, True)}
+            rows[i] = {**cell, "seed": seed, **_row(done, log, True)}
         else:
             tasks.append((i, settings, str(folder)))
     stop = should_stop or (lambda: False)

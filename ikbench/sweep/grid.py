@@ -21,7 +21,7 @@ from ikbench.arm import Arm
 from ikbench.config import SETTING_NAMES, make_config
 from ikbench.errors import InputError
 from ikbench.files import read_text
-from ikbench.problem import check_problem
+from ikbench.problem import Problem, check_problem
 from ikbench.report import report_tables
 
 MAX_RUNS = 100_000  # a grid's runs: each is a run folder and a row; counted before any is built
@@ -152,10 +152,13 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
                 "make the axis values differ in their first 6 significant digits"
             )
     arm = arm or Arm.load()
+    checked: set[Problem] = set()  # the problems found sound: a grid's runs share a few (each check solves the IK)
     for cell, seed in grid.runs:
         try:
             cfg = make_config(grid.settings(cell, seed), arm)
-            check_problem(cfg.problem, arm, exact_reach=True)  # every run is graded against E*
+            if cfg.problem not in checked:
+                check_problem(cfg.problem, arm, exact_reach=True)  # every run is graded against E*
+                checked.add(cfg.problem)
         except InputError as exc:
             raise InputError(f"grid {name_or_path}, cell {cell_key(cell)}: {exc}") from None
     return grid
