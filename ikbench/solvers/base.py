@@ -128,6 +128,8 @@ class Algorithm(Protocol):
 
 
 _RANDOM_LOCK = threading.Lock()
+_ONE_BY_ONE = 32  # a tournament's last entrants are drawn one at a time: cheaper than numpy's calls for them
+_WORD = np.dtype("<u4")  # a Mersenne Twister word, as getrandbits(32 k).to_bytes(4 k, "little") lays them out
 
 
 class DeapRandom:
@@ -164,26 +166,29 @@ class DeapRandom:
         ``weighted`` ``(P,)`` is each individual's fitness times its DEAP weight. DEAP's
         ``selTournament`` draws each entrant by ``random.choice``, i.e. ``getrandbits(k)`` with
         k = P.bit_length(), redrawn while >= P; each such call takes one 32-bit word of the
-        Mersenne Twister, its top k bits. Here the words come in bulk, the accepted ones are
-        picked in numpy, and the stream is advanced by exactly the words DEAP would have used.
-        The winner is the first entrant of highest weighted fitness, as ``max`` picks it.
+        Mersenne Twister, its top k bits. Here the words come in bulk and the accepted ones are
+        picked in numpy: as many words at a time as entrants are still missing, which DEAP would
+        draw in any case (one word gives at most one entrant), so the stream ends where DEAP's
+        does; the last few one by one, as DEAP draws them. The winner is the first entrant of
+        highest weighted fitness, as ``max`` picks it.
         """
         n = len(weighted)
         bits, need = n.bit_length(), n * tournsize
-        state = self._random.getstate()
-        words = 2 * need
-        while True:
-            raw = self._random.getrandbits(32 * words).to_bytes(4 * words, "little")
-            drawn = np.frombuffer(raw, dtype="<u4") >> np.uint32(32 - bits)
-            accepted = np.flatnonzero(drawn < n)
-            if len(accepted) >= need:
-                break
-            self._random.setstate(state)
-            words *= 2
-        used = int(accepted[need - 1]) + 1
-        self._random.setstate(state)
-        self._random.getrandbits(32 * used)  # advance by exactly the words DEAP would draw
-        entrants = drawn[accepted[:need]].astype(np.intp).reshape(n, tournsize)
+        shift = np.uint32(32 - bits)
+        accepted: list[np.ndarray] = []
+        missing = need
+        while missing > _ONE_BY_ONE:
+            raw = self._random.getrandbits(32 * missing).to_bytes(4 * missing, "little")
+            drawn = np.frombuffer(raw, dtype=_WORD) >> shift
+            accepted.append(drawn[drawn < n])
+            missing -= len(accepted[-1])
+        last = []
+        while len(last) < missing:
+            entrant = self._random.getrandbits(bits)
+            if entrant < n:
+                last.append(entrant)
+        accepted.append(np.array(last, dtype=np.uint32))
+        entrants = np.concatenate(accepted).astype(np.intp).reshape(n, tournsize)
         return entrants[np.arange(n), np.argmax(weighted[entrants], axis=1)]
 
     def tournament_dcd_indices(self, weighted: np.ndarray, crowding: np.ndarray, k: int) -> np.ndarray:
