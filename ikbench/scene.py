@@ -142,11 +142,14 @@ class ArmScene:
         foot = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "foot")
         self.floor_z = float(model.site_pos[foot][2])
         self._fixed: tuple[bytes, list[SceneEntity]] | None = None  # (target, its fixed entities)
-        # What every pose's messages share (names, the links' offsets): copied, then stamped and turned.
+        # What every pose's messages share (names, the links' offsets, the path's style): copied, then
+        # stamped and turned or filled.
         self._frames = FrameTransforms()
         for name, parent, offset in zip(self.frames, self.parents, self.offsets, strict=True):
             self._frames.transforms.add(parent_frame_id=parent, child_frame_id=name).translation.CopyFrom(offset)
         self._joint_names = JointStates(joints=[JointState(name=n) for n in self.joint_names])
+        self._trail = self._entity(0, self.root, "effector_path", "effector path", frame_locked=False)
+        self._trail.lines.append(_line(np.empty((0, 3)), 0.01, False, _color((0.2, 0.5, 0.9, 1.0))))
 
     def transforms(self, q: np.ndarray, ns: int) -> FrameTransforms:
         """``foxglove.FrameTransforms`` of the moving frames (the links) at configuration ``q`` ``(4,)`` rad,
@@ -221,9 +224,12 @@ class ArmScene:
             entity.CopyFrom(fixed)
             entity.timestamp.CopyFrom(when)
         if path is not None:
-            trail = self._entity(ns, self.root, "effector_path", "effector path", frame_locked=False)
-            trail.lines.append(_line(path, 0.01, False, _color((0.2, 0.5, 0.9, 1.0))))
-            update.entities.append(trail)
+            trail = update.entities.add()
+            trail.CopyFrom(self._trail)  # a ready-made entity and line, stamped and given the path
+            trail.timestamp.CopyFrom(when)
+            add = trail.lines[0].points.add
+            for x, y, z in np.asarray(path, dtype=float).tolist():
+                add(x=x, y=y, z=z)
             miss = float(np.linalg.norm(path[-1] - target))
             if miss > MISS_SHOWN_M:
                 update.entities.append(self._miss(ns, path[-1], target, miss))
