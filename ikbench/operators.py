@@ -108,8 +108,11 @@ def cga_crossover(rng: np.random.Generator, parents: np.ndarray, pci: float, pcc
     a, b = parents[0 : 2 * pairs : 2], parents[1 : 2 * pairs : 2]
     crossing = (rng.random((pairs, 1)) < pci) & (rng.random((pairs, joints)) < pcc)
     mu, sigma = _bump_parameters(rng, (pairs, joints), samples)
-    w = tanh_step(_index(samples), mu, sigma)
-    w.transpose(0, 2, 1)[~crossing] = 1.0  # the rows that do not cross: W = 1 keeps each parent
+    # W = 1 keeps each parent; the K rows that cross get their steps, computed as the joints of one
+    # individual: each step's numbers are the same, and the rows that do not cross cost nothing.
+    w = np.ones((pairs, samples, joints))
+    pair, row = np.nonzero(crossing)
+    w[pair, :, row] = tanh_step(_index(samples), mu[None, pair, row], sigma[None, pair, row])[0].T
     v = 1.0 - w
     children = np.empty_like(parents)
     children[2 * pairs :] = parents[2 * pairs :]  # an odd population's last individual
