@@ -53,11 +53,11 @@ def repair(
     ``fixed`` ``(N, 4)`` bool marks entries that never change (the start sample, theta_1's
     final sample); ``values`` ``(N, 4)`` holds them.
     """
-    # Each genome as one row of N x 4 values against bounds tiled to that row: numpy broadcasts a
+    # Each genome as one row of N x 4 values against bounds laid out as that row: numpy broadcasts a
     # (4,) array over (P, N, 4) four values at a time (2-3x slower, for the same numbers).
     samples, joints = genome.shape[-2:]
-    rows = (samples, joints)
-    lo, hi = (np.broadcast_to(b, rows).reshape(-1) for b in (lower, upper))  # no copy for bounds given (N, 4)
+    size = samples * joints
+    lo, hi = (b.reshape(-1) if b.size == size else np.tile(b, samples) for b in (lower, upper))  # (N, 4): a view
     # np.clip's loop is scalar; maximum and minimum are vectorised (2-4x faster). The bound goes second:
     # where the two compare equal (0.0 and -0.0) each returns its second operand, the bound, as np.clip
     # does, and a NaN passes through both (the test holds them to np.clip's bits).

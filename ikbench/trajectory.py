@@ -29,12 +29,21 @@ _BC_TYPE: dict[str, Literal["not-a-knot", "clamped"]] = {"free": "not-a-knot", "
 
 
 def time_grid(samples: int, duration: float) -> np.ndarray:
-    """Sample times t_k = k T / (N - 1) (s), shape ``(samples,)``."""
+    """Sample times t_k = k T / (N - 1) (s), shape ``(samples,)``, read-only (made once per grid)."""
     if samples < 2:
         raise ValueError(f"samples must be >= 2, got {samples}")
     if not (np.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be a positive number of seconds, got {duration}")
-    return np.linspace(0.0, float(duration), int(samples))
+    return _times(int(samples), float(duration))
+
+
+@lru_cache(maxsize=64)
+def _times(samples: int, duration: float) -> np.ndarray:
+    # np.linspace costs more than what most callers do with its times (a trajectory checks its grid and
+    # writes its knots for every new best of a run)
+    t = np.linspace(0.0, duration, samples)
+    t.flags.writeable = False
+    return t
 
 
 def _bc(boundary: str) -> Literal["not-a-knot", "clamped"]:
