@@ -182,7 +182,7 @@ class DeapRandom:
             drawn = np.frombuffer(raw, dtype=_WORD) >> shift
             accepted.append(drawn[drawn < n])
             missing -= len(accepted[-1])
-        last = []
+        last: list[int] = []
         while len(last) < missing:
             entrant = self._random.getrandbits(bits)
             if entrant < n:
