@@ -61,7 +61,7 @@ def repair(
     # np.clip's loop is scalar; maximum and minimum are vectorised (2-4x faster). The bound goes second:
     # where the two compare equal (0.0 and -0.0) each returns its second operand, the bound, as np.clip
     # does, and a NaN passes through both (the test holds them to np.clip's bits).
-    out = np.maximum(genome.reshape(-1, samples * joints), lo)
+    out = np.maximum(genome.reshape(-1, size), lo)
     np.minimum(out, hi, out=out)
     where = np.flatnonzero(fixed)
     out[:, where] = values.reshape(-1)[where]
