@@ -46,7 +46,7 @@ from ikbench.solvers.base import Params
 from ikbench.solvers.driver import Best, Generation, Observer, Outcome, drive
 from ikbench.standby import Standby, plotting_beside
 from ikbench.trajectory import SplineTrajectory, Trajectory, spline_operators, time_grid
-from ikbench.urdf import urdf
+from ikbench.urdf import urdf_of
 from ikbench.workers import worker_count
 
 RUN_LOG_NAME = "run.mcap"
@@ -277,7 +277,7 @@ def _run_log(log_path: Path, arm: Arm, cfg: RunConfig, command_line: list[str] |
         log.event("info", f"{cfg.algorithm} run started: target {list(cfg.problem.target)} m, seed {cfg.seed}")
         target = np.asarray(cfg.problem.target, dtype=float)
         scene = ArmScene(arm.model)
-        log.robot(scene, PLAN, urdf(arm.model))
+        log.robot(scene, PLAN, urdf_of(arm.xml))
         show_pose(log, scene, np.asarray(cfg.problem.start), target, None, log.origin_ns)  # from the start
         log.flush()
         yield log

@@ -8,12 +8,14 @@ cylinder and two spheres (URDF has no capsule). Published in a run log on
 
 from __future__ import annotations
 
+from functools import lru_cache
 from xml.etree import ElementTree as ET
 
 import mujoco
 import numpy as np
 
 from ikbench.arm import LINK_BODIES
+from ikbench.model import compile_model
 
 ROOT_LINK = "world"
 EFFECTOR_LINK = "effector"
@@ -99,3 +101,10 @@ def urdf(model: mujoco.MjModel, name: str = "arm4dof") -> str:
     ET.SubElement(fixed, "child", link=EFFECTOR_LINK)
     ET.indent(robot)
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
+
+
+@lru_cache(maxsize=8)
+def urdf_of(xml: str) -> str:
+    """:func:`urdf` of the model compiled from the MJCF text ``xml``, made once per text (a model is compiled
+    once per text, :func:`ikbench.model.compile_model`; a sweep's runs each log their arm's)."""
+    return urdf(compile_model(xml))
