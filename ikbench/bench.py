@@ -314,6 +314,26 @@ def idle_and_loaded(measure: Callable[[], dict], rounds: int = 2) -> tuple[dict,
     return best_of(idle), best_of(loaded)
 
 
+def bench_machine(repeats: int = 5) -> dict:
+    """Loops with no ikbench code in them, one process and one thread: a pure-Python loop and numpy's tan
+    over 200,000 values (s). Their ``under_load_ratio`` is the machine's own: how much a busy process
+    on the other core slows a lone loop here (a virtual machine's cores need not be independent), the
+    floor the other ratios are read against."""
+    values = np.random.default_rng(0).uniform(-1.0, 1.0, 200_000)
+
+    def python_loop() -> int:
+        total = 0
+        for i in range(1_000_000):
+            total += i * i
+        return total
+
+    def numpy_loop() -> None:
+        for _ in range(10):
+            np.tan(values)
+
+    return {"python_loop_s": _best_time(python_loop, repeats), "numpy_tan_s": _best_time(numpy_loop, repeats)}
+
+
 def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
     """The suite's instance API against the bare energy it wraps, on batches of ``population`` (exact
     formulation, the default instance): each per evaluation (us), the difference (within the machine's
@@ -351,11 +371,16 @@ def bench_all(quick: bool = False) -> dict:
     alternated rounds, each figure the best of two)."""
     arm = Arm.load()
     if quick:
-        return {"dynamics": bench_dynamics(arm, repeats=3), "suite_api": bench_suite_api(arm, repeats=3)}
+        return {
+            "machine": bench_machine(repeats=1),
+            "dynamics": bench_dynamics(arm, repeats=3),
+            "suite_api": bench_suite_api(arm, repeats=3),
+        }
     suite_api = bench_suite_api(arm)
     quality = bench_quality(arm)
     graded = bench_graded(arm)
     timed: dict[str, Callable[[], dict]] = {
+        "machine": bench_machine,
         "dynamics": lambda: bench_dynamics(arm),
         "ga_loop_seconds": lambda: bench_ga_speed(arm),
         "optimize": lambda: bench_optimize(arm),
@@ -365,6 +390,7 @@ def bench_all(quick: bool = False) -> dict:
     for key, measure in timed.items():  # each group idle and loaded side by side: seconds apart, not minutes
         idle[key], loaded[key] = idle_and_loaded(measure)
     return {
+        "machine": idle["machine"],
         "dynamics": idle["dynamics"],
         "suite_api": suite_api,
         "ga_loop_seconds": idle["ga_loop_seconds"],

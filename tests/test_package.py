@@ -27,6 +27,9 @@ def test_bench_prints_one_json_object(tmp_path):
     assert dyn["torques_max_relative_difference_vs_mujoco"] < 1e-9
     assert dyn["torques_us_per_sample"] > 0 and dyn["mj_inverse_loop_us_per_sample"] > 0
     assert dyn["torques_with_gradient_us_per_sample"] > 0
+    # the machine's own loops: time figures (a ratio under load is taken of each), no ikbench code in them
+    assert set(figures["machine"]) == {"python_loop_s", "numpy_tan_s"}
+    assert all(v > 0 for v in figures["machine"].values())
 
 
 def test_version_has_one_source():
