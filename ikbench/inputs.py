@@ -21,8 +21,13 @@ from ikbench.config import CONFIG_SCHEMA, RunConfig, make_config
 from ikbench.errors import InputError
 from ikbench.runlog import TOPIC_BEST, TOPIC_CONFIG, TOPIC_GENERATION, TOPIC_RESULT, RunLog, read_run
 from ikbench.schemas import SCHEMAS
+from ikbench.trajectory import time_grid
 
 LIMIT_SLACK = 1e-6  # rad: a logged angle this far past a joint limit is round-off, farther is not a plan
+# A logged velocity or acceleration beyond these is no plan: the settings' extremes (1000 samples in 0.01 s,
+# angles within 2 pi) reach about 1e9 rad/s and 1e14 rad/s^2, and the torques of these stay finite numbers.
+MAX_SPEED = 1e10  # rad/s
+MAX_ACCELERATION = 1e16  # rad/s^2
 
 
 def _check(message: object, schema: dict, where: str) -> None:
@@ -98,6 +103,14 @@ def _check_trajectory(message: dict, cfg: RunConfig, arm: Arm, where: str) -> No
     rows = message.get("samples") or []
     if rows and len(rows) != p.samples:
         raise InputError(f"{where}: samples has {len(rows)} entries, the config {p.samples}")
+    for k, (row, t) in enumerate(zip(rows, time_grid(p.samples, p.duration), strict=True)):
+        if not math.isclose(row["t"], t, rel_tol=1e-9, abs_tol=1e-12 * p.duration):
+            raise InputError(f"{where}: samples[{k}]/t = {row['t']} s is not the config's sample time {t:.12g} s")
+        for field, bound, unit in (("qd", MAX_SPEED, "rad/s"), ("qdd", MAX_ACCELERATION, "rad/s^2")):
+            if any(abs(v) > bound for v in row[field]):
+                raise InputError(
+                    f"{where}: samples[{k}]/{field} = {row[field]} {unit}: beyond any plan (|{field}| <= {bound:g})"
+                )
     angles = [k["q"] for k in rep.get("knots", [])] + [r["q"] for r in rows]
     for q in angles:
         if any(

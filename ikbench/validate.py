@@ -17,6 +17,7 @@ torques, as the SPEC asks of the model, even where q(t) touches a limit between 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -164,7 +165,14 @@ def _replay(
     # 1. inverse dynamics at the points the run evaluated: the samples (as logged), or the
     # quadrature nodes (the representation evaluated there), with the run's weights.
     tau_mj = inverse_dynamics(model, qs, qds, qdds)
-    tau_an = arm.torques(qs, qds, qdds)
+    with np.errstate(over="ignore", invalid="ignore"):  # the logged samples are checked against this next
+        tau_an = arm.torques(qs, qds, qdds)
+        rms_an = float(torque_rms_of(tau_an))
+    if not (np.isfinite(tau_mj).all() and math.isfinite(rms_an)):  # an attached model can be any model
+        raise InputError(
+            f"{run.path}: the logged samples' velocities or accelerations give torques beyond any number "
+            "(no motion of the arm has them)"
+        )
     if quadrature:
         tg, weights = evaluation_nodes(len(ts), traj.duration, quadrature)
         mujoco_rms = float(torque_rms_of(inverse_dynamics(model, *traj.evaluate(tg)), weights))

@@ -372,6 +372,25 @@ def _put(value, path, new):
     return copy
 
 
+@pytest.mark.parametrize(
+    ("where", "value", "named"),
+    [
+        (("samples", 0, "qd", 0), 7.4e76, "samples[0]/qd"),  # the fuzzer's find: torques past any float
+        (("samples", 3, "qdd", 1), 1e300, "samples[3]/qdd"),
+        (("samples", 2, "t"), 7e76, "samples[2]/t"),  # a log time past MCAP's 64 bits
+        (("samples", 5, "t"), -3.0, "samples[5]/t"),
+    ],
+)
+def test_logged_samples_beyond_any_plan_are_refused_by_name(small_run, tmp_path, where, value, named):
+    """A result's samples with a velocity, an acceleration or a time no plan has: validate refuses the file in one
+    line naming the field (it crashed writing the non-finite torques, or the time, to its log), and writes nothing."""
+    crafted = _put(read_run(small_run).result, where, value)
+    path = _crafted(small_run, tmp_path / "run.mcap", result=lambda _: crafted)
+    with pytest.raises(InputError, match=named.replace("[", r"\[").replace("]", r"\]")):
+        validate(path, tmp_path / "v", figures=False)
+    assert not (tmp_path / "v").exists() or not any((tmp_path / "v").iterdir())
+
+
 @pytest.mark.slow
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
