@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import math
 import os
 import re
 import signal
 import sys
+import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -547,5 +549,25 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def run() -> None:
+    """The console script (and ``python -m ikbench.cli``): exits with :func:`main`'s code.
+
+    When main returns, the command's work is complete: its files are closed, its processes ended, its
+    output flushed. The interpreter's teardown, which then frees every module and object one by one, costs
+    0.1-0.2 s here after a run's imports (a tenth of a default run), so the process ends at once instead,
+    once every ``atexit`` handler has run as at any exit. With a thread still running (none of ikbench's
+    own outlive a command) it exits the usual way, which waits for it."""
+    code = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except OSError:  # a closed or full stream: the usual exit reports it
+        sys.exit(code)
+    if threading.active_count() == 1:
+        atexit._run_exitfuncs()  # the handlers an exit runs (temporary folders, logging, multiprocessing)
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
