@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import contextlib
 import json
 import math
 import os
@@ -565,6 +566,9 @@ def run() -> None:
         sys.exit(code)
     if threading.active_count() == 1:
         atexit._run_exitfuncs()  # the handlers an exit runs (temporary folders, logging, multiprocessing)
+        with contextlib.suppress(OSError):  # what a handler printed
+            sys.stdout.flush()
+            sys.stderr.flush()
         os._exit(code)
     sys.exit(code)
 

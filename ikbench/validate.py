@@ -165,19 +165,21 @@ def _replay(
     # 1. inverse dynamics at the points the run evaluated: the samples (as logged), or the
     # quadrature nodes (the representation evaluated there), with the run's weights.
     tau_mj = inverse_dynamics(model, qs, qds, qdds)
-    with np.errstate(over="ignore", invalid="ignore"):  # the logged samples are checked against this next
+    # A crafted log's samples, or an attached model's masses, can take the dynamics past any float: refused
+    # below, before anything is written.
+    with np.errstate(over="ignore", invalid="ignore"):
         tau_an = arm.torques(qs, qds, qdds)
-        rms_an = float(torque_rms_of(tau_an))
-    if not (np.isfinite(tau_mj).all() and math.isfinite(rms_an)):  # an attached model can be any model
+        if quadrature:
+            tg, weights = evaluation_nodes(len(ts), traj.duration, quadrature)
+            mujoco_rms = float(torque_rms_of(inverse_dynamics(model, *traj.evaluate(tg)), weights))
+        else:
+            mujoco_rms = float(torque_rms_of(tau_mj))
+        finite = np.isfinite(tau_mj).all() and math.isfinite(float(torque_rms_of(tau_an))) and math.isfinite(mujoco_rms)
+    if not finite:
         raise InputError(
-            f"{run.path}: the logged samples' velocities or accelerations give torques beyond any number "
-            "(no motion of the arm has them)"
+            f"{run.path}: the logged samples (their velocities, accelerations) and the attached model (its "
+            "masses, inertias) give torques beyond any number: no arm's motion has them"
         )
-    if quadrature:
-        tg, weights = evaluation_nodes(len(ts), traj.duration, quadrature)
-        mujoco_rms = float(torque_rms_of(inverse_dynamics(model, *traj.evaluate(tg)), weights))
-    else:
-        mujoco_rms = float(torque_rms_of(tau_mj))
     relative = abs(mujoco_rms - logged_rms) / max(abs(mujoco_rms), 1e-300)
     q_rebuilt = traj.evaluate(ts)[0]
 

@@ -391,6 +391,17 @@ def test_logged_samples_beyond_any_plan_are_refused_by_name(small_run, tmp_path,
     assert not (tmp_path / "v").exists() or not any((tmp_path / "v").iterdir())
 
 
+def test_an_attached_model_whose_torques_pass_any_number_is_refused(small_run, tmp_path):
+    """A log whose attached model has masses of 1e300 kg: its inverse dynamics are not numbers, and validate
+    refuses the file in one line (it would crash writing them)."""
+    import re
+
+    xml = re.sub(r'mass="[^"]*"', 'mass="1e300"', read_run(small_run).model_xml)
+    path = _crafted(small_run, tmp_path / "run.mcap", model=xml.encode())
+    with pytest.raises(InputError, match="beyond any number"):
+        validate(path, tmp_path / "v", figures=False)
+
+
 @pytest.mark.slow
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
