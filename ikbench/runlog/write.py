@@ -18,7 +18,7 @@ wall clock when it was written.
 
 Files are what MCAP's own writers make and Foxglove expects: chunked, zstd-compressed,
 with message indexes, a summary section and CRCs. While a run goes, chunks are small
-(:data:`CHUNK_SIZE`, about one generation's messages), and the file is flushed as each
+(:data:`CHUNK_SIZE`, a generation's messages or two), and the file is flushed as each
 chunk completes, so a crash loses at most the open chunk; what is written at once (the
 playback) is one chunk (:meth:`McapLog.at_once`). Reading them back: :mod:`ikbench.runlog.read`.
 """
@@ -78,7 +78,8 @@ class ArmTopics:
 
 PLAN = ArmTopics.under("/plan")  # the run's arm (run.mcap)
 SIM = ArmTopics.under("/sim")  # MuJoCo's simulated arm (validation.mcap)
-CHUNK_SIZE = 8 * 1024  # bytes: about one generation's messages (a best trajectory is ~7 kB of JSON)
+CHUNK_SIZE = 8 * 1024  # bytes: a generation or two (its record and best ~3 kB of JSON, a new best's scene
+# and frames ~1.6 kB more)
 WHOLE_FILE_CHUNK_SIZE = 1024 * 1024  # a log written in one go (validation.mcap): MCAP's default
 MESSAGE_RECORD_BYTES = 31  # an MCAP message record's bytes beside its data (opcode, length, header)
 
