@@ -9,6 +9,7 @@ import contextlib
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -386,7 +387,7 @@ def test_logged_samples_beyond_any_plan_are_refused_by_name(small_run, tmp_path,
     line naming the field (it crashed writing the non-finite torques, or the time, to its log), and writes nothing."""
     crafted = _put(read_run(small_run).result, where, value)
     path = _crafted(small_run, tmp_path / "run.mcap", result=lambda _: crafted)
-    with pytest.raises(InputError, match=named.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(InputError, match=re.escape(named)):
         validate(path, tmp_path / "v", figures=False)
     assert not (tmp_path / "v").exists() or not any((tmp_path / "v").iterdir())
 
@@ -394,8 +395,6 @@ def test_logged_samples_beyond_any_plan_are_refused_by_name(small_run, tmp_path,
 def test_an_attached_model_whose_torques_pass_any_number_is_refused(small_run, tmp_path):
     """A log whose attached model has masses of 1e300 kg: its inverse dynamics are not numbers, and validate
     refuses the file in one line (it would crash writing them)."""
-    import re
-
     xml = re.sub(r'mass="[^"]*"', 'mass="1e300"', read_run(small_run).model_xml)
     path = _crafted(small_run, tmp_path / "run.mcap", model=xml.encode())
     with pytest.raises(InputError, match="beyond any number"):
