@@ -94,9 +94,19 @@ class Objective:
 
     # The solvers' arrays are well-formed by construction: the arm's unchecked inner functions
     # save the per-call checks in the GA's hot loop (they were a tenth of its time).
-    def energies(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Simple energy (20) and torque RMS (18, N m) of trajectories on the grid ``(P, M, 4)`` -> ``(P,)`` each."""
-        return arm._simple_energy(q, qd), torque_rms_of(arm._torques(q, qd, qdd), self.grid_weights)
+    def energies(
+        self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, optimised: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Simple energy (20) and torque RMS (18, N m) of trajectories on the grid ``(P, M, 4)`` -> ``(P,)`` each.
+
+        ``optimised`` ``(P,)``: their optimised energy (:meth:`energy_of`) if already known, which is then
+        not computed again (a new best's is its batch's: the same numbers).
+        """
+        kind = self.energy_kind.name
+        known = optimised is not None
+        simple = optimised if known and kind == "simple" else arm._simple_energy(q, qd)
+        rms = optimised if known and kind == "torque-rms" else torque_rms_of(arm._torques(q, qd, qdd), self.grid_weights)
+        return simple, rms
 
     def energy_of(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """The optimised energy of trajectories on the grid ``(P, M, 4)`` -> ``(P,)``."""

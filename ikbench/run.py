@@ -387,8 +387,8 @@ def bests_of_samples(cfg: RunConfig, arm: Arm, samples: np.ndarray, fitness: Seq
 
     encoding, objective = SplineEncoding(cfg.problem, arm), cfg.objective()
     grid = encoding.trajectories(samples)
-    simple, rms = objective.energies(arm, *grid)
     energy = objective.energy_of(arm, *grid)
+    simple, rms = objective.energies(arm, *grid, energy)
     error = objective.error_of(arm, samples[:, -1])
     q, qd, qdd = encoding.samples(samples)
     return [

@@ -39,3 +39,27 @@ def test_evaluate_scores_a_population_in_one_call(arm):
     np.testing.assert_allclose(scores.error, ((arm.effector(q[:, -1]) - target) ** 2).sum(-1))
     np.testing.assert_allclose(scores.energy, arm.torque_rms(q, qd, qdd))
     np.testing.assert_allclose(scores.fitness, 0.999 * scores.error + 0.001 * scores.energy)
+
+
+@pytest.mark.parametrize("energy", ["simple", "torque-rms"])
+def test_energies_take_the_known_optimised_energy_and_compute_the_other(arm, energy):
+    """A new best's optimised energy is its batch's; energies() reuses it and computes only the other one."""
+    rng = np.random.default_rng(1)
+    q = rng.uniform(arm.lower, arm.upper, (5, 20, 4))
+    qd, qdd = rng.normal(size=(2, 5, 20, 4))
+    obj = Objective("mse", energy, 0.01, np.array([1.0, 1.0, 2.0]))
+    simple, rms = obj.energies(arm, q, qd, qdd)
+    np.testing.assert_array_equal(simple, arm.simple_energy(q, qd))
+    np.testing.assert_array_equal(rms, arm.torque_rms(q, qd, qdd))
+    # A marker in place of the optimised energy shows which one is taken, and that the other is computed.
+    marker = np.full(5, -1.0)
+    simple_known, rms_known = obj.energies(arm, q, qd, qdd, marker)
+    if energy == "simple":
+        np.testing.assert_array_equal(simple_known, marker)
+        np.testing.assert_array_equal(rms_known, rms)
+    else:
+        np.testing.assert_array_equal(rms_known, marker)
+        np.testing.assert_array_equal(simple_known, simple)
+    # The batch's own optimised energy gives the same numbers as computing both.
+    for got, want in zip(obj.energies(arm, q, qd, qdd, obj.energy_of(arm, q, qd, qdd)), (simple, rms), strict=True):
+        np.testing.assert_array_equal(got, want)

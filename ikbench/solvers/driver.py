@@ -125,7 +125,7 @@ class Polish(Protocol):
 
 def best_of(encoding: Encoding, objective: Objective, arm: Arm, step: Step) -> Best:
     """The :class:`Best` record of an algorithm's pick."""
-    simple, rms = objective.energies(arm, *encoding.trajectories(step.genome[None]))
+    simple, rms = objective.energies(arm, *encoding.trajectories(step.genome[None]), np.array([step.energy]))
     q, qd, qdd = encoding.samples(step.genome)
     return Best(
         trajectory=encoding.representation(step.genome),
