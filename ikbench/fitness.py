@@ -102,10 +102,15 @@ class Objective:
         ``optimised`` ``(P,)``: their optimised energy (:meth:`energy_of`) if already known, which is then
         not computed again (a new best's is its batch's: the same numbers).
         """
-        kind = self.energy_kind.name
-        known = optimised is not None
-        simple = optimised if known and kind == "simple" else arm._simple_energy(q, qd)
-        rms = optimised if known and kind == "torque-rms" else torque_rms_of(arm._torques(q, qd, qdd), self.grid_weights)
+        field = self.energy_kind.field
+        if optimised is not None and field == "simple_energy":
+            simple = optimised
+        else:
+            simple = arm._simple_energy(q, qd)
+        if optimised is not None and field == "torque_rms":
+            rms = optimised
+        else:
+            rms = torque_rms_of(arm._torques(q, qd, qdd), self.grid_weights)
         return simple, rms
 
     def energy_of(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
