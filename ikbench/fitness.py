@@ -103,14 +103,12 @@ class Objective:
         not computed again (a new best's is its batch's: the same numbers).
         """
         field = self.energy_kind.field
-        if optimised is not None and field == "simple_energy":
-            simple = optimised
-        else:
-            simple = arm._simple_energy(q, qd)
-        if optimised is not None and field == "torque_rms":
-            rms = optimised
-        else:
-            rms = torque_rms_of(arm._torques(q, qd, qdd), self.grid_weights)
+        simple = optimised if optimised is not None and field == "simple_energy" else arm._simple_energy(q, qd)
+        rms = (
+            optimised
+            if optimised is not None and field == "torque_rms"
+            else torque_rms_of(arm._torques(q, qd, qdd), self.grid_weights)
+        )
         return simple, rms
 
     def energy_of(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
