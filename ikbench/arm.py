@@ -54,6 +54,23 @@ def _rows(x: np.ndarray, m: np.ndarray) -> np.ndarray:
     return (x.reshape(-1, x.shape[-1]) @ m).reshape(*x.shape[:-1], *m.shape[1:])
 
 
+def _running_sum(x: np.ndarray, first: int = 0) -> np.ndarray:
+    """The running sum of ``x[..., first : first + 3]`` over its last axis: ``x @ _PLANAR`` (``first`` 1, q
+    of ``(..., 4)`` to phi_2..phi_4) or ``x @ _CUMULATE`` (``first`` 0, ``(..., 3)``), the numbers BLAS gives.
+
+    BLAS sums each column in order, from 0.0 (so a zero comes out +0.0): three additions do the same
+    without a matrix product's packing and zeroing (twice as fast on a population's arrays). A single
+    row is left to BLAS, whose vector product sums in pairs.
+    """
+    if x.size <= x.shape[-1]:
+        return _rows(x, _PLANAR if first else _CUMULATE)
+    out = np.empty((*x.shape[:-1], 3), dtype=np.result_type(x, 0.0))
+    np.add(x[..., first], 0.0, out=out[..., 0])
+    np.add(out[..., 0], x[..., first + 1], out=out[..., 1])
+    np.add(out[..., 1], x[..., first + 2], out=out[..., 2])
+    return out
+
+
 def _sum3(x: np.ndarray) -> np.ndarray:
     """``x.sum(-1, keepdims=True)`` over a last axis of length 3, in the order numpy adds them (the same
     numbers), without a reduction's per-element overhead (4-5x faster on these arrays)."""
@@ -283,18 +300,18 @@ class Arm:
 
     # -- kinematics ---------------------------------------------------------------
     def _planar(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return cos_sin(_rows(q, _PLANAR))
+        return cos_sin(_running_sum(q, 1))
 
     def joint_positions(self, q: object) -> np.ndarray:
         """Foot, shoulder, elbow, wrist, effector positions (m), ``(..., 4)`` -> ``(..., 5, 3)``."""
         q = as_array(q, "q", (4,))
         c, s = self._planar(q)
-        rho = np.concatenate([np.zeros((*q.shape[:-1], 2)), _rows(self._L * c, _CUMULATE)], axis=-1)
+        rho = np.concatenate([np.zeros((*q.shape[:-1], 2)), _running_sum(self._L * c)], axis=-1)
         z = np.concatenate(
             [
                 np.full((*q.shape[:-1], 1), -self.lengths[0]),
                 np.zeros((*q.shape[:-1], 1)),
-                _rows(self._L * s, _CUMULATE),
+                _running_sum(self._L * s),
             ],
             axis=-1,
         )
@@ -362,8 +379,8 @@ class Arm:
         of the torques once more (complex steps cost 8-12 times as much).
         """
         c, s = self._planar(q)
-        w = _rows(qd, _PLANAR)
-        a = _rows(qdd, _PLANAR)
+        w = _running_sum(qd, 1)
+        a = _running_sum(qdd, 1)
         w1, a1 = qd[..., :1], qdd[..., :1]
         w2 = w * w
         # The planar joints: the four vectors of their equations, each times D; Q_b the generalised
@@ -381,7 +398,7 @@ class Arm:
         tau = np.concatenate([m11 * a1 + w1 * dm_w, _rows(Q, _CUMULATE.T)], axis=-1)
 
         def pull(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            g0, gQ = g[..., :1], _rows(g[..., 1:], _CUMULATE)
+            g0, gQ = g[..., :1], _running_sum(g[..., 1:])
             # tau_0 = m11 a1 + w1 (dM11 . w) and Q, into dM11, w1 and w
             g_dM11 = g0 * w1 * w - 0.5 * w1 * w1 * gQ
             g_w1 = g0 * dm_w - w1 * _sum3(gQ * dM11)
@@ -435,12 +452,12 @@ class Arm:
         qd of sum(g * v^2), each ``(..., 4)`` (reverse mode, by hand). No input checks; the value is
         complex-safe."""
         c, s = self._planar(q)
-        w = _rows(qd, _PLANAR)
+        w = _running_sum(qd, 1)
         L = self._lengths(c.shape)
         cL, sL = c * L, s * L
-        rho = _rows(cL, _CUMULATE)
-        rho_dot = _rows(sL * w, _CUMULATE)  # sign dropped: only its square is used
-        z_dot = _rows(cL * w, _CUMULATE)
+        rho = _running_sum(cL)
+        rho_dot = _running_sum(sL * w)  # sign dropped: only its square is used
+        z_dot = _running_sum(cL * w)
         w1 = qd[..., 0:1]
         v2 = rho_dot * rho_dot + z_dot * z_dot + rho * rho * (w1 * w1)
 

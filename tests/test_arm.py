@@ -258,3 +258,26 @@ def test_speed_pullback_and_effector_jacobian_against_complex_steps(u, qd):
         # the complex step through tan(x / 2) (cos_sin) loses a few digits beside x = +-pi, a joint limit
         # of theta_1: the reference there is good to ~1e-12, so the bound is the pullbacks' own, 1e-11
         np.testing.assert_allclose(jac[..., j], arm._effector(probe).imag / step, rtol=0, atol=1e-11)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(2, 40),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from([0.0, 0.3]),
+)
+def test_running_sums_are_blas_products_to_the_bit(rows, seed, zeros):
+    """The kinematics' running sums (phi_2..phi_4 from q, and cumulated link terms) give the bits of the
+    matrix products they replace, signed zeros and rounding included, on any number of rows."""
+    from ikbench.arm import _CUMULATE, _PLANAR, _running_sum
+
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=(rows, 4)) * 10.0 ** rng.integers(-6, 7, size=(rows, 4))
+    q[rng.random(q.shape) < zeros] = 0.0
+    q[rng.random(q.shape) < zeros] *= -1.0  # some zeros negative
+    x = q[:, :3].copy()
+    for got, want in ((_running_sum(q, 1), q @ _PLANAR), (_running_sum(x), x @ _CUMULATE)):
+        assert got.shape == want.shape
+        np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+    # a batch's leading axes are kept
+    np.testing.assert_array_equal(_running_sum(q.reshape(1, rows, 4), 1)[0], _running_sum(q, 1))
