@@ -328,3 +328,46 @@ def test_the_logged_frames_place_the_effector_where_mujoco_does_and_the_path_is_
     path = arm.effector(q)
     (line,) = next(e for e in scene.scene(np.ones(3), 0, path=path).entities if e.id == "effector_path").lines
     assert [[p.x, p.y, p.z] for p in line.points] == path.tolist()
+
+
+def test_a_failed_write_names_the_log_and_leaves_what_is_on_disk(tmp_path, monkeypatch):
+    """A write the system refuses (a full disk: an OSError with no file name) says which log it was, for a
+    JSON or a protobuf message, and what was flushed before it stays as it was."""
+    import errno
+
+    from ikbench.runlog import McapLog
+
+    class Disk:
+        """The log's file, which fills up when told."""
+
+        def __init__(self, file):
+            self.file, self.full = file, False
+
+        def write(self, data):
+            if self.full:
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return self.file.write(data)
+
+        def __getattr__(self, name):
+            return getattr(self.file, name)
+
+    path, opened = tmp_path / "run.mcap", []
+    real_open = Path.open
+
+    def open_(self, *args, **kwargs):
+        file = real_open(self, *args, **kwargs)
+        if self != path:
+            return file
+        opened.append(Disk(file))
+        return opened[-1]
+
+    monkeypatch.setattr(Path, "open", open_)
+    log = McapLog(path, "<mujoco/>", chunk_size=1)
+    log.event("info", "on disk")
+    size = path.stat().st_size
+    opened[0].full = True
+    for write in (lambda: log.event("info", "lost"), lambda: log.write("/x", "ikbench.Generation", b"{}")):
+        with pytest.raises(OSError) as raised:
+            write()
+        assert raised.value.filename == str(path) and raised.value.errno == errno.ENOSPC
+    assert path.stat().st_size == size

@@ -117,6 +117,21 @@ def to_json(obj: object) -> bytes:
     return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":")).encode()
 
 
+class _NamingTheFile:
+    """A context in which a failed write (a full disk) says which file: the chunks already on disk stay
+    readable. One per log, entered for every message (a generator's context costs several times more)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, traceback: object) -> None:
+        if isinstance(exc, OSError) and exc.filename is None:
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
+
+
 class McapLog:
     """An MCAP run log: JSON and Foxglove protobuf channels, the model attached; channels made on first use."""
 
@@ -134,6 +149,7 @@ class McapLog:
         :data:`ikbench.schemas.SCHEMAS` (the run's config). ``origin_ns``: the timeline's origin
         (a validation log takes its run's), by default the wall clock now."""
         self.path = Path(path)
+        self._naming_the_file = _NamingTheFile(self.path)
         try:
             self._file: IO[bytes] = self.path.open("xb")  # exclusive creation: a log is never overwritten
         except FileExistsError:
@@ -201,20 +217,10 @@ class McapLog:
             self._whole = False
         self.flush()
 
-    @contextmanager
-    def _naming_the_file(self) -> Iterator[None]:
-        """A failed write (a full disk) says which file: the chunks already on disk stay readable."""
-        try:
-            yield
-        except OSError as exc:
-            if exc.filename is not None:
-                raise
-            raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
-
     def write(self, topic: str, schema: str, message: dict | bytes, ns: int | None = None) -> None:
         """Write one JSON message on ``topic`` (``schema`` a name of the log's JSON Schemas) at ``ns`` (by
         default the latest message's time); ``message`` a dict, or the bytes :func:`to_json` makes of one."""
-        with self._naming_the_file():
+        with self._naming_the_file:
             channel = self._channel(
                 topic,
                 schema,
@@ -226,7 +232,7 @@ class McapLog:
     def write_proto(self, topic: str, message: Any, ns: int | None = None) -> None:
         """Write one Foxglove protobuf message on ``topic`` at ``ns``."""
         name = type(message).DESCRIPTOR.full_name
-        with self._naming_the_file():
+        with self._naming_the_file:
             channel = self._channel(topic, name, "protobuf", lambda: register_schema(self._writer, type(message)))
             self._add(channel, ns, message.SerializeToString())
 
@@ -267,13 +273,13 @@ class McapLog:
 
     def add_metadata(self, name: str, values: dict[str, object]) -> None:
         """A metadata record ``name`` (values as text; MCAP metadata is string to string)."""
-        with self._naming_the_file():
+        with self._naming_the_file:
             self._writer.add_metadata(name, {k: str(v) for k, v in values.items()})
 
     def flush(self) -> None:
         """Finish the open chunk and put everything written so far on disk (a run's config and start,
         before its search: a run killed at any moment after this leaves a log that says what it was)."""
-        with self._naming_the_file():
+        with self._naming_the_file:
             self._writer.flush()
             self._file.flush()
             self._flushed = self._file.tell()
@@ -283,7 +289,7 @@ class McapLog:
         """Write the last chunk, the summary and the footer; the file is then complete."""
         if not self.closed:
             self.closed = True
-            with self._naming_the_file():
+            with self._naming_the_file:
                 try:
                     self._writer.finish()
                 finally:
