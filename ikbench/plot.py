@@ -126,7 +126,10 @@ def save_figure(fig: Figure, path: Path, dpi: float | None = None) -> Path:
         fig.set_dpi(dpi)
     try:
         canvas = FigureCanvasAgg(fig)
-        canvas.draw()
+        # Text unhinted: FreeType's autohinter (matplotlib's default) is a fifth of a figure's drawing time,
+        # and unhinted glyphs read as well at these sizes. Set for the drawing only, not for the process.
+        with matplotlib.rc_context({"text.hinting": "no_hinting"}):
+            canvas.draw()
         return write_atomic(path, png(np.asarray(canvas.buffer_rgba())))
     finally:
         fig.set_dpi(own)
