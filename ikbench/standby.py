@@ -10,6 +10,7 @@ pipes), so a command that is refused a moment later has paid almost nothing for 
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import os
 import pickle
@@ -217,7 +218,13 @@ def _stand_by(down: int, up: int, task: str) -> None:
         return
     reply: tuple[bool, Any] = (False, None)
     try:
-        run = _named(task)
+        # The collector off while importing: an import makes hundreds of thousands of objects, none of them
+        # garbage, and the collections they set off cost 5-10% of its time here.
+        gc.disable()
+        try:
+            run = _named(task)
+        finally:
+            gc.enable()
         with os.fdopen(down, "rb") as asked:
             args = pickle.load(asked)
         reply = (True, run(*args))
