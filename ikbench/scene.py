@@ -150,6 +150,7 @@ class ArmScene:
         self._joint_names = JointStates(joints=[JointState(name=n) for n in self.joint_names])
         self._trail = self._entity(0, self.root, "effector_path", "effector path", frame_locked=False)
         self._trail.lines.append(_line(np.empty((0, 3)), 0.01, False, _color((0.2, 0.5, 0.9, 1.0))))
+        self._miss = self._miss_entity()
 
     def transforms(self, q: np.ndarray, ns: int) -> FrameTransforms:
         """``foxglove.FrameTransforms`` of the moving frames (the links) at configuration ``q`` ``(4,)`` rad,
@@ -232,7 +233,7 @@ class ArmScene:
                 add(x=x, y=y, z=z)
             miss = float(np.linalg.norm(path[-1] - target))
             if miss > MISS_SHOWN_M:
-                update.entities.append(self._miss(ns, path[-1], target, miss))
+                self._add_miss(update, when, path[-1], target, miss)
         return update
 
     def _fixed_entities(self, target: np.ndarray) -> list[SceneEntity]:
@@ -281,19 +282,27 @@ class ArmScene:
             e.append(link)
         return e
 
-    def _miss(self, ns: int, end: np.ndarray, target: np.ndarray, miss: float) -> SceneEntity:
-        """The line from where the effector ends to the target, with its length in mm beside it."""
-        e = self._entity(ns, self.root, "miss", f"the effector ends {miss * 1000:.3g} mm from the target", False)
+    def _add_miss(self, update: SceneUpdate, when: Timestamp, end: np.ndarray, target: np.ndarray, miss: float) -> None:
+        """The line from where the effector ends to the target, with its length in mm beside it, stamped
+        ``when``: a copy of a ready-made entity (:meth:`_miss_entity`), its points, label and texts set."""
+        e = update.entities.add()
+        e.CopyFrom(self._miss)
+        e.timestamp.CopyFrom(when)
+        e.metadata[0].value = f"the effector ends {miss * 1000:.3g} mm from the target"
+        add = e.lines[0].points.add
+        for x, y, z in np.asarray([end, target], dtype=float).tolist():
+            add(x=x, y=y, z=z)
+        label = e.texts[0]
+        position = label.pose.position
+        position.x, position.y, position.z = (0.5 * (end + target) + np.array([0.0, 0.0, 0.08])).tolist()
+        label.text = f"miss {miss * 1000:.3g} mm"
+
+    def _miss_entity(self) -> SceneEntity:
+        """The miss's line and label with no points, place, length or time (:meth:`_add_miss` fills them)."""
+        e = self._entity(0, self.root, "miss", "", False)
         red = _color((0.85, 0.1, 0.1, 1.0))
-        e.lines.append(_line(np.array([end, target]), 3.0, True, red))
+        e.lines.append(_line(np.empty((0, 3)), 3.0, True, red))
         e.texts.append(
-            TextPrimitive(
-                pose=_pose(0.5 * (end + target) + np.array([0.0, 0.0, 0.08])),
-                billboard=True,
-                font_size=14.0,
-                scale_invariant=True,
-                color=red,
-                text=f"miss {miss * 1000:.3g} mm",
-            )
+            TextPrimitive(pose=_pose(np.zeros(3)), billboard=True, font_size=14.0, scale_invariant=True, color=red)
         )
         return e
