@@ -15,6 +15,7 @@ show the simulated arm over the planned one (drawn translucent: a ghost).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import mujoco
@@ -96,18 +97,15 @@ def _line(points: np.ndarray, thickness: float, scale_invariant: bool, color: Co
     return line
 
 
-def _quat_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The Hamilton products a b of quaternions (w, x, y, z) along the last axis (broadcast)."""
-    aw, ax, ay, az = (a[..., k] for k in range(4))
-    bw, bx, by, bz = (b[..., k] for k in range(4))
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
+def _quat_product(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
+    """The Hamilton product a b of quaternions (w, x, y, z)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
     )
 
 
@@ -136,6 +134,7 @@ class ArmScene:
         ]
         self.axes = np.array([model.jnt_axis[j] for j in self.joints])  # (4, 3) in each link's frame
         self.body_quats = np.array([model.body_quat[b] for b in self.bodies])  # (4, 4) w, x, y, z
+        self._turning = list(zip(self.body_quats.tolist(), self.axes.tolist(), strict=True))  # as floats
         self.offsets = [_vec(model.body_pos[b]) for b in self.bodies]
         site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, EFFECTOR_FRAME)
         self.effector_offset = model.site_pos[site].copy()
@@ -159,16 +158,17 @@ class ArmScene:
 
     def motion(self, q: np.ndarray, ns: Sequence[int]) -> list[FrameTransforms]:
         """:meth:`transforms` at each configuration of ``q`` ``(K, 4)`` rad and its time in ``ns`` ``(K,)``:
-        each link's rotation, the body's own times the joint's turn, for all K at once."""
-        half = 0.5 * np.asarray(q, dtype=float)[..., None]  # (K, 4, 1)
-        turn = np.concatenate([np.cos(half), np.sin(half) * self.axes], axis=-1)  # (K, 4, 4): w, x, y, z
-        rot = _quat_product(self.body_quats, turn).tolist()  # built in place from Python floats, as _line
+        each link's rotation, the body's own times the joint's turn."""
+        # In Python floats: a pose's four rotations are a few dozen products, fewer than the numpy calls they
+        # took on (K, 4, 4) arrays, and the same numbers (IEEE operations in the same order, libm's cos and sin).
         out = []
-        for turns, t in zip(rot, ns, strict=True):
+        for half, t in zip((0.5 * np.asarray(q, dtype=float)).tolist(), ns, strict=True):
             when = stamp(t)
             message = FrameTransforms()
             message.CopyFrom(self._frames)
-            for transform, (w, x, y, z) in zip(message.transforms, turns, strict=True):
+            for transform, h, (body, (ax, ay, az)) in zip(message.transforms, half, self._turning, strict=True):
+                s = math.sin(h)
+                w, x, y, z = _quat_product(body, (math.cos(h), s * ax, s * ay, s * az))
                 transform.timestamp.CopyFrom(when)
                 transform.rotation.x, transform.rotation.y, transform.rotation.z, transform.rotation.w = x, y, z, w
             out.append(message)
