@@ -154,12 +154,12 @@ class SplineTrajectory:
 
     def to_dict(self) -> dict:
         """JSON-ready representation (radians, seconds): the knots as ``{"t", "q"}`` objects."""
-        t = time_grid(len(self.samples), self.duration)
+        t = time_grid(len(self.samples), self.duration).tolist()
         return {
             "kind": self.kind,
             "boundary": self.boundary,
             "duration": self.duration,
-            "knots": [{"t": float(tk), "q": qk.tolist()} for tk, qk in zip(t, self.samples, strict=True)],
+            "knots": [{"t": tk, "q": qk} for tk, qk in zip(t, self.samples.tolist(), strict=True)],
         }
 
 
