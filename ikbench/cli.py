@@ -24,6 +24,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 from ikbench.console import Bar, Stop  # noqa: E402
 from ikbench.errors import InputError, mujoco_gl_error, system_error  # noqa: E402
 from ikbench.solvers import NAMES as ALGORITHMS  # noqa: E402
+from ikbench.standby import importing  # noqa: E402
 
 if TYPE_CHECKING:
     from ikbench.solvers.driver import Generation
@@ -170,13 +171,15 @@ def _print_run(args: argparse.Namespace, summary: dict) -> None:
 
 
 def _cmd_optimize(args: argparse.Namespace) -> int:
-    from ikbench.config import OPTIMIZE, make_config
+    with importing():
+        from ikbench.config import OPTIMIZE, make_config
 
     settings = _settings(args, OPTIMIZE_OPTIONS)
     settings["algorithm"] = OPTIMIZE
     cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
-    from ikbench.arm import Arm
-    from ikbench.run import optimize_run
+    with importing():
+        from ikbench.arm import Arm
+        from ikbench.run import optimize_run
 
     arm = Arm.load()
     bar = Bar(None, "start")  # the total comes with the first refinement
@@ -207,12 +210,14 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
     from ikbench.standby import plotting_standby
 
     with plotting_standby() as painter:  # first: it imports the plotting while this process imports the run
-        from ikbench.config import make_config
+        with importing():
+            from ikbench.config import make_config
 
         settings = _settings(args, EVOLVE_OPTIONS)
         cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
-        from ikbench.arm import Arm
-        from ikbench.run import evolve
+        with importing():
+            from ikbench.arm import Arm
+            from ikbench.run import evolve
 
         arm = Arm.load()
         bar = Bar(cfg.generations + 1, "gen")
@@ -247,7 +252,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     from ikbench.standby import plotting_standby
 
     with plotting_standby() as painter:  # first: it imports the plotting while this process imports the replay
-        from ikbench.validate import validate
+        with importing():
+            from ikbench.validate import validate
 
         summary = validate(args.log, args.out, args.tolerance, args.kp, args.kd, args.render, painter)
     if args.json:
@@ -262,7 +268,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from ikbench.standby import plotting_standby
 
     with plotting_standby() as painter:  # first: it imports the plotting while this process imports the runs
-        from ikbench.sweep import load_grid, sweep
+        with importing():
+            from ikbench.sweep import load_grid, sweep
 
         grid = load_grid(args.grid)
         bar = Bar(len(grid.runs), "run")

@@ -204,6 +204,19 @@ def die_with_parent() -> bool:
     return True
 
 
+@contextlib.contextmanager
+def importing() -> Iterator[None]:
+    """The garbage collector off while modules are imported (as it was, after): an import makes hundreds of
+    thousands of objects and no garbage, and the collections they set off cost 5-10% of its time here."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def _named(name: str) -> Callable[..., Any]:
     """The function ``package.module:function``, its module imported."""
     module, _, function = name.partition(":")
@@ -218,13 +231,8 @@ def _stand_by(down: int, up: int, task: str) -> None:
         return
     reply: tuple[bool, Any] = (False, None)
     try:
-        # The collector off while importing: an import makes hundreds of thousands of objects, none of them
-        # garbage, and the collections they set off cost 5-10% of its time here.
-        gc.disable()
-        try:
+        with importing():
             run = _named(task)
-        finally:
-            gc.enable()
         with os.fdopen(down, "rb") as asked:
             args = pickle.load(asked)
         reply = (True, run(*args))

@@ -109,3 +109,25 @@ def test_the_summary_is_handed_on_while_the_figures_are_drawn_and_they_are_compl
     with pytest.raises(RuntimeError, match="the hook failed"):
         evolve(cfg, tmp_path / "b", arm, on_summary=fails)
     assert sorted(p.name for p in (tmp_path / "b").glob("*.png")) == ["arm.png", "convergence.png", "joints.png"]
+
+
+def test_importing_turns_the_collector_off_and_back_as_it_was():
+    """Imports run with the garbage collector off; after them it is as it was, on or off."""
+    import gc
+
+    from ikbench.standby import importing
+
+    assert gc.isenabled()
+    with importing():
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with importing():
+            assert not gc.isenabled()
+        assert not gc.isenabled()  # a caller's own choice is kept
+    finally:
+        gc.enable()
+    with pytest.raises(ImportError), importing():
+        import ikbench_no_such_module  # noqa: F401
+    assert gc.isenabled()  # and after a failed import
