@@ -5,6 +5,7 @@ same runs on a Dask cluster (:func:`run_on_dask`)."""
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import re
 import signal
@@ -18,10 +19,19 @@ from threadpoolctl import threadpool_limits
 from ikbench.errors import InputError
 from ikbench.standby import die_with_parent
 
+_halted: Any = None  # in a worker: its pool's stop flag (a multiprocessing Event), from worker_init
 
-def worker_init(setup: Callable[..., None] | None = None, *args: Any) -> None:
+
+class NotStarted:
+    """What a worker gives back for a job it was handed after its pool was stopped: the job never ran."""
+
+
+def worker_init(halt: Any = None, setup: Callable[..., None] | None = None, *args: Any) -> None:
     """A worker process: dies with the main process (Linux, even on kill -9), ignores SIGINT and
-    SIGTERM, runs BLAS on one thread; then ``setup(*args)`` if given (per-process state)."""
+    SIGTERM, runs BLAS on one thread, and starts no job once ``halt`` (its pool's Event) is set; then
+    ``setup(*args)`` if given (per-process state)."""
+    global _halted
+    _halted = halt
     # Each worker is one of the cores: BLAS threads of its own would spin on the others'
     # (measured: 2 workers with 2 OpenBLAS threads each ran the optimiser 5x slower than with 1).
     threadpool_limits(1)
@@ -51,10 +61,26 @@ def worker_count(workers: int | None, tasks: int | None = None) -> int:
 MAX_WORKERS_PER_CORE = 4  # more processes than this only share the cores
 
 
-def process_pool(workers: int, setup: Callable[..., None] | None = None, *args: Any) -> ProcessPoolExecutor:
-    """A pool of ``workers`` processes started by :func:`worker_init` (the platform's default start:
-    a fork on Linux, which costs milliseconds; elsewhere ``setup`` and ``args`` must pickle)."""
-    return ProcessPoolExecutor(max_workers=workers, initializer=worker_init, initargs=(setup, *args))
+def process_pool(
+    workers: int, halt: Any = None, setup: Callable[..., None] | None = None, *args: Any
+) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes started by :func:`worker_init`, which start no job once ``halt`` (a
+    ``multiprocessing.Event``) is set (the platform's default start: a fork on Linux, which costs
+    milliseconds; elsewhere ``setup`` and ``args`` must pickle)."""
+    return ProcessPoolExecutor(max_workers=workers, initializer=worker_init, initargs=(halt, setup, *args))
+
+
+def unless_halted(remote: Callable[[Any], Any], job: Any) -> Any:
+    """``remote(job)`` in a worker, or :class:`NotStarted` if its pool was stopped before the job began."""
+    if _halted is not None and _halted.is_set():
+        return NotStarted()
+    return remote(job)
+
+
+# Jobs handed to each worker beyond the one it runs: a worker that finishes starts the next at once,
+# without waiting for this process to wake and hand it one (beside a busy process, that wait made the
+# optimiser's refinements 3-10% slower).
+AHEAD = 1
 
 
 def schedule(
@@ -71,10 +97,10 @@ def schedule(
     processes by ``remote(job)`` (top level, picklable; each worker first runs ``setup(*setup_args)``).
 
     ``on_result(j, result)`` sees each result as it comes (in this process) and returns jobs to
-    add, numbered on from the last; they run before the jobs still waiting. Jobs are handed to
-    the workers as they free up (none queued ahead), so added jobs go first and a stop starts no
-    other job. Once ``should_stop()`` is true no job starts any more. Returns the
-    results by job number (None for a job not run) and whether ``should_stop`` stopped it.
+    add, numbered on from the last; they run before the jobs still waiting (after the :data:`AHEAD`
+    per worker already handed out). Once ``should_stop()`` is true no job starts any more: the
+    workers start none of those handed to them (:func:`unless_halted`). Returns the results by job
+    number (None for a job not run) and whether ``should_stop`` stopped it.
     """
     out: list[Any] = [None] * len(jobs)
     waiting = list(enumerate(jobs))
@@ -95,14 +121,15 @@ def schedule(
             if stopping():
                 return out, True
         return out, False
-    pool = process_pool(workers, setup, *setup_args)
+    halt = multiprocessing.Event()
+    pool = process_pool(workers, halt, setup, *setup_args)
     try:
         pending: dict[Future, int] = {}
         stopped = False
         while waiting or pending:
-            while waiting and len(pending) < workers and not stopped:
+            while waiting and len(pending) < (1 + AHEAD) * workers and not stopped:
                 j, job = waiting.pop(0)
-                pending[pool.submit(remote, job)] = j
+                pending[pool.submit(unless_halted, remote, job)] = j
             if not pending:
                 break
             done, _ = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
@@ -114,9 +141,12 @@ def schedule(
                         "a worker process died (killed by the system: out of memory?); "
                         "fewer --workers, or a smaller run, may fit"
                     ) from None
-                finished(pending.pop(future), result)
+                j = pending.pop(future)
+                if not isinstance(result, NotStarted):
+                    finished(j, result)
             if not stopped and stopping():
                 stopped = True
+                halt.set()  # the jobs handed to the workers do not start
                 waiting.clear()
                 for future in list(pending):  # queued in the pool but not started: they never start
                     if future.cancel():
