@@ -132,9 +132,11 @@ class ArmScene:
         self.joint_names = [
             mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or JOINTS[i] for i, j in enumerate(self.joints)
         ]
-        self.axes = np.array([model.jnt_axis[j] for j in self.joints])  # (4, 3) in each link's frame
-        self.body_quats = np.array([model.body_quat[b] for b in self.bodies])  # (4, 4) w, x, y, z
-        self._turning = list(zip(self.body_quats.tolist(), self.axes.tolist(), strict=True))  # as floats
+        # Each link's body rotation (w, x, y, z) and its joint's axis in the link's frame, as floats.
+        self._turning = [
+            (model.body_quat[b].tolist(), model.jnt_axis[j].tolist())
+            for b, j in zip(self.bodies, self.joints, strict=True)
+        ]
         self.offsets = [_vec(model.body_pos[b]) for b in self.bodies]
         site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, EFFECTOR_FRAME)
         self.effector_offset = model.site_pos[site].copy()
