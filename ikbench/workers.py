@@ -79,7 +79,7 @@ def unless_halted(remote: Callable[[Any], Any], job: Any) -> Any:
 
 # Jobs handed to each worker beyond the one it runs: a worker that finishes starts the next at once,
 # without waiting for this process to wake and hand it one (beside a busy process, that wait made the
-# optimiser's refinements 3-10% slower).
+# optimiser's refinements about 9% slower: 3.39 s against 3.12 s, means of four on 2 cores).
 AHEAD = 1
 
 
