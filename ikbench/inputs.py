@@ -59,7 +59,7 @@ def checked_run(path: str | Path) -> tuple[RunLog, RunConfig, Arm]:
     arm = attached_arm(run)
     _check(run.config, CONFIG_SCHEMA, f"{where}: {TOPIC_CONFIG}")
     try:
-        cfg = make_config({k: v for k, v in run.config.items() if v is not None})
+        cfg = make_config({k: v for k, v in run.config.items() if v is not None}, arm)  # the target within its reach
     except InputError as exc:
         raise InputError(f"{where}: {TOPIC_CONFIG}: {exc}") from None
     for topic, name, messages in (
@@ -100,10 +100,11 @@ def _check_trajectory(message: dict, cfg: RunConfig, arm: Arm, where: str) -> No
         raise InputError(f"{where}: representation has {len(rep['knots'])} knots, the config {p.samples} samples")
     if rep["kind"] == "polynomial" and len(rep["coefficients"]) > int(cfg.to_dict()["coefficients"]) + 1:
         raise InputError(f"{where}: representation has more coefficients than the config's degree allows")
-    rows = message.get("samples") or []
-    if rows and len(rows) != p.samples:
+    rows = message.get("samples")  # a result's; a generation's best has none (its representation rebuilds them)
+    if rows is not None and len(rows) != p.samples:
         raise InputError(f"{where}: samples has {len(rows)} entries, the config {p.samples}")
-    for k, (row, t) in enumerate(zip(rows, time_grid(p.samples, p.duration), strict=True)):
+    rows = rows or []
+    for k, (row, t) in enumerate(zip(rows, time_grid(p.samples, p.duration)[: len(rows)], strict=True)):
         if not math.isclose(row["t"], t, rel_tol=1e-9, abs_tol=1e-12 * p.duration):
             raise InputError(f"{where}: samples[{k}]/t = {row['t']} s is not the config's sample time {t:.12g} s")
         for field, bound, unit in (("qd", MAX_SPEED, "rad/s"), ("qdd", MAX_ACCELERATION, "rad/s^2")):

@@ -371,3 +371,35 @@ def test_a_failed_write_names_the_log_and_leaves_what_is_on_disk(tmp_path, monke
             write()
         assert raised.value.filename == str(path) and raised.value.errno == errno.ENOSPC
     assert path.stat().st_size == size
+
+
+@pytest.mark.slow
+def test_a_log_cut_at_every_tenth_is_validated_plotted_and_recovered_or_refused_in_one_line(logs, tmp_path):
+    """A kill during the search leaves a log cut anywhere: validate and plot use its last complete best (or
+    refuse, naming the file, when it holds no trajectory yet), and so do they on ``recover``'s copy of it."""
+    from ikbench.errors import InputError
+    from ikbench.inputs import checked_run
+    from ikbench.plot import plot_run
+    from ikbench.runlog import recover
+
+    data = logs["run"].read_bytes()
+    validated = 0
+    for tenth in range(1, 10):
+        cut = tmp_path / f"cut-{tenth}" / "run.mcap"
+        cut.parent.mkdir()
+        cut.write_bytes(data[: len(data) * tenth // 10])
+        fixed = recover(cut, cut.with_name("recovered.mcap"))["recovered"]
+        for path in (cut, Path(fixed)):
+            try:
+                summary = validate(path, path.parent / f"v-{path.stem}", figures=False)
+            except InputError as exc:
+                said = str(exc)
+                # cut before a first best, or before the config and the model
+                refusals = ("no trajectory yet", "holds no run", "not an ikbench run log")
+                assert str(path) in said and any(words in said for words in refusals), said
+                continue
+            validated += 1
+            assert summary["passed"], summary
+            run, _, _ = checked_run(path)
+            assert plot_run(run, path.parent / f"p-{path.stem}", split=True)
+    assert validated >= 12  # past the first generation a cut log holds a best

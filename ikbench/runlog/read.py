@@ -287,6 +287,11 @@ def read_run(path: str | Path) -> RunLog:
     """Read a ``run.mcap`` written by ``ikbench evolve`` or ``optimize``; InputError if it is not one."""
     contents = read_log(path)
     config = contents.one(TOPIC_CONFIG)
+    if (config is None or MODEL_ATTACHMENT not in contents.attachments) and contents.truncated:
+        raise InputError(
+            f"{contents.path} was cut off before its config and model were complete: it holds no run to read "
+            f"({contents.count} messages recovered)"
+        )
     if config is None or MODEL_ATTACHMENT not in contents.attachments:
         raise InputError(
             f"{contents.path} is an MCAP file but not an ikbench run log "
