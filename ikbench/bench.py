@@ -338,8 +338,8 @@ def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
     """The suite's instance API against the bare energy it wraps, on batches of ``population`` (exact
     formulation, the default instance): each per evaluation (us), the difference (within the machine's
     noise of a few us) and the API's own checks of a batch, timed alone."""
+    from ikbench.evaluation import MAX_BUDGET
     from ikbench.suite import Instance
-    from ikbench.suite.instance import MAX_BUDGET
 
     inst = Instance(0, "exact", budget=MAX_BUDGET, arm=arm)
     X = np.random.default_rng(0).uniform(inst.lower, inst.upper, (population, inst.dimension))

@@ -49,43 +49,30 @@ def _number_or_silverman(text: str) -> float | str:
         raise argparse.ArgumentTypeError(f"expected a number or 'silverman', got {text!r}") from None
 
 
-# evolve option -> (setting name, argparse keyword arguments)
-EVOLVE_OPTIONS: dict[str, tuple[str, dict]] = {
-    "--algorithm": ("algorithm", {"choices": list(ALGORITHMS)}),
-    "--fitness": ("fitness", {"choices": ["mse", "inverse", "correntropy"]}),
-    "--energy": ("energy", {"choices": ["simple", "torque-rms"]}),
-    "--boundary": ("boundary", {"choices": ["free", "rest"], "help": "free (the report's) or rest: qd(0) = qd(T) = 0"}),
-    "--target": ("target", {"nargs": 3, "type": float, "metavar": ("X", "Y", "Z"), "help": "m"}),
-    "--start": ("start", {"nargs": 4, "type": float, "metavar": ("D1", "D2", "D3", "D4"), "help": "degrees"}),
-    "--lambda": ("lambda", {"type": float, "help": "energy weight in (0, 1)"}),
-    "--population": ("population", {"type": int}),
-    "--generations": ("generations", {"type": int}),
-    "--samples": ("samples", {"type": int}),
-    "--duration": ("duration", {"type": float, "help": "s"}),
-    "--pci": ("pci", {"type": float}),
-    "--pcc": ("pcc", {"type": float}),
-    "--pmi": ("pmi", {"type": float}),
-    "--pmc": ("pmc", {"type": float}),
-    "--coefficients": ("coefficients", {"type": int, "help": "polynomial degree N_T"}),
-    "--sigma-mut": ("sigma_mut", {"type": float}),
-    "--eta": ("eta", {"type": float}),
-    "--sigma-error": ("sigma_error", {"type": _number_or_silverman, "metavar": "S|silverman"}),
-    "--sigma-energy": ("sigma_energy", {"type": _number_or_silverman, "metavar": "S|silverman"}),
-    "--reach": ("reach", {"choices": ["penalty", "exact"], "help": "exact: the final sample on the IK set"}),
-    "--polish": ("polish", {"type": int, "metavar": "K", "help": "refine the elite every K generations"}),
-    "--init": ("init", {"choices": ["gauss", "tanh"]}),
-    "--quadrature": (
-        "quadrature",
-        {"type": int, "metavar": "K", "help": "energies at K Gauss-Legendre nodes per segment (0: at the samples)"},
-    ),
-    "--seed": ("seed", {"type": int}),
-}
-# optimize takes the options that define the problem
-OPTIMIZE_OPTIONS = {
-    k: EVOLVE_OPTIONS[k]
-    for k in ("--energy", "--boundary", "--target", "--start", "--samples", "--duration", "--quadrature", "--seed")
-}
-OPTIMIZE_OPTIONS["--starts"] = ("starts", {"type": int, "help": "starts of the coarsest phase of the search"})
+def setting_options(command: str = "evolve") -> dict[str, tuple[str, dict]]:
+    """Option -> (setting name, argparse keyword arguments) of ``command`` (evolve: every setting; optimize:
+    the reference optimiser's), generated from the settings' schemas (the problem's, the fitness's, every
+    algorithm's parameters: :data:`ikbench.config.SETTING_SCHEMAS`); the values are checked, with their
+    bounds, by :func:`ikbench.config.make_config`."""
+    from ikbench.config import CONFIG_FILE_ONLY, OPTIMIZE_SETTINGS, RULE_OR_NUMBER, SETTING_SCHEMAS
+
+    options: dict[str, tuple[str, dict]] = {}
+    for name, schema in SETTING_SCHEMAS.items():
+        if name in CONFIG_FILE_ONLY or (command == "optimize" and name not in OPTIMIZE_SETTINGS):
+            continue
+        if command == "evolve" and name == "starts":
+            continue  # the reference optimiser's (evolve --reference grades with its default)
+        kwargs: dict[str, Any] = {"help": schema["description"].replace("%", "%%")}
+        if name in RULE_OR_NUMBER:
+            kwargs.update(type=_number_or_silverman, metavar=f"S|{RULE_OR_NUMBER[name]}")
+        elif schema["type"] == "string":  # evolve runs the registered algorithms (optimize is its own command)
+            kwargs["choices"] = list(ALGORITHMS) if name == "algorithm" else list(schema["enum"])
+        elif schema["type"] == "array":
+            kwargs.update(nargs=schema["minItems"], type=float, metavar=name.upper())
+        else:
+            kwargs["type"] = int if schema["type"] == "integer" else float
+        options["--" + name.replace("_", "-")] = (name, kwargs)
+    return options
 
 
 def _finite(value: Any) -> Any:
@@ -174,7 +161,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     with importing():
         from ikbench.config import OPTIMIZE, make_config
 
-    settings = _settings(args, OPTIMIZE_OPTIONS)
+    settings = _settings(args, setting_options("optimize"))
     settings["algorithm"] = OPTIMIZE
     cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
     with importing():
@@ -213,7 +200,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
         with importing():
             from ikbench.config import make_config
 
-        settings = _settings(args, EVOLVE_OPTIONS)
+        settings = _settings(args, setting_options())
         cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
         with importing():
             from ikbench.arm import Arm
@@ -345,7 +332,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
                     args.out,
                     args.instances,
                     seeds,
-                    args.budget if args.budget is not None else suite.DEFAULT_BUDGET,
+                    args.budget if args.budget is not None else suite.REPORT_BUDGET,
                     args.workers,
                     args.scheduler,
                     lambda done, _: bar.update(done),
@@ -423,7 +410,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     evolve = _sub(sub, "evolve", help="plan a motion with a genetic algorithm and log it to MCAP")
     evolve.add_argument("--config", type=_path, help="TOML file of settings (flags override it)")
-    for option, (_, kwargs) in EVOLVE_OPTIONS.items():
+    for option, (_, kwargs) in setting_options().items():
         evolve.add_argument(option, default=None, **kwargs)
     evolve.add_argument("--out", type=_path, help="output folder (default runs/<UTC time>-<algorithm>-s<seed>/)")
     evolve.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -435,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     optimize = _sub(sub, "optimize", help="the reference optimum of a problem (gradient method, many starts)")
     optimize.add_argument("--config", type=_path, help="TOML file of settings (flags override it)")
-    for option, (_, kwargs) in OPTIMIZE_OPTIONS.items():
+    for option, (_, kwargs) in setting_options("optimize").items():
         optimize.add_argument(option, default=None, **kwargs)
     optimize.add_argument("--out", type=_path, help="output folder (default runs/<UTC time>-optimize-s<seed>/)")
     optimize.add_argument(

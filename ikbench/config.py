@@ -23,12 +23,13 @@ from typing import TYPE_CHECKING, Any, get_type_hints
 import numpy as np
 
 from ikbench.errors import InputError
+from ikbench.evaluation import check_budget
 from ikbench.fitness import FITNESSES
 from ikbench.optimize import DEFAULT_STARTS
 from ikbench.problem import ENERGIES, Problem, check_problem
 from ikbench.schemas import Schema, integer, num, run_config_schema, text, vector
 from ikbench.solvers import DEFAULT_ALGORITHM, NAMES, registry
-from ikbench.solvers.base import Params
+from ikbench.solvers.base import MAX_GENERATIONS, Params
 from ikbench.trajectory import BOUNDARIES, evaluation_nodes
 
 if TYPE_CHECKING:
@@ -72,6 +73,15 @@ class RunConfig:
     seed: int = 0
     starts: int = DEFAULT_STARTS  # the reference optimiser's first-phase starts (optimize, and grading)
     unused: tuple[tuple[str, Any], ...] = ()  # settings given that this algorithm does not take (logged)
+    budget: int | None = None  # evaluations the search may spend, as set (None: the algorithm's own accounting)
+
+    @property
+    def evaluation_budget(self) -> int | None:
+        """The evaluations the search may spend: the ``budget`` setting, else the algorithm's own accounting
+        (population x (generations + 1)); None: no cap (the reference optimiser's default)."""
+        if self.budget is not None:
+            return self.budget
+        return self.params.budget() if self.params is not None else None
 
     @property
     def generations(self) -> int:
@@ -129,6 +139,7 @@ class RunConfig:
             "sigma_error_rule": f.sigma_error_rule,
             "sigma_energy_rule": f.sigma_energy_rule,
             "generations": self.generations,
+            "budget": self.budget or 0,
             **(dataclasses.asdict(self.params) if self.params is not None else {}),
             **dict(self.unused),
         }
@@ -171,10 +182,21 @@ SETTING_SCHEMAS: dict[str, Schema] = {
     "starts": integer("starts of the reference optimiser's coarsest phase (a third as many on the next)"),
     "sigma_error_rule": text("sigma_1 of (24): fixed, or Silverman's rule on each generation's errors", SIGMA_RULES),
     "sigma_energy_rule": text("sigma_2 of (24): fixed, or Silverman's rule on each generation's energies", SIGMA_RULES),
+    "budget": integer(
+        "evaluations the search may spend (0: the algorithm's own, population x (generations + 1); "
+        "optimize: no cap); given without generations, the budget alone ends a GA's run"
+    ),
     **PARAM_SCHEMAS,
 }
 SETTING_NAMES: tuple[str, ...] = tuple(SETTING_SCHEMAS)
-CONFIG_SCHEMA = run_config_schema(SETTING_SCHEMAS)  # ikbench.RunConfig, the /ikbench/config channel's
+# what the reference optimiser (ikbench optimize) takes: the problem, the seed, its starts and the budget
+OPTIMIZE_SETTINGS = ("energy", "boundary", "target", "start", "samples", "duration", "quadrature", "seed", "starts")
+OPTIMIZE_SETTINGS += ("budget",)
+# settings that take a number or the name of a rule (sigma_error = "silverman": Silverman's rule)
+RULE_OR_NUMBER = {"sigma_error": SIGMA_RULES[1], "sigma_energy": SIGMA_RULES[1]}
+CONFIG_FILE_ONLY = ("sigma_error_rule", "sigma_energy_rule")  # set by RULE_OR_NUMBER's values on the command line
+# ikbench.RunConfig, the /ikbench/config channel's (a log written before the budget setting lacks it)
+CONFIG_SCHEMA = run_config_schema(SETTING_SCHEMAS, optional=("budget",))
 
 
 def _number(name: str, value: object, *, integer: bool = False) -> float | int:
@@ -234,6 +256,12 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
         s.pop("generations", None)  # the algorithm's default
     v = {name: _value(name, value) for name, value in s.items()}
     algorithm = v.get("algorithm", DEFAULT_ALGORITHM)
+    budget = v.pop("budget", 0) or None  # 0: the algorithm's own accounting
+    if budget is not None:
+        check_budget(budget)
+        own = registry().get(algorithm)
+        if "generations" not in v and own is not None and own.params().generations:
+            v["generations"] = MAX_GENERATIONS  # a GA given a budget alone runs until the budget is spent
     start = v.get("start", (90.0, -30.0, 30.0, -20.0))
     problem = Problem(
         start=tuple(float(a) for a in np.radians(np.asarray(start, dtype=float))),
@@ -249,7 +277,7 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
     )
     params, unused = _params(algorithm, {k: x for k, x in v.items() if k in PARAM_SCHEMAS}, problem)
     cfg = RunConfig(
-        problem, start, fitness, algorithm, params, v.get("seed", 0), v.get("starts", DEFAULT_STARTS), unused
+        problem, start, fitness, algorithm, params, v.get("seed", 0), v.get("starts", DEFAULT_STARTS), unused, budget
     )
     _check(cfg)
     if arm is not None:

@@ -154,6 +154,13 @@ class SplineEncoding:
         samples[:, -1, 1:] = x[:, -3:]
         return self.repair(samples)
 
+    def to_vectors(self, genome: np.ndarray) -> np.ndarray:
+        """The search vectors ``(P, D)`` of genomes (the inverse of :meth:`from_vectors` on repaired genomes)."""
+        n, p = self.n, len(genome)
+        inner = genome[:, 1 : n - 1].reshape(p, 4 * (n - 2))
+        end = genome[:, n, :1] if self.exact else genome[:, n - 1, 1:]
+        return np.concatenate([inner, end], axis=1)
+
     def middle_vector(self) -> np.ndarray:
         """A search vector ``(D,)``: the interpolated motion to the middle of the IK set (exact reach) or
         to the middle of the limits."""

@@ -20,6 +20,7 @@ import numpy as np
 from ikbench.arm import Arm
 from ikbench.config import CONFIG_SCHEMA, RunConfig
 from ikbench.errors import InputError
+from ikbench.evaluation import EvaluatedProblem, Evaluations, Observer
 from ikbench.files import prepare_out_dir
 from ikbench.fitness import dense_torque_rms
 from ikbench.grading import grade, reference_optimum
@@ -42,8 +43,8 @@ from ikbench.runlog import (
 )
 from ikbench.scene import ArmScene
 from ikbench.solvers import NAMES, make_algorithm
-from ikbench.solvers.base import Params
-from ikbench.solvers.driver import Best, Generation, Observer, Outcome, drive
+from ikbench.solvers.base import Algorithm, Params
+from ikbench.solvers.driver import Best, Generation, Outcome, drive
 from ikbench.standby import Standby, plotting_beside
 from ikbench.trajectory import SplineTrajectory, Trajectory, spline_operators, time_grid
 from ikbench.urdf import urdf_of
@@ -107,11 +108,13 @@ def show_pose(
 class RunLogObserver(Observer):
     """Writes each generation's record, its best and a progress event every few generations to the log,
     and shows each new best in 3D: the arm at its end, with its effector's path. A generation is
-    stamped by its evaluations of the run's ``budget`` (:func:`search_time`)."""
+    stamped by its evaluations of the run's ``budget`` (:func:`search_time`), or, with no budget, by
+    its index of the ``generations`` the run may take."""
 
-    def __init__(self, log: McapLog, cfg: RunConfig, arm: Arm, budget: int) -> None:
+    def __init__(self, log: McapLog, cfg: RunConfig, arm: Arm, budget: int | None, generations: int = 1) -> None:
         self.log, self.cfg, self.arm = log, cfg, arm
-        self.budget = max(int(budget), 1)
+        self.budget = None if budget is None else max(int(budget), 1)
+        self.generations = max(int(generations), 1)
         self.scene = ArmScene(arm.model)
         self.target = np.asarray(cfg.problem.target, dtype=float)
         self._shown: Best | None = None
@@ -127,7 +130,8 @@ class RunLogObserver(Observer):
         return self._encoded[1] + b',"generation":%d}' % generation  # to_json's separators
 
     def generation(self, record: Generation, best: Best) -> None:
-        ns = search_time(self.log, record.evaluations / self.budget)
+        progress = record.index / self.generations if self.budget is None else record.evaluations / self.budget
+        ns = search_time(self.log, progress)
         self.log.write(TOPIC_GENERATION, "ikbench.Generation", record.to_dict(), ns)
         self.log.write(TOPIC_BEST, "ikbench.Trajectory", self._best_message(best, record.index), ns)
         if best is not self._shown:
@@ -294,14 +298,14 @@ def _run_log(log_path: Path, arm: Arm, cfg: RunConfig, command_line: list[str] |
                 log.close()
 
 
-def _polish(cfg: RunConfig, algorithm: Any, arm: Arm) -> Any:
+def _polish(cfg: RunConfig, algorithm: Any, problem: EvaluatedProblem) -> Any:
     """The memetic polish a config asks for (``polish`` K > 0 on a spline encoding), or None."""
     every = int(getattr(cfg.params, "polish", 0))
     if not every:
         return None
     from ikbench.solvers.polish import MemeticPolish
 
-    return MemeticPolish(algorithm.encoding, cfg.objective(), arm, every)
+    return MemeticPolish(algorithm.encoding, problem, every)
 
 
 def _algorithm_params(cfg: RunConfig) -> Params:
@@ -312,28 +316,32 @@ def _algorithm_params(cfg: RunConfig) -> Params:
     return cfg.params
 
 
+def evaluated_problem(
+    cfg: RunConfig, arm: Arm, algorithm: Algorithm, evaluations: Evaluations | None = None
+) -> EvaluatedProblem:
+    """What ``cfg``'s search evaluates: its problem on ``arm``, its objective over ``algorithm``'s encoding,
+    counted in ``evaluations`` (default: a new counter holding the config's budget)."""
+    counter = evaluations if evaluations is not None else Evaluations(cfg.evaluation_budget)
+    return EvaluatedProblem(arm, cfg.problem, cfg.objective(), algorithm.encoding, counter)
+
+
 def search(
     cfg: RunConfig,
     arm: Arm,
     observers: Sequence[Observer] = (),
     should_stop: Callable[[], bool] | None = None,
+    problem: Callable[[Algorithm], EvaluatedProblem] | None = None,
 ) -> Outcome:
-    """The search of ``cfg``'s algorithm alone (no log, no figures): the driver's outcome."""
+    """The search of ``cfg``'s algorithm alone (no log, no figures): the driver's outcome. ``problem``
+    makes what it evaluates from the algorithm (default :func:`evaluated_problem`: a suite instance
+    gives its own), and ``observers`` are attached to it."""
     params = _algorithm_params(cfg)
-    objective = cfg.objective()
-    algorithm = make_algorithm(cfg.algorithm, params, cfg.problem, arm, objective, cfg.seed)
-    polish = _polish(cfg, algorithm, arm)
-    return drive(
-        algorithm,
-        objective,
-        arm,
-        params.run_generations(),
-        cfg.seed,
-        observers,
-        polish,
-        budget=params.budget(),
-        should_stop=should_stop,
-    )
+    algorithm = make_algorithm(cfg.algorithm, params, cfg.problem, arm, cfg.objective(), cfg.seed)
+    evaluated = problem(algorithm) if problem is not None else evaluated_problem(cfg, arm, algorithm)
+    for observer in observers:
+        evaluated.attach(observer)
+    polish = _polish(cfg, algorithm, evaluated)
+    return drive(algorithm, evaluated, params.run_generations(), cfg.seed, polish, should_stop)
 
 
 def evolve(
@@ -359,13 +367,15 @@ def evolve(
     ``on_summary(summary)`` runs once the log is closed, while the figures are drawn (a command
     prints the summary, or validates the log, meanwhile); they are complete when this returns.
     """
-    budget = _algorithm_params(cfg).budget()  # refused before the log is made
+    _algorithm_params(cfg)  # refused before the log is made
+    budget = cfg.evaluation_budget
     with plotting_beside(figures) as painter:
         arm = arm or Arm.load()
         check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach or reference)  # grading needs E*
         log_path = _claim(cfg, out_dir)
         with _run_log(log_path, arm, cfg, command_line) as log:
-            watchers = [RunLogObserver(log, cfg, arm, budget), *([Progress(progress)] if progress else []), *observers]
+            own = RunLogObserver(log, cfg, arm, budget, _algorithm_params(cfg).run_generations())
+            watchers = [own, *([Progress(progress)] if progress else []), *observers]
             outcome = search(cfg, arm, watchers, should_stop)
             if outcome.status == "interrupted":
                 log.event("warning", f"interrupted after generation {outcome.generations}")
@@ -375,6 +385,7 @@ def evolve(
                 evaluations=outcome.evaluations,
                 polish_evaluations=outcome.polish_evaluations,
                 elapsed_s=outcome.elapsed_s,
+                stop=outcome.stop,
             )
             _close_with_result(log, cfg, arm, outcome.best, summary, reference, should_stop)
         return _with_figures(summary, log_path, painter, on_summary)
@@ -453,10 +464,12 @@ def optimize_run(
     (m) and baseline (the trivial baseline's energy, both energies and error). Each refinement
     is logged on ``/ikbench/start`` (and seen by ``on_start(i, result)``, an
     :class:`~ikbench.optimize.LocalResult`, if given). ``budget`` caps the trajectories the search
-    evaluates (:func:`~ikbench.optimize.optimize`). ``on_summary`` as :func:`evolve`'s.
+    evaluates (:func:`~ikbench.optimize.optimize`; default the config's ``budget``, else no cap).
+    ``on_summary`` as :func:`evolve`'s.
     """
     from ikbench.optimize import LocalResult, optimize, reference_front, search_size
 
+    budget = cfg.evaluation_budget if budget is None else budget
     with plotting_beside(figures) as painter:
         arm = arm or Arm.load()
         check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach)
@@ -516,6 +529,8 @@ def optimize_run(
                 torque_rms=opt.torque_rms,
             )
             status = "interrupted" if opt.interrupted else "completed"
+            spent = budget is not None and opt.evaluations >= budget
+            stop = "interrupted" if opt.interrupted else "budget" if spent else "converged"
             summary = _summary(cfg, arm, best, status, log_path)
             summary["fitness"] = "energy"  # exact reach: the objective is the energy alone
             summary.update(
@@ -523,6 +538,7 @@ def optimize_run(
                 evaluations=opt.evaluations,
                 elapsed_s=opt.elapsed_s,
                 solver_status=opt.status,
+                stop=stop,
                 **opt.search(),
             )
             if front:

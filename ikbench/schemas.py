@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ikbench.evaluation import STOP_REASONS
 from ikbench.solvers import NAMES as ALGORITHMS
 
 Schema = dict[str, Any]
@@ -157,6 +158,7 @@ SUMMARY_FIELDS: dict[str, Schema] = {
     "evaluations": integer("trajectories scored (the polish's included)"),
     "polish_evaluations": integer("trajectories the memetic polish scored"),
     "elapsed_s": num("solver wall time, s"),
+    "stop": text("why the search ended", STOP_REASONS),
     "reference": REFERENCE,
     "baseline": BASELINE,
     "solver_status": text("the optimiser's status", ("converged", "not converged", "infeasible")),
@@ -185,9 +187,10 @@ OPTIMIZE_ONLY = (
 )
 
 
-def run_config_schema(settings: dict[str, Schema]) -> Schema:
-    """``ikbench.RunConfig`` from the settings' own descriptions (:data:`ikbench.config.SETTING_SCHEMAS`)."""
-    return document("ikbench.RunConfig", obj("Every setting of the run (angles in degrees)", settings))
+def run_config_schema(settings: dict[str, Schema], optional: tuple[str, ...] = ()) -> Schema:
+    """``ikbench.RunConfig`` from the settings' own descriptions (:data:`ikbench.config.SETTING_SCHEMAS`);
+    ``optional``: settings a log written before them lacks."""
+    return document("ikbench.RunConfig", obj("Every setting of the run (angles in degrees)", settings, optional))
 
 
 _CHANNELS: dict[str, Schema] = {
@@ -218,7 +221,7 @@ _CHANNELS: dict[str, Schema] = {
     "ikbench.Result": obj(
         "The run's outcome and its best trajectory",
         {**SUMMARY_FIELDS, **TRAJECTORY_FIELDS},
-        optional=("reference", *OPTIMIZE_ONLY, *SUITE_ONLY),
+        optional=("reference", "stop", *OPTIMIZE_ONLY, *SUITE_ONLY),  # stop: logs before it lack it
     ),
     "ikbench.Front": obj(
         "NSGA-II's first front of one generation",

@@ -12,9 +12,10 @@ from hypothesis import strategies as st
 from ikbench import Arm
 from ikbench.config import make_config
 from ikbench.errors import InputError
+from ikbench.evaluation import Evaluations
 from ikbench.fitness import silverman
 from ikbench.inverse import ReachMap
-from ikbench.run import evolve
+from ikbench.run import evaluated_problem, evolve
 from ikbench.runlog import read_run
 from ikbench.solvers.driver import drive
 from ikbench.solvers.nsga2 import hypervolume_2d
@@ -90,14 +91,16 @@ class CountedPolish(MemeticPolish):
 
 def _polished_run(cfg):
     """The search of ``cfg`` with a counted polish, and the polish."""
-    ga, objective = algorithm_of(cfg, ARM), cfg.objective()
-    polish = CountedPolish(ga.encoding, objective, ARM, cfg.params.polish)
-    return drive(ga, objective, ARM, cfg.generations, cfg.seed, polish=polish), polish, ga
+    ga = algorithm_of(cfg, ARM)
+    problem = evaluated_problem(cfg, ARM, ga, Evaluations())  # no budget: every generation runs
+    polish = CountedPolish(ga.encoding, problem, cfg.params.polish)
+    return drive(ga, problem, cfg.generations, cfg.seed, polish=polish), polish, ga
 
 
 def test_polish_never_makes_the_elite_worse_and_counts_its_evaluations():
     cfg = make_config({**SMALL, "reach": "exact", "boundary": "rest", "energy": "torque-rms", "polish": 2}, ARM)
-    plain = drive(algorithm_of(cfg, ARM), cfg.objective(), ARM, cfg.generations, cfg.seed)
+    ga = algorithm_of(cfg, ARM)
+    plain = drive(ga, evaluated_problem(cfg, ARM, ga, Evaluations()), cfg.generations, cfg.seed)
     memetic, polish, _ = _polished_run(cfg)
     # generation 0: the best of each arc of the IK set; then generations 2, 4, 6 (the last)
     arcs = len(polish.encoding.reach_map.arcs)

@@ -258,8 +258,8 @@ def test_foxglove_reader_opens_the_log(arm, tmp_path):
 def test_other_users_of_random_do_not_change_a_run(arm):
     import random
 
+    from ikbench.evaluation import Observer
     from ikbench.run import search
-    from ikbench.solvers.driver import Observer
 
     cfg = make_config({**SMALL, "seed": 11}, arm)
 

@@ -13,7 +13,7 @@ from ikbench.optimize import Transcription
 from ikbench.problem import FEASIBLE_M
 from ikbench.runlog import read_run
 from ikbench.suite import BudgetExhausted, Instance, instance, listing
-from ikbench.suite.experiment import NATIVE, TRACE_NAME, anytime, new_bests, read_records, run_cell, suite_run
+from ikbench.suite.experiment import TRACE_NAME, anytime, new_bests, read_records, run_cell, suite_run
 from ikbench.suite.instances import NAMED, SUITE, shipped_optima, spec, specs
 from ikbench.suite.peers import PEERS
 from ikbench.validate import validate
@@ -241,8 +241,17 @@ def test_anytime_is_the_best_so_far_after_each_evaluation():
     np.testing.assert_array_equal(anytime(record), [np.inf, 50.0, 50.0, 50.0, 40.0, 40.0])
 
 
-def test_native_contenders_are_ikbench_algorithms_and_the_optimizer():
-    assert {"ikbench-cga", "ikbench-exact", "ikbench-exact-polish", "ikbench-nsga2", "ikbench-optimize"} <= set(NATIVE)
+def test_native_contenders_are_ikbench_algorithms_and_the_optimizer_through_the_instance_api():
+    from ikbench.suite.natives import NATIVES
+
+    assert {"ikbench-cga", "ikbench-exact", "ikbench-exact-polish", "ikbench-nsga2", "ikbench-optimize"} <= set(NATIVES)
+    # each is an adapter (instance, seed), as a peer is: the instance counts, stops and records it
+    inst = Instance(3, "exact", budget=700)
+    NATIVES["ikbench-exact"].run(inst, 1)
+    assert 0 < inst.evaluations <= 700 and inst.improvements
+    first = inst.improvements[0]
+    assert first.evaluations <= 300  # found in the initial population, at its own evaluation number
+    assert inst.precision() > 0 and inst.best_energy == inst.improvements[-1].energy
 
 
 @pytest.mark.parametrize("budget", [1, 700, 2500])

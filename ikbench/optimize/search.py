@@ -21,6 +21,7 @@ from threadpoolctl import threadpool_limits
 
 from ikbench.arm import Arm
 from ikbench.errors import InputError
+from ikbench.evaluation import Evaluations
 from ikbench.inverse import ik_set
 from ikbench.optimize import DEFAULT_STARTS
 from ikbench.optimize.starts import KICKS, Baseline, baseline, ik_blends, limit_kicks, start_set
@@ -148,8 +149,8 @@ class _Transcriptions:
         tr = self.by_problem.get(job.problem)
         if tr is None:
             tr = self.by_problem[job.problem] = Transcription(self.arm, job.problem)
-        tr.limit = None if self.allowance is None else tr.evaluations + self.allowance
-        return job.run(tr)
+        with tr.counter.capped(self.allowance):
+            return job.run(tr)
 
 
 _WORKER: list[_Transcriptions] = []  # a worker process's own
@@ -184,6 +185,7 @@ def optimize(
     should_stop: Callable[[], bool] | None = None,
     workers: int = 1,
     budget: int | None = None,
+    evaluations: Evaluations | None = None,
 ) -> Optimum:
     """The reference optimum E* of ``problem``: the best of its SLSQP refinements.
 
@@ -194,9 +196,12 @@ def optimize(
     tells the resolution); ``should_stop`` is asked after each and ends the search early (the best
     so far is returned). ``budget`` caps the trajectories evaluated: no refinement starts once it
     is spent and, on one worker, the refinement under way ends at it (on more, those running finish).
+    ``evaluations``: the counter to count them in (a suite instance's, with its budget; default a new
+    one with ``budget``). Each refinement runs on its own transcription and is charged to it when done.
     """
     t0 = time.perf_counter()
-    tr = Transcription(arm, problem)
+    counter = evaluations if evaluations is not None else Evaluations(budget)
+    tr = Transcription(arm, problem, counter)
     ik = ik_set(arm, tr.target, tr.start[0])
     if len(ik.q) == 0:
         raise InputError(f"no configuration within the joint limits reaches the target {list(problem.target)}")
@@ -214,8 +219,7 @@ def optimize(
     jobs += [Job(problem, s0, FULL_ITERATIONS, 1e-12, None) for s0 in ik_blends(tr, ik, DIRECT_STARTS)]
     by_phase: list[list[LocalResult]] = [[] for _ in plan]
     t = time_grid(problem.samples, problem.duration)
-    counter = [0]
-    evaluations = [0]
+    done = [0]
 
     full: list[LocalResult] = []
     scheduled, kicked = [len(jobs)], [False]
@@ -224,10 +228,10 @@ def optimize(
         """Log a result; when a coarse phase is complete, its best distinct optima as full-problem jobs;
         when every job is done, the limit kicks of the best full-problem optimum (once)."""
         result, cost = outcome
-        evaluations[0] += cost
+        counter.charge(cost)
         if on_start is not None:
-            on_start(counter[0], result)
-        counter[0] += 1
+            on_start(done[0], result)
+        done[0] += 1
         extra: list[Job] = []
         if j >= len(phase_of):
             full.append(result)
@@ -246,7 +250,7 @@ def optimize(
                     for r in _distinct_best(by_phase[i], plan[i].top)
                 ]
         scheduled[0] += len(extra)
-        if counter[0] == scheduled[0] and not kicked[0]:  # nothing else to run: the kicks
+        if done[0] == scheduled[0] and not kicked[0]:  # nothing else to run: the kicks
             kicked[0] = True
             best = min((r for r in full if r.violation <= FEASIBLE_M), key=lambda r: r.energy, default=None)
             if best is not None:
@@ -258,7 +262,7 @@ def optimize(
     runner = _Transcriptions(arm)
 
     def left() -> int | None:
-        return None if budget is None else budget - evaluations[0] - tr.evaluations
+        return counter.remaining
 
     def local(job: Job) -> tuple[LocalResult, int]:
         runner.allowance = left()
@@ -295,10 +299,10 @@ def optimize(
         error=float(tr.error(best.samples)),
         status=status,
         constraint_violation=best.violation,
-        refinements=counter[0],
+        refinements=done[0],
         local_optima=coarse_optima + distinct([r.energy for r in feasible]),
         iterations=sum(r.iterations for r in [*results, *coarse_results]),
-        evaluations=evaluations[0] + tr.evaluations,
+        evaluations=counter.spent,
         elapsed_s=time.perf_counter() - t0,
         baseline=base,
         interrupted=interrupted,

@@ -23,19 +23,17 @@ from scipy.linalg import solve_triangular
 from scipy.optimize import LinearConstraint, NonlinearConstraint, minimize
 
 from ikbench.arm import Arm
+from ikbench.evaluation import BudgetExhausted, Evaluations
 from ikbench.problem import Problem
 from ikbench.trajectory import EvaluationGrid, evaluation_grid
-
-
-class EvaluationLimit(Exception):
-    """The transcription's evaluation limit is reached (a refinement within a budget ends there)."""
 
 
 class Transcription:
     """The transcribed problem: x = samples q_1..q_{N-1} flattened ``(4 (N - 1),)``."""
 
-    def __init__(self, arm: Arm, problem: Problem) -> None:
+    def __init__(self, arm: Arm, problem: Problem, counter: Evaluations | None = None) -> None:
         self.arm, self.problem = arm, problem
+        self.counter = counter if counter is not None else Evaluations()  # every objective() is claimed from it
         self.energy_kind = problem.energy_kind
         self.start = np.asarray(problem.start, dtype=float)
         self.target = np.asarray(problem.target, dtype=float)
@@ -44,9 +42,12 @@ class Transcription:
         )
         self.lower = np.tile(arm.lower, problem.samples - 1)
         self.upper = np.tile(arm.upper, problem.samples - 1)
-        self.evaluations = 0  # trajectories scored (a value with its gradient counts as one)
-        self.limit: int | None = None  # objective() refuses to score past this many (EvaluationLimit)
         self.last_x: np.ndarray | None = None  # the point objective() scored last
+
+    @property
+    def evaluations(self) -> int:
+        """Trajectories its counter holds (a value with its gradient counts as one)."""
+        return self.counter.spent
 
     # -- layout -------------------------------------------------------------------
     def samples_of(self, x: np.ndarray) -> np.ndarray:
@@ -105,9 +106,7 @@ class Transcription:
 
     def objective(self, x: np.ndarray, width: float | None) -> tuple[float, np.ndarray]:
         """The energy's objective (:meth:`~ikbench.problem.Energy.objective`) and its gradient in x."""
-        if self.limit is not None and self.evaluations >= self.limit:
-            raise EvaluationLimit
-        self.evaluations += 1
+        self.counter.claim(1)  # BudgetExhausted past its budget (or its cap): nothing scored
         self.last_x = x
         q, qd, qdd = self.on_grid(self.samples_of(x))
         value, gradients = self.energy_kind.objective(self.arm, q, qd, qdd, self.grid.weights, width)
@@ -218,7 +217,7 @@ def refine(
                 constraints=[constraint, limits] if precondition else [constraint],
                 options={"maxiter": max_iterations, "ftol": tolerance},
             )
-        except EvaluationLimit:  # the last point scored stands (a polish keeps it only if it is better)
+        except BudgetExhausted:  # the last point scored stands (a polish keeps it only if it is better)
             assert tr.last_x is not None
             x = np.clip(tr.last_x, tr.lower, tr.upper)
             success, message = False, "evaluation limit reached"

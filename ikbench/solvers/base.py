@@ -68,9 +68,9 @@ class Params:
         at_least("generations", self.generations, 1)
         at_most("generations", self.generations, MAX_GENERATIONS, "the log keeps every generation")
 
-    def budget(self) -> int:
-        """The evaluations a run may spend: the report's accounting, population x (generations + 1); a
-        memetic polish's evaluations are within it."""
+    def budget(self) -> int | None:
+        """The evaluations a run may spend when its config sets no ``budget``: the report's accounting,
+        population x (generations + 1), a memetic polish's evaluations within it (None: no cap)."""
         return self.population * (self.generations + 1)
 
     def run_generations(self) -> int:

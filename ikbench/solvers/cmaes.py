@@ -22,18 +22,16 @@ import numpy as np
 
 from ikbench.arm import Arm
 from ikbench.encoding import REACHES, SplineEncoding
+from ikbench.evaluation import REPORT_BUDGET
 from ikbench.fitness import Objective, Scores
 from ikbench.problem import Problem
-from ikbench.solvers.base import MAX_GENERATIONS, MAX_POPULATION, Entry, Params, Step, batch_step, setting
+from ikbench.solvers.base import MAX_GENERATIONS, Entry, Params, Step, batch_step, setting
 
 NAME = "cmaes"
 REFUSES = {"polish": "polish refines the CGA's spline samples; algorithm 'cmaes' has none to refine"}
 # Initial step (rad; u shares it). Measured on the default physical instance (ikbench.suite, cma's default
 # population, IPOP): 0.01 ends at 1.58 x E*, 0.03 at 1.64, 0.1 at 2.13, 0.6 (a fifth of the box) at 6.4.
 SIGMA0 = 0.01
-
-
-REPORT_BUDGET = 15_300  # the report's: population 300 x (50 generations + 1)
 
 
 @dataclass(frozen=True)
@@ -51,11 +49,11 @@ class CMAESParams(Params):
         elif self.generations:
             Params(population=2, generations=self.generations).check(problem)
 
-    def budget(self) -> int:
+    def budget(self) -> int | None:
         if not self.generations:
             return REPORT_BUDGET
-        if not self.population:  # the iterations end the run
-            return MAX_POPULATION * (self.generations + 1)
+        if not self.population:  # the iterations end the run, however many IPOP restarts spend
+            return None
         return self.population * (self.generations + 1)
 
     def run_generations(self) -> int:

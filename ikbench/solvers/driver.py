@@ -2,23 +2,23 @@
 
 It owns what all algorithms share: the best so far (:class:`Best`), the generation records
 (:class:`Generation`, and DEAP's ``Logbook``), the optional memetic polish between scoring and
-telling, the evaluation budget, stopping and interruption, and the observers that watch the run
-(the MCAP log, a progress bar): an :class:`Observer` sees every generation and, from a
-multi-objective algorithm, its front.
+telling, and the rules that stop a run. What is evaluated, the one counter of evaluations with its
+budget, and the observers that watch the run (the MCAP log, a progress bar, a suite's anytime
+record) are the :class:`~ikbench.evaluation.EvaluatedProblem`'s.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 from deap import tools
 
-from ikbench.arm import Arm
 from ikbench.encoding import Encoding
+from ikbench.evaluation import EvaluatedProblem
 from ikbench.fitness import Objective, Scores
 from ikbench.problem import distance_mm
 from ikbench.solvers.base import Algorithm, Step
@@ -100,32 +100,22 @@ class Outcome:
     elapsed_s: float
     logbook: tools.Logbook = field(repr=False)
     polish_evaluations: int = 0  # trajectories the memetic polish evaluated (in evaluations too)
-
-
-class Observer:
-    """Watches a run; every method is optional."""
-
-    def generation(self, record: Generation, best: Best) -> None:
-        """After each generation (0 = the initial population)."""
-
-    def front(self, front: Any) -> None:
-        """A multi-objective algorithm's first front, just before the generation's record."""
+    stop: str = "generations"  # why it ended: one of ikbench.evaluation.STOP_REASONS
 
 
 class Polish(Protocol):
     """A memetic refinement hook: improves some of a scored batch in place, between scoring and telling."""
 
-    def apply(
-        self, generation: int, generations: int, genomes: np.ndarray, scores: Scores, allowance: int | None = None
-    ) -> int:
-        """Polish the chosen individuals of ``genomes`` (and their ``scores``) in place, within ``allowance``
-        evaluations if given; the trajectories it evaluated."""
+    def apply(self, generation: int, generations: int, genomes: np.ndarray, scores: Scores) -> int:
+        """Polish the chosen individuals of ``genomes`` (and their ``scores``) in place, each evaluation
+        claimed from the run's counter (within what its budget leaves); the trajectories it evaluated."""
         ...
 
 
-def best_of(encoding: Encoding, objective: Objective, arm: Arm, step: Step) -> Best:
-    """The :class:`Best` record of an algorithm's pick."""
-    simple, rms = objective.energies(arm, *encoding.trajectories(step.genome[None]), np.array([step.energy]))
+def best_of(encoding: Encoding, problem: EvaluatedProblem, step: Step) -> Best:
+    """The :class:`Best` record of an algorithm's pick (its figures, not an evaluation: it was scored)."""
+    grid = encoding.trajectories(step.genome[None])
+    simple, rms = problem.objective.energies(problem.arm, *grid, np.array([step.energy]))
     q, qd, qdd = encoding.samples(step.genome)
     return Best(
         trajectory=encoding.representation(step.genome),
@@ -160,52 +150,52 @@ def _replaces(step: Step, best: Best | None, genome: np.ndarray, objective: Obje
 
 def drive(
     algorithm: Algorithm,
-    objective: Objective,
-    arm: Arm,
+    problem: EvaluatedProblem,
     generations: int,
     seed: int,
-    observers: Sequence[Observer] = (),
     polish: Polish | None = None,
-    budget: int | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> Outcome:
-    """Run ``algorithm`` for ``generations`` generations after the initial batch.
+    """Run ``algorithm`` on ``problem`` for at most ``generations`` generations after the initial batch.
 
-    Each generation: ``ask`` with the run's Generator (seeded by ``seed``), one batched
-    evaluation of the genomes, the ``polish`` if given, ``tell``, the best so far and the record
-    (every observer sees it). The run ends early as "interrupted" when ``should_stop()`` is true
-    after a generation, and as "completed" once ``budget`` evaluations are spent or when the next
-    generation, costing as much as the dearest one so far (a polish included), would spend past it.
+    Each generation: ``ask`` with the run's Generator (seeded by ``seed``), one batched evaluation
+    of the genomes (claimed from the problem's counter), the ``polish`` if given, ``tell``, the best
+    so far and the record (every observer of the problem sees it). The run stops, and says why
+    (:data:`~ikbench.evaluation.STOP_REASONS`): ``budget`` once the counter's budget is spent or when
+    the next generation, costing as much as the dearest one so far (a polish included), would spend
+    past it; ``generations``; ``interrupted`` when ``should_stop()`` is true after a generation; or
+    the reason an observer gave (:meth:`~ikbench.evaluation.EvaluatedProblem.request_stop`).
     """
     rng = np.random.default_rng(seed)
-    encoding = algorithm.encoding
+    encoding, objective, counter = algorithm.encoding, problem.objective, problem.evaluations
+    budget = counter.budget
     logbook = tools.Logbook()
     logbook.header = ["gen", "evals", "best", "mean", "worst", "error", "energy"]
     t0 = time.perf_counter()
-    evaluations = polished = done = 0
-    status = "completed"
+    polished = done = 0
+    reason = "generations"
     best: Best | None = None
     best_genome = np.empty(0)
     dearest = 0  # the most evaluations a generation has cost
+    for observer in problem.observers:
+        observer.start(problem)
     for gen in range(generations + 1):
-        if budget is not None and gen and evaluations + dearest > budget:
+        spent = counter.spent
+        if budget is not None and gen and spent + dearest > budget:
+            reason = "budget"
             break
-        spent = evaluations
         genomes = algorithm.ask(rng)
-        scores = objective.evaluate(arm, encoding.final(genomes), *encoding.trajectories(genomes))
-        evaluations += len(genomes)
+        scores = problem.evaluate(genomes)
         if polish is not None:
-            cost = polish.apply(gen, generations, genomes, scores, None if budget is None else budget - evaluations)
-            polished += cost
-            evaluations += cost
-        dearest = max(dearest, evaluations - spent)
+            polished += polish.apply(gen, generations, genomes, scores)
+        dearest = max(dearest, counter.spent - spent)
         step = algorithm.tell(genomes, scores)
         if _replaces(step, best, best_genome, objective, algorithm.elitist):
-            best = best_of(encoding, objective, arm, step)
+            best = best_of(encoding, problem, step)
             best_genome = step.genome
         assert best is not None
         done = gen
-        record = _record(gen, evaluations, best, step, objective, t0)
+        record = _record(gen, counter.spent, best, step, objective, t0)
         logbook.record(
             gen=record.index,
             evals=record.evaluations,
@@ -215,14 +205,21 @@ def drive(
             error=record.best_error,
             energy=record.best_energy,
         )
-        for observer in observers:
+        for observer in problem.observers:
             if step.front is not None:
                 observer.front(step.front)
             observer.generation(record, best)
-        if budget is not None and evaluations >= budget:
+        if gen == generations:
             break
-        if should_stop is not None and should_stop() and gen < generations:
-            status = "interrupted"
+        if budget is not None and counter.spent >= budget:
+            reason = "budget"
+            break
+        if problem.stop_request is not None:
+            reason = problem.stop_request
+            break
+        if should_stop is not None and should_stop():
+            reason = "interrupted"
             break
     assert best is not None
-    return Outcome(status, best, done, evaluations, time.perf_counter() - t0, logbook, polished)
+    status = "interrupted" if reason == "interrupted" else "completed"
+    return Outcome(status, best, done, counter.spent, time.perf_counter() - t0, logbook, polished, reason)

@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.encoding import SplineEncoding
-from ikbench.fitness import Objective, Scores
+from ikbench.evaluation import BudgetExhausted, EvaluatedProblem
+from ikbench.fitness import Scores
 from ikbench.optimize import Transcription, refine
-from ikbench.optimize.transcription import EvaluationLimit
 
 POLISH_ITERATIONS = 100  # SLSQP iterations of one polish of the elite
 
@@ -25,9 +24,10 @@ POLISH_ITERATIONS = 100  # SLSQP iterations of one polish of the elite
 class MemeticPolish:
     """The polish of a spline-encoded run (:class:`~ikbench.solvers.driver.Polish`)."""
 
-    def __init__(self, encoding: SplineEncoding, objective: Objective, arm: Arm, every: int) -> None:
-        self.encoding, self.objective, self.arm, self.every = encoding, objective, arm, every
-        self.transcription = Transcription(arm, encoding.problem)
+    def __init__(self, encoding: SplineEncoding, problem: EvaluatedProblem, every: int) -> None:
+        self.encoding, self.problem, self.objective, self.every = encoding, problem, problem.objective, every
+        # its SLSQP steps are the run's evaluations: claimed from the run's counter
+        self.transcription = Transcription(problem.arm, encoding.problem, problem.evaluations)
 
     def chosen(self, generation: int, generations: int, genomes: np.ndarray, scores: Scores) -> list[int]:
         """The individuals a generation polishes: the best every ``every`` generations and at the last; at
@@ -41,37 +41,31 @@ class MemeticPolish:
             return [int(members[best_index(scores.fitness[members])]) for members in groups]
         return []
 
-    def apply(
-        self, generation: int, generations: int, genomes: np.ndarray, scores: Scores, allowance: int | None = None
-    ) -> int:
+    def apply(self, generation: int, generations: int, genomes: np.ndarray, scores: Scores) -> int:
         """Polish the chosen individuals in place (genome and scores, only where the fitness improves);
-        the trajectories evaluated, at most ``allowance`` if given (what the budget leaves: a refinement
-        that reaches it ends there)."""
+        the trajectories evaluated, within what the run's budget leaves (a refinement that reaches it
+        ends there)."""
         spent = 0
+        counter = self.problem.evaluations
         for k in self.chosen(generation, generations, genomes, scores):
-            left = None if allowance is None else allowance - spent
+            left = counter.remaining
             if left is not None and left < 3:  # its first value, one SLSQP step and the candidate's score
                 break
             spent += self._polish(k, genomes, scores, left)
         return spent
 
     def _polish(self, k: int, genomes: np.ndarray, scores: Scores, allowance: int | None = None) -> int:
-        e, objective, tr = self.encoding, self.objective, self.transcription
-        before = tr.evaluations
-        tr.limit = None if allowance is None else before + allowance - 1  # one left for the candidate's score
+        e, objective, counter = self.encoding, self.objective, self.problem.evaluations
+        before = counter.spent
         try:
-            result = refine(tr, e.samples(genomes[k])[0], max_iterations=POLISH_ITERATIONS)
-        except EvaluationLimit:  # before its first step: nothing to write back
-            return tr.evaluations - before
-        finally:
-            tr.limit = None
+            with counter.capped(None if allowance is None else allowance - 1):  # one left for the candidate
+                result = refine(self.transcription, e.samples(genomes[k])[0], max_iterations=POLISH_ITERATIONS)
+        except BudgetExhausted:  # before its first step: nothing to write back
+            return counter.spent - before
         candidate = e.genome_of(result.samples)
-        cost = tr.evaluations - before
-        one = candidate[None]
-        error = objective.error_of(self.arm, e.final(one))
-        energy = objective.energy_of(self.arm, *e.trajectories(one))
-        fitness = objective.combine(error, energy, (scores.sigma_error, scores.sigma_energy))
+        one = self.problem.evaluate(candidate[None])  # counted, and seen by the problem's observers
+        fitness = objective.combine(one.error, one.energy, (scores.sigma_error, scores.sigma_energy))
         if objective.sign * fitness[0] > objective.sign * scores.fitness[k]:
             genomes[k] = candidate
-            scores.fitness[k], scores.error[k], scores.energy[k] = fitness[0], error[0], energy[0]
-        return cost + 1
+            scores.fitness[k], scores.error[k], scores.energy[k] = fitness[0], one.error[0], one.energy[0]
+        return counter.spent - before

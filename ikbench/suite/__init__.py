@@ -20,11 +20,12 @@ A researcher's optimiser needs only this::
 
 from __future__ import annotations
 
-from ikbench.suite.instance import DEFAULT_BUDGET, FORMULATIONS, BudgetExhausted, Instance
+from ikbench.evaluation import REPORT_BUDGET, BudgetExhausted
+from ikbench.suite.instance import FORMULATIONS, Instance
 from ikbench.suite.instances import SUITE, optimum, spec, specs
 
 
-def instance(key: str | int = 0, formulation: str = "exact", budget: int = DEFAULT_BUDGET) -> Instance:
+def instance(key: str | int = 0, formulation: str = "exact", budget: int = REPORT_BUDGET) -> Instance:
     """Instance ``key`` (an id, a number or a name) of suite :data:`SUITE` in ``formulation``."""
     return Instance(key, formulation, budget)
 
@@ -43,4 +44,4 @@ def listing() -> list[dict]:
     ]
 
 
-__all__ = ["DEFAULT_BUDGET", "FORMULATIONS", "SUITE", "BudgetExhausted", "Instance", "instance", "listing", "spec"]
+__all__ = ["FORMULATIONS", "REPORT_BUDGET", "SUITE", "BudgetExhausted", "Instance", "instance", "listing", "spec"]

@@ -1,9 +1,9 @@
 """A suite experiment (``ikbench suite run``): instances x algorithms x seeds, each run's log and its
 anytime trace, resumable, on local processes or a Dask cluster, and the IOHprofiler data of them all.
 
-The contenders are the peers (:data:`~ikbench.suite.peers.PEERS`, through the public instance API)
-and ikbench's own algorithms (:data:`NATIVE`), run as ``ikbench evolve`` and ``ikbench optimize``
-run them, on the instance's problem, with the same budget. Every run writes
+The contenders are the peers (:data:`~ikbench.suite.peers.PEERS`) and ikbench's own algorithms
+(:data:`~ikbench.suite.natives.NATIVES`), every one an adapter ``(instance, seed)`` that evaluates
+through the instance: one counter, one budget, one anytime record for all. Every run writes
 ``<out>/runs/<algorithm>/<instance>-s<seed>/`` with its ``run.mcap`` and ``trace.json`` (the
 evaluations at which the best reaching torque RMS improved; written last, so a folder without it
 is a run cut off, and run again on a resume). ``<out>/ioh/`` holds the traces as IOHprofiler data,
@@ -18,59 +18,34 @@ import math
 import shutil
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ikbench.errors import InputError
+from ikbench.evaluation import REPORT_BUDGET, check_budget
 from ikbench.files import exclusive, prepare_out_dir, write_atomic
-from ikbench.solvers.driver import Best, Generation, Observer
-from ikbench.suite.instance import DEFAULT_BUDGET, REACH_TOLERANCE_M, Instance, beats_optimum, check_budget
-from ikbench.suite.instances import SUITE, InstanceSpec, optimum, spec, specs
+from ikbench.suite.instance import Instance, beats_optimum
+from ikbench.suite.instances import SUITE, optimum, spec, specs
+from ikbench.suite.natives import NATIVES
 from ikbench.suite.peers import PEERS, missing_library
 from ikbench.workers import run_on_dask, schedule, worker_count
 
 if TYPE_CHECKING:
-    from ikbench.optimize import LocalResult
+    pass
 
 TRACE_NAME = "trace.json"
 MAX_SEED = 2**32 - 2  # nevergrad's and cma's seeds are 32-bit (cma's is the seed + 1)
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)
 
 
-@dataclass(frozen=True)
-class Native:
-    """One of ikbench's own algorithms as a contender: its settings and the formulation it solves."""
-
-    name: str
-    settings: dict | None  # evolve's settings over the instance's problem (None: ikbench optimize)
-    formulation: str  # which reach tolerance its results are held to
-    description: str
-
-
-NATIVE = {
-    n.name: n
-    for n in (
-        Native("ikbench-cga", {"algorithm": "cga"}, "report", "the report's CGA (penalty fitness, lambda 0.001)"),
-        Native("ikbench-exact", {"algorithm": "cga", "reach": "exact"}, "exact", "the CGA with exact reach"),
-        Native(
-            "ikbench-exact-polish",
-            {"algorithm": "cga", "reach": "exact", "polish": 10},
-            "exact",
-            "exact reach with the memetic polish every 10 generations",
-        ),
-        Native("ikbench-nsga2", {"algorithm": "nsga2"}, "report", "NSGA-II on (error, energy), its pick within 1 mm"),
-        Native("ikbench-optimize", None, "constrained", "ikbench optimize: multi-start SLSQP, coarse to fine"),
-    )
-}
-CONTENDERS = (*PEERS, *NATIVE)
+CONTENDERS = {**PEERS, **NATIVES}  # every contender an adapter (instance, seed) -> None
 
 
 def contender_formulation(name: str) -> str:
     """The formulation a contender's results are held to."""
-    return PEERS[name].formulation if name in PEERS else NATIVE[name].formulation
+    return CONTENDERS[name].formulation
 
 
 def check_contenders(names: Sequence[str]) -> None:
@@ -78,54 +53,8 @@ def check_contenders(names: Sequence[str]) -> None:
     for name in names:
         if name not in CONTENDERS:
             raise InputError(f"no algorithm {name!r}; the suite's: {', '.join(CONTENDERS)}")
-        if name in PEERS and (missing := missing_library(PEERS[name])):
+        if missing := missing_library(CONTENDERS[name]):
             raise InputError(missing)
-
-
-class _Trace(Observer):
-    """The anytime trace of an evolve run: (evaluations, torque RMS) whenever its best that reaches improves."""
-
-    def __init__(self, tolerance_m: float) -> None:
-        self.tolerance2, self.points = tolerance_m**2, list[tuple[int, float]]()
-
-    def generation(self, record: Generation, best: Best) -> None:
-        if best.error <= self.tolerance2 and (not self.points or best.torque_rms < self.points[-1][1]):
-            self.points.append((record.evaluations, best.torque_rms))
-
-
-def _native(native: Native, s: InstanceSpec, seed: int, budget: int, out: Path) -> tuple[list, int, str]:
-    from ikbench.config import OPTIMIZE, make_config
-    from ikbench.run import evolve, optimize_run
-    from ikbench.suite.record import instance_settings
-
-    settings = instance_settings(s, seed)
-    if native.settings is None:
-        points: list[tuple[int, float]] = []
-        spent = [0]
-
-        samples = s.problem().samples
-
-        def on_start(i: int, result: LocalResult) -> None:
-            spent[0] += result.evaluations
-            full, feasible = len(result.samples) == samples, result.violation <= REACH_TOLERANCE_M["constrained"]
-            if full and feasible and (not points or result.energy < points[-1][1]):
-                points.append((spent[0], float(result.energy)))
-
-        summary = optimize_run(
-            make_config({**settings, "algorithm": OPTIMIZE}),
-            out,
-            figures=False,
-            workers=1,
-            on_start=on_start,
-            budget=budget,
-        )
-        return points, int(summary["evaluations"]), summary["log"]
-    population = int(native.settings.get("population", 300))
-    generations = max(1, budget // population - 1)
-    trace = _Trace(REACH_TOLERANCE_M[native.formulation])
-    cfg = make_config({**settings, **native.settings, "generations": generations})
-    summary = evolve(cfg, out, figures=False, observers=[trace])
-    return trace.points, int(summary["evaluations"]), summary["log"]
 
 
 def run_cell(name: str, instance_id: str, seed: int, budget: int, folder: str) -> dict:
@@ -138,14 +67,11 @@ def run_cell(name: str, instance_id: str, seed: int, budget: int, folder: str) -
         shutil.rmtree(out)
     s = spec(instance_id)
     t0 = time.perf_counter()
-    if name in PEERS:
-        peer = PEERS[name]
-        instance = Instance(s, peer.formulation, budget)
-        peer.run(instance, seed)
-        log = str(instance.write_log(out, name, seed)["log"]) if instance.improvements else None
-        points, spent = instance.trace(), instance.evaluations
-    else:
-        points, spent, log = _native(NATIVE[name], s, seed, budget, out)
+    contender = CONTENDERS[name]
+    instance = Instance(s, contender.formulation, budget)
+    contender.run(instance, seed)
+    log = str(instance.write_log(out, name, seed)["log"]) if instance.improvements else None
+    points, spent = instance.trace(), instance.evaluations
     within = [(e, v) for e, v in points if e <= budget]  # the anytime data stops at the budget
     best = within[-1][1] if within else None
     known = optimum(s.id)
@@ -195,7 +121,7 @@ def suite_run(
     out_dir: str | Path,
     instances: Sequence[str] | None = None,
     seeds: Sequence[int] = DEFAULT_SEEDS,
-    budget: int = DEFAULT_BUDGET,
+    budget: int = REPORT_BUDGET,
     workers: int | None = None,
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,

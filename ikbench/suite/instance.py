@@ -24,35 +24,33 @@ evaluation (each gradient is paid for by the value at the same point).
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ikbench.arm import Arm
-from ikbench.encoding import SplineEncoding
+from ikbench.encoding import Encoding, SplineEncoding
 from ikbench.errors import InputError
-from ikbench.fitness import Objective
+from ikbench.evaluation import (
+    REPORT_BUDGET,
+    Anytime,
+    BudgetExhausted,
+    EvaluatedProblem,
+    Evaluations,
+    Improvement,
+    Observer,
+    check_budget,
+)
+from ikbench.fitness import Objective, Scores
 from ikbench.problem import FEASIBLE_M, REACHED_M
 from ikbench.suite.instances import InstanceSpec, optimum, spec
 from ikbench.trajectory import blend, evaluation_nodes, time_grid
 
 FORMULATIONS = ("exact", "constrained", "report")
-DEFAULT_BUDGET = 15_300  # the report's: population 300 x (50 generations + 1)
-MAX_BUDGET = 10_000_000
+CHUNK_ROWS = 4096  # rows evaluated at once: a large batch's memory stays bounded
 REPORT_LAMBDA = 0.001  # the report's default weight of the energy in (21)
 REACH_TOLERANCE_M = {"exact": FEASIBLE_M, "constrained": FEASIBLE_M, "report": REACHED_M}
-
-
-def check_budget(budget: object) -> None:
-    """InputError unless ``budget`` is a whole number of evaluations in [1, :data:`MAX_BUDGET`]."""
-    if isinstance(budget, bool) or not isinstance(budget, int | np.integer) or not 1 <= budget <= MAX_BUDGET:
-        raise InputError(
-            f"budget must be a whole number of evaluations in [1, {MAX_BUDGET:,}] (a run's anytime record is held "
-            f"in memory), got {budget!r}"
-        )
 
 
 def beats_optimum(energy: float | None, known: float | None, formulation: str) -> bool:
@@ -64,24 +62,6 @@ def beats_optimum(energy: float | None, known: float | None, formulation: str) -
     return REACH_TOLERANCE_M[formulation] <= FEASIBLE_M and energy < known * (1.0 - 1e-9)
 
 
-class BudgetExhausted(RuntimeError):
-    """An evaluation past the instance's budget."""
-
-
-@dataclass
-class Improvement:
-    """The best reaching point so far changed at this evaluation."""
-
-    evaluations: int  # evaluations spent when it was found (it is the last of them)
-    energy: float  # torque RMS, N m
-    value: float  # f of the formulation there
-    call: int  # the call (batch) it came in, from 1
-    batch_mean: float  # f's mean over that batch
-    batch_worst: float  # f's largest value in that batch
-    elapsed_s: float  # since the instance was made
-    x: np.ndarray = field(repr=False)
-
-
 class Instance:
     """One suite instance in one formulation: call it on a batch ``X`` ``(P, d)`` for f ``(P,)``."""
 
@@ -89,15 +69,15 @@ class Instance:
         self,
         key: str | int | InstanceSpec = 0,
         formulation: str = "exact",
-        budget: int = DEFAULT_BUDGET,
+        budget: int = REPORT_BUDGET,
         arm: Arm | None = None,
     ) -> None:
         if formulation not in FORMULATIONS:
             raise InputError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {formulation!r}")
-        check_budget(budget)
+        self.counter = Evaluations(check_budget(budget))  # every evaluation, claimed atomically (threads share it)
+        self.anytime = Anytime()
         self.spec = key if isinstance(key, InstanceSpec) else spec(key)
         self.formulation = formulation
-        self.budget = int(budget)
         self.arm = arm or Arm.load()
         self.problem = self.spec.problem()
         self.optimum: float | None = optimum(self.spec.id)  # E*, N m (None: not shipped)
@@ -119,10 +99,6 @@ class Instance:
             self.lower, self.upper = self._encoding.box()
             self.x0 = np.clip(self._encoding.middle_vector(), self.lower, self.upper)
         self._objective = Objective("mse", p.energy, REPORT_LAMBDA, self.target, grid_weights=self._weights)
-        self.evaluations = 0
-        self.improvements: list[Improvement] = []
-        self.calls = 0
-        self.started = time.perf_counter()
 
     # -- what an optimiser reads ---------------------------------------------------------
     @property
@@ -136,9 +112,30 @@ class Instance:
         return len(self.lower)
 
     @property
+    def budget(self) -> int:
+        """The evaluations this instance allows."""
+        assert self.counter.budget is not None
+        return self.counter.budget
+
+    @property
+    def evaluations(self) -> int:
+        """Evaluations spent."""
+        return self.counter.spent
+
+    @property
     def remaining(self) -> int:
         """Evaluations left in the budget."""
         return self.budget - self.evaluations
+
+    @property
+    def improvements(self) -> list[Improvement]:
+        """The anytime record: each evaluation at which the best reaching point improved."""
+        return self.anytime.improvements
+
+    @property
+    def calls(self) -> int:
+        """Batches evaluated."""
+        return self.anytime.calls
 
     @property
     def best_energy(self) -> float:
@@ -171,11 +168,16 @@ class Instance:
             raise ValueError(f"X must be (P, {self.dimension}) or ({self.dimension},), got shape {np.shape(X)}")
         if not np.isfinite(x).all():
             raise ValueError("X has NaN or infinite entries")
-        if len(x) > self.remaining:
-            raise BudgetExhausted(
-                f"{self.id}: {len(x)} evaluations asked, {self.remaining} left of the budget of {self.budget}"
-            )
         return x[0:1] if single else x
+
+    def _claim(self, rows: int) -> int:
+        """The evaluations spent before a batch of ``rows``, counted (BudgetExhausted: nothing counted)."""
+        try:
+            return self.counter.claim(rows)
+        except BudgetExhausted:
+            raise BudgetExhausted(
+                f"{self.id}: {rows} evaluations asked, {self.remaining} left of the budget of {self.budget}"
+            ) from None
 
     def _energies(self, x: np.ndarray, distances: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """f, the torque RMS and (if ``distances``, or where reaching is not by construction) the distance to
@@ -196,28 +198,15 @@ class Instance:
 
     def _score(self, X: ArrayLike, distances: bool) -> tuple[np.ndarray, np.ndarray | None]:
         x = self._batch(X)
-        f, energy, distance = self._energies(x, distances)
-        self.evaluations += len(x)
-        self.calls += 1
+        first = self._claim(len(x))
+        parts = [self._energies(x[k : k + CHUNK_ROWS], distances) for k in range(0, len(x), CHUNK_ROWS)]
+        f, energy = np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+        distance = None if parts[0][2] is None else np.concatenate([p[2] for p in parts if p[2] is not None])
         # exact: every point reaches by construction (to round-off)
         ok = np.ones(len(x), dtype=bool) if distance is None else distance <= self.tolerance
         if self.formulation == "constrained":
             ok &= ((x >= self.lower - 1e-9) & (x <= self.upper + 1e-9)).all(axis=1)
-        if ok.any():
-            i = int(np.flatnonzero(ok)[np.argmin(energy[ok])])
-            if energy[i] < self.best_energy:
-                self.improvements.append(
-                    Improvement(
-                        self.evaluations - len(x) + i + 1,
-                        float(energy[i]),
-                        float(f[i]),
-                        self.calls,
-                        float(f.mean()),
-                        float(f.max()),
-                        time.perf_counter() - self.started,
-                        x[i].copy(),
-                    )
-                )
+        self.anytime.offer(first, x, f, energy, ok)
         return f, distance
 
     def evaluate(self, X: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -230,6 +219,23 @@ class Instance:
         """f of a batch ``(P, d)`` -> ``(P,)``, or of one point ``(d,)`` -> a float."""
         f, _ = self._score(X, distances=False)
         return float(f[0]) if np.ndim(X) == 1 else f
+
+    def x_of(self, samples: np.ndarray) -> np.ndarray:
+        """The points ``(K, d)`` of trajectories' samples ``(K, N, 4)`` rad (their first sample the start)."""
+        samples = np.asarray(samples, dtype=float).reshape(-1, self.problem.samples, 4)
+        if self.formulation == "constrained":
+            return self._tr.x_of(samples)
+        return self._encoding.to_vectors(np.stack([self._encoding.genome_of(one) for one in samples]))
+
+    def evaluated(self, objective: Objective, encoding: Encoding) -> EvaluatedProblem:
+        """This instance's problem as an algorithm of ikbench evaluates it (its own ``objective`` over
+        ``encoding``'s genomes): every evaluation claimed from this instance's counter and recorded in its
+        anytime record as a point of this formulation, exactly as a call would be."""
+        exact = getattr(encoding, "exact", None)
+        if not isinstance(encoding, SplineEncoding) or exact != (self.formulation == "exact"):
+            raise InputError(f"{type(encoding).__name__} (exact reach {exact}) does not solve {self.formulation!r}")
+        problem = EvaluatedProblem(self.arm, self.problem, objective, encoding, self.counter)
+        return problem.attach(_Recorder(self, encoding))
 
     # -- the constrained formulation's derivatives ---------------------------------------
     def _constrained(self, what: str) -> None:
@@ -270,3 +276,17 @@ class Instance:
         from ikbench.suite.record import write_instance_log
 
         return write_instance_log(self, out_dir, optimizer, seed)
+
+
+class _Recorder(Observer):
+    """Offers each batch an ikbench algorithm evaluates on an instance to the instance's anytime record."""
+
+    def __init__(self, instance: Instance, encoding: SplineEncoding) -> None:
+        self.instance, self.encoding = instance, encoding
+
+    def evaluated(self, first: int, genomes: np.ndarray, scores: Scores) -> None:
+        inst = self.instance
+        x = self.encoding.to_vectors(genomes)
+        reached = np.ones(len(x), dtype=bool) if inst.formulation == "exact" else scores.error <= inst.tolerance**2
+        f = scores.energy if inst.formulation == "exact" else scores.fitness
+        inst.anytime.offer(first, x, f, scores.energy, reached)

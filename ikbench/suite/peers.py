@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ikbench.suite.instance import BudgetExhausted, Instance
+from ikbench.evaluation import BudgetExhausted
+from ikbench.suite.instance import Instance
 
 
 def capped(instance: Instance, X: np.ndarray) -> np.ndarray:
