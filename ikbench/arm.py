@@ -320,9 +320,10 @@ class Arm:
 
     def effector(self, q: object) -> np.ndarray:
         """Effector position (m) by (4): ``(..., 4)`` rad -> ``(..., 3)``."""
-        return self._effector(as_array(q, "q", (4,)))
+        return self.effector_unchecked(as_array(q, "q", (4,)))
 
-    def _effector(self, q: np.ndarray) -> np.ndarray:
+    def effector_unchecked(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`effector` without its input checks: the batched inner loops' fast path."""
         c, s = self._planar(q)
         r = _rows(c, self._L)
         return np.stack([np.cos(q[..., 0]) * r, np.sin(q[..., 0]) * r, _rows(s, self._L)], axis=-1)
@@ -362,9 +363,10 @@ class Arm:
         qdd = as_array(qdd, "qdd", (4,))
         if not (q.shape == qd.shape == qdd.shape):
             raise ValueError(f"q, qd, qdd must have one shape, got {q.shape}, {qd.shape}, {qdd.shape}")
-        return self._torques(q, qd, qdd)
+        return self.torques_unchecked(q, qd, qdd)
 
-    def _torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    def torques_unchecked(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """:meth:`torques` without its input checks: the batched inner loops' fast path."""
         return self.torques_vjp(q, qd, qdd)[0]  # complex-safe, for complex-step checks
 
     def torques_vjp(
@@ -432,9 +434,10 @@ class Arm:
         qd = as_array(qd, "qd", (None, 4))
         if q.shape != qd.shape:
             raise ValueError(f"q and qd must have one shape, got {q.shape} and {qd.shape}")
-        return self._simple_energy(q, qd)
+        return self.simple_energy_unchecked(q, qd)
 
-    def _simple_energy(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    def simple_energy_unchecked(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """:meth:`simple_energy` without its input checks: the batched inner loops' fast path."""
         v2 = self.speeds_squared(q, qd)
         return _rows(np.abs(np.diff(v2, axis=-2)), self.params.masses[1:]).sum(-1)
 

@@ -343,7 +343,7 @@ def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
 
     inst = Instance(0, "exact", budget=MAX_BUDGET, arm=arm)
     X = np.random.default_rng(0).uniform(inst.lower, inst.upper, (population, inst.dimension))
-    encoding, objective = inst._encoding, inst._objective
+    encoding, objective = inst.encoding, inst.objective
 
     def bare() -> None:
         genomes = encoding.from_vectors(X)
@@ -354,7 +354,7 @@ def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
         api.append(_best_time(lambda: inst(X), repeats))
         alone.append(_best_time(bare, repeats))
     per_api, per_bare = 1e6 * min(api) / population, 1e6 * min(alone) / population
-    checks = _best_time(lambda: inst._batch(X), repeats)  # the API's own work: shape, finiteness, budget
+    checks = _best_time(lambda: inst.checked(X), repeats)  # the API's own work: shape, finiteness
     return {
         "batch": population,
         "api_us_per_evaluation": per_api,

@@ -190,8 +190,10 @@ SETTING_SCHEMAS: dict[str, Schema] = {
 }
 SETTING_NAMES: tuple[str, ...] = tuple(SETTING_SCHEMAS)
 # what the reference optimiser (ikbench optimize) takes: the problem, the seed, its starts and the budget
-OPTIMIZE_SETTINGS = ("energy", "boundary", "target", "start", "samples", "duration", "quadrature", "seed", "starts")
-OPTIMIZE_SETTINGS += ("budget",)
+OPTIMIZE_SETTINGS: tuple[str, ...] = (
+    *("energy", "boundary", "target", "start", "samples", "duration", "quadrature"),
+    *("seed", "starts", "budget"),
+)
 # settings that take a number or the name of a rule (sigma_error = "silverman": Silverman's rule)
 RULE_OR_NUMBER = {"sigma_error": SIGMA_RULES[1], "sigma_energy": SIGMA_RULES[1]}
 CONFIG_FILE_ONLY = ("sigma_error_rule", "sigma_energy_rule")  # set by RULE_OR_NUMBER's values on the command line

@@ -63,7 +63,11 @@ class Evaluations:
     """
 
     def __init__(self, budget: int | None = None) -> None:
-        self.budget = None if budget is None else check_budget(budget)
+        # a budget set by a user is checked where it is set (check_budget); an algorithm's own accounting,
+        # population x (generations + 1), may pass MAX_BUDGET
+        if budget is not None and (isinstance(budget, bool) or not isinstance(budget, int | np.integer) or budget < 0):
+            raise InputError(f"a budget is a whole number of evaluations >= 0, got {budget!r}")
+        self.budget = None if budget is None else int(budget)
         self._spent = 0
         self._caps: list[int] = []
         self._lock = threading.Lock()

@@ -103,11 +103,11 @@ class Objective:
         not computed again (a new best's is its batch's: the same numbers).
         """
         field = self.energy_kind.field
-        simple = optimised if optimised is not None and field == "simple_energy" else arm._simple_energy(q, qd)
+        simple = optimised if optimised is not None and field == "simple_energy" else arm.simple_energy_unchecked(q, qd)
         rms = (
             optimised
             if optimised is not None and field == "torque_rms"
-            else torque_rms_of(arm._torques(q, qd, qdd), self.grid_weights)
+            else torque_rms_of(arm.torques_unchecked(q, qd, qdd), self.grid_weights)
         )
         return simple, rms
 
@@ -117,7 +117,7 @@ class Objective:
 
     def error_of(self, arm: Arm, final: np.ndarray) -> np.ndarray:
         """e = |r_target - r(theta(T))|^2 (m^2) of final configurations ``(P, 4)`` -> ``(P,)``."""
-        diff = arm._effector(final) - self.target
+        diff = arm.effector_unchecked(final) - self.target
         return (diff * diff).sum(-1)
 
     def evaluate(self, arm: Arm, final: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> Scores:

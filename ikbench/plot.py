@@ -373,7 +373,7 @@ def draw_figures(figures: dict[str, object], out_dir: str | Path, split: bool = 
     items = [(figure, out / name) for name, figure in figures.items()]
     if not split or len(items) < 2:
         return [draw(figure, path) for figure, path in items]
-    from ikbench.standby import forked
+    from ikbench.forking import forked
 
     waiting = [forked(functools.partial(draw, figure, path)) for figure, path in items[:-1]]
     try:

@@ -131,7 +131,7 @@ class TorqueRMS(Energy):
     name, field, label, least_squares = "torque-rms", "torque_rms", "torque RMS [N m]", True
 
     def value(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
-        return torque_rms_of(arm._torques(q, qd, qdd), weights)
+        return torque_rms_of(arm.torques_unchecked(q, qd, qdd), weights)
 
     def objective(
         self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
@@ -152,7 +152,7 @@ class SimpleEnergy(Energy):
     name, field, label, least_squares = "simple", "simple_energy", "simple energy", False
 
     def value(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
-        return arm._simple_energy(q, qd)
+        return arm.simple_energy_unchecked(q, qd)
 
     def objective(
         self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None

@@ -11,29 +11,29 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import importlib
 import os
 import pickle
 import signal
-import sys
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
+
+from ikbench.forking import die_with_parent, fork
 
 _EXIT_WAIT_S = 5.0  # how long a standby that was given its task may take to exit before it is killed
 
 
 class Standby:
-    """One forked process that imports the module of ``task`` ("package.module:function") at once, then runs
-    ``task(*args)`` when :meth:`run` asks.
+    """One forked process that calls ``load()`` at once (which imports the task's module and returns the
+    task), then runs ``task(*args)`` when :meth:`run` asks.
 
-    Named rather than passed, so that this process need not import what the standby does. Where
+    A loader rather than the task itself, so that this process need not import what the standby does. Where
     there is no fork (or the process fails), :meth:`run` does the task here instead, so the
     result, or the task's own error, is the same either way. Use it as a context manager: leaving
     it ends the process (on Linux it also dies with this one)."""
 
-    def __init__(self, task: str) -> None:
-        self.task = task
+    def __init__(self, load: Callable[[], Callable[..., Any]]) -> None:
+        self.load = load
         self.pid: int | None = None
         self._to: int | None = None  # our ends of the two pipes
         self._from: int | None = None
@@ -41,13 +41,13 @@ class Standby:
         if not hasattr(os, "fork"):
             return
         down, up = os.pipe(), os.pipe()  # (read, write): to the standby, and back
-        pid = _fork()
+        pid = fork()
         if pid == 0:  # the standby: never returns into the caller's code
             code = 1
             try:
                 os.close(down[1])
                 os.close(up[0])
-                _stand_by(down[0], up[1], task)
+                _stand_by(down[0], up[1], load)
                 code = 0
             finally:
                 os._exit(code)
@@ -64,7 +64,7 @@ class Standby:
         if the standby is not there or fails, runs the task here), so this process can go on meanwhile."""
 
         def here() -> Any:
-            return _named(self.task)(*args)
+            return self.load()(*args)
 
         if self._to is None or self._from is None:
             return here
@@ -129,7 +129,14 @@ def plotting_standby() -> Standby:
     """A standby that readies the plotting now and draws a run's figures later: ``run(figures, out_dir,
     split)`` is :func:`ikbench.plot.draw_figures` (the figures read from the log by this process,
     :func:`ikbench.figures.run_figures`, so that the standby imports matplotlib alone)."""
-    return Standby("ikbench.plot:draw_figures")
+    return Standby(_figure_drawer)
+
+
+def _figure_drawer() -> Callable[..., Any]:
+    """:func:`ikbench.plot.draw_figures`, imported (matplotlib with it) by whoever calls this."""
+    from ikbench.plot import draw_figures
+
+    return draw_figures
 
 
 @contextlib.contextmanager
@@ -146,64 +153,6 @@ def plotting_beside(figures: bool | Standby) -> Iterator[Standby | None]:
         yield None
 
 
-def forked(task: Callable[[], Any]) -> Callable[[], Any]:
-    """Start ``task()`` in a forked child now, beside this process's own work; the function returned waits
-    for its result. Where there is no fork, or the child fails, that function runs ``task()`` here
-    instead (so its own error is the one raised)."""
-    if not hasattr(os, "fork"):
-        return task
-    read, write = os.pipe()
-    pid = _fork()
-    if pid == 0:  # the child: never returns into the caller's code
-        code = 1
-        try:
-            os.close(read)
-            if die_with_parent():
-                data = pickle.dumps((True, task()))
-                with os.fdopen(write, "wb") as out:
-                    out.write(data)
-                code = 0
-        finally:
-            os._exit(code)
-    os.close(write)
-
-    def result() -> Any:
-        try:
-            with os.fdopen(read, "rb") as back:
-                ok, value = pickle.load(back)
-        except (EOFError, OSError, pickle.UnpicklingError):
-            ok, value = False, None
-        finally:
-            os.waitpid(pid, 0)
-        return value if ok else task()
-
-    return result
-
-
-def _fork() -> int:
-    """``os.fork()``, this process's output flushed first (or the child would write its buffers out again);
-    the child leaves Ctrl-C to the parent and ends on SIGTERM."""
-    for stream in (sys.stdout, sys.stderr):
-        stream.flush()
-    pid = os.fork()
-    if pid == 0:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    return pid
-
-
-def die_with_parent() -> bool:
-    """Have this (child) process killed when its parent dies, even by kill -9 (Linux; elsewhere nothing is
-    done); False if the parent has already died."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
-        return os.getppid() != 1  # re-parented: the parent died before the call
-    return True
-
-
 @contextlib.contextmanager
 def importing() -> Iterator[None]:
     """The garbage collector off while modules are imported (as it was, after): an import makes hundreds of
@@ -217,14 +166,8 @@ def importing() -> Iterator[None]:
             gc.enable()
 
 
-def _named(name: str) -> Callable[..., Any]:
-    """The function ``package.module:function``, its module imported."""
-    module, _, function = name.partition(":")
-    return getattr(importlib.import_module(module), function)
-
-
-def _stand_by(down: int, up: int, task: str) -> None:
-    """The standby process (forked by :func:`_fork`): die with the parent, import, then read one task's
+def _stand_by(down: int, up: int, load: Callable[[], Callable[..., Any]]) -> None:
+    """The standby process (forked by :func:`~ikbench.forking.fork`): die with the parent, import, then read one task's
     arguments and reply (ok, result); (False, None) if the task failed, so the parent runs it for its
     own error."""
     if not die_with_parent():
@@ -232,7 +175,7 @@ def _stand_by(down: int, up: int, task: str) -> None:
     reply: tuple[bool, Any] = (False, None)
     try:
         with importing():
-            run = _named(task)
+            run = load()
         with os.fdopen(down, "rb") as asked:
             args = pickle.load(asked)
         reply = (True, run(*args))

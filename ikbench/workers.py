@@ -17,7 +17,7 @@ from typing import Any
 from threadpoolctl import threadpool_limits
 
 from ikbench.errors import InputError
-from ikbench.standby import die_with_parent
+from ikbench.forking import die_with_parent
 
 _halted: Any = None  # in a worker: its pool's stop flag (a multiprocessing Event), from worker_init
 

@@ -231,7 +231,7 @@ def test_torque_pullback_is_the_gradient_of_g_dot_tau(u, qd, qdd, g):
         for j in range(4):
             args = [q.astype(complex), qd.astype(complex), qdd.astype(complex)]
             args[which][:, j] += step * 1j
-            expected[:, j] = (arm._torques(*args).imag / step * g).sum(-1)
+            expected[:, j] = (arm.torques_unchecked(*args).imag / step * g).sum(-1)
         scale = max(np.abs(expected).max(), 1.0)
         assert np.abs(got - expected).max() <= 1e-11 * scale, ("q", "qd", "qdd")[which]
 
@@ -257,7 +257,7 @@ def test_speed_pullback_and_effector_jacobian_against_complex_steps(u, qd):
         probe = q + step * 1j * np.eye(4)[j]
         # the complex step through tan(x / 2) (cos_sin) loses a few digits beside x = +-pi, a joint limit
         # of theta_1: the reference there is good to ~1e-12, so the bound is the pullbacks' own, 1e-11
-        np.testing.assert_allclose(jac[..., j], arm._effector(probe).imag / step, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(jac[..., j], arm.effector_unchecked(probe).imag / step, rtol=0, atol=1e-11)
 
 
 @settings(max_examples=60, deadline=None)

@@ -20,6 +20,7 @@ from ikbench.evaluation import (
     Evaluations,
     Observer,
     StopAtEnergy,
+    check_budget,
 )
 from ikbench.run import evolve, search
 from ikbench.runlog import read_run
@@ -48,7 +49,7 @@ def test_a_claim_past_the_budget_counts_nothing_and_a_cap_narrows_it_for_a_while
 @pytest.mark.parametrize("budget", [0, -1, 10_000_001, 2.5, True, "100"])
 def test_a_budget_out_of_range_is_refused_naming_the_value(budget):
     with pytest.raises(InputError, match="budget must be a whole number of evaluations"):
-        Evaluations(budget)  # type: ignore[arg-type]
+        check_budget(budget)
 
 
 def test_threads_sharing_one_instance_never_spend_past_its_budget():

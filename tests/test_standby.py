@@ -8,21 +8,27 @@ import pytest
 
 from ikbench.config import make_config
 from ikbench.errors import InputError
+from ikbench.forking import forked
 from ikbench.run import evolve
-from ikbench.standby import Standby, forked, plotting_standby
+from ikbench.standby import Standby, plotting_standby
 
 SMALL = {"population": 20, "generations": 3, "samples": 8, "seed": 2}
 
 
 def test_the_standby_runs_the_task_in_its_own_process():
-    with Standby("os:getpid") as standby:
+    with Standby(lambda: os.getpid) as standby:
         child = standby.run()
     assert child != os.getpid()  # done by the forked process, which has now exited
     assert standby.pid is None
 
 
 def test_a_task_that_fails_in_the_standby_is_run_here_for_its_own_error():
-    with Standby("ikbench.inputs:checked_run") as standby, pytest.raises(InputError, match="nothing-here"):
+    def load():
+        from ikbench.inputs import checked_run
+
+        return checked_run
+
+    with Standby(load) as standby, pytest.raises(InputError, match="nothing-here"):
         standby.run("/nothing-here/run.mcap")
 
 
@@ -32,7 +38,13 @@ def test_an_unused_standby_is_ended_at_once_not_waited_for_while_it_imports(tmp_
     (tmp_path / "slow_to_import.py").write_text("import time\ntime.sleep(60)\ndef task():\n    return 1\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     start = time.perf_counter()
-    with Standby("slow_to_import:task") as standby:
+
+    def load():
+        import slow_to_import
+
+        return slow_to_import.task
+
+    with Standby(load) as standby:
         time.sleep(0.2)  # the standby is importing
     assert time.perf_counter() - start < 3.0 and standby.pid is None  # waiting would take 5 s, then kill
 

@@ -114,7 +114,7 @@ class Transcription:
 
     def reach(self, x: np.ndarray) -> np.ndarray:
         """Effector minus target (m) at the last sample (the last four entries of x), ``(3,)``."""
-        return self.arm._effector(np.asarray(x, dtype=float)[-4:]) - self.target
+        return self.arm.effector_unchecked(np.asarray(x, dtype=float)[-4:]) - self.target
 
     def reach_jacobian(self, x: np.ndarray) -> np.ndarray:
         """d reach / d x ``(3, 4 (N - 1))``: only the last sample's four angles enter."""

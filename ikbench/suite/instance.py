@@ -45,6 +45,7 @@ from ikbench.evaluation import (
 from ikbench.fitness import Objective, Scores
 from ikbench.problem import FEASIBLE_M, REACHED_M
 from ikbench.suite.instances import InstanceSpec, optimum, spec
+from ikbench.suite.record import write_instance_log
 from ikbench.trajectory import blend, evaluation_nodes, time_grid
 
 FORMULATIONS = ("exact", "constrained", "report")
@@ -85,20 +86,20 @@ class Instance:
         self.tolerance = REACH_TOLERANCE_M[formulation]
         p = self.problem
         self._weights = evaluation_nodes(p.samples, p.duration, p.quadrature)[1]
-        self._encoding = SplineEncoding(p, self.arm, "penalty" if formulation == "report" else "exact")
+        self.encoding = SplineEncoding(p, self.arm, "penalty" if formulation == "report" else "exact")  # x <-> genome
         if formulation == "constrained":
             from ikbench.optimize import Transcription
 
             self._tr = Transcription(self.arm, p)
             self.lower, self.upper = self._tr.lower.copy(), self._tr.upper.copy()
-            assert self._encoding.reach_map is not None  # the exact encoding's: the start ends on the IK set
-            mid = self._encoding.reach_map.final(np.array([0.5]))
+            assert self.encoding.reach_map is not None  # the exact encoding's: the start ends on the IK set
+            mid = self.encoding.reach_map.final(np.array([0.5]))
             samples = blend(self._tr.start, mid, time_grid(p.samples, p.duration), p.boundary)[0]
             self.x0 = self._tr.x_of(samples)
         else:
-            self.lower, self.upper = self._encoding.box()
-            self.x0 = np.clip(self._encoding.middle_vector(), self.lower, self.upper)
-        self._objective = Objective("mse", p.energy, REPORT_LAMBDA, self.target, grid_weights=self._weights)
+            self.lower, self.upper = self.encoding.box()
+            self.x0 = np.clip(self.encoding.middle_vector(), self.lower, self.upper)
+        self.objective = Objective("mse", p.energy, REPORT_LAMBDA, self.target, grid_weights=self._weights)  # f
 
     # -- what an optimiser reads ---------------------------------------------------------
     @property
@@ -160,7 +161,8 @@ class Instance:
         return bool(self.improvements) and beats_optimum(self.best_energy, self.optimum, self.formulation)
 
     # -- evaluation ----------------------------------------------------------------------
-    def _batch(self, X: ArrayLike) -> np.ndarray:
+    def checked(self, X: ArrayLike) -> np.ndarray:
+        """``X`` as a batch ``(P, d)`` of finite points (ValueError naming its shape otherwise); nothing counted."""
         x = np.asarray(X, dtype=float)
         single = x.ndim == 1
         x = np.atleast_2d(x)
@@ -185,19 +187,19 @@ class Instance:
         if self.formulation == "constrained":
             samples = self._tr.samples_of(x)
             q, qd, qdd = self._tr.on_grid(samples)
-            energy = self._objective.energy_of(self.arm, q, qd, qdd)
+            energy = self.objective.energy_of(self.arm, q, qd, qdd)
             return energy, energy, np.sqrt(self._tr.error(samples))
-        genomes = self._encoding.from_vectors(x)
-        final = self._encoding.final(genomes)
+        genomes = self.encoding.from_vectors(x)
+        final = self.encoding.final(genomes)
         if self.formulation == "exact":
-            energy = self._objective.energy_of(self.arm, *self._encoding.trajectories(genomes))
-            distance = np.sqrt(self._objective.error_of(self.arm, final)) if distances else None
+            energy = self.objective.energy_of(self.arm, *self.encoding.trajectories(genomes))
+            distance = np.sqrt(self.objective.error_of(self.arm, final)) if distances else None
             return energy, energy, distance
-        scores = self._objective.evaluate(self.arm, final, *self._encoding.trajectories(genomes))
+        scores = self.objective.evaluate(self.arm, final, *self.encoding.trajectories(genomes))
         return scores.fitness, scores.energy, np.sqrt(scores.error)
 
     def _score(self, X: ArrayLike, distances: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        x = self._batch(X)
+        x = self.checked(X)
         first = self._claim(len(x))
         parts = [self._energies(x[k : k + CHUNK_ROWS], distances) for k in range(0, len(x), CHUNK_ROWS)]
         f, energy = np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
@@ -225,7 +227,7 @@ class Instance:
         samples = np.asarray(samples, dtype=float).reshape(-1, self.problem.samples, 4)
         if self.formulation == "constrained":
             return self._tr.x_of(samples)
-        return self._encoding.to_vectors(np.stack([self._encoding.genome_of(one) for one in samples]))
+        return self.encoding.to_vectors(np.stack([self.encoding.genome_of(one) for one in samples]))
 
     def evaluated(self, objective: Objective, encoding: Encoding) -> EvaluatedProblem:
         """This instance's problem as an algorithm of ikbench evaluates it (its own ``objective`` over
@@ -264,7 +266,7 @@ class Instance:
         x = np.asarray(x, dtype=float)[None]
         if self.formulation == "constrained":
             return self._tr.samples_of(x)[0]
-        return self._encoding.sample_rows(self._encoding.from_vectors(x))[0]
+        return self.encoding.sample_rows(self.encoding.from_vectors(x))[0]
 
     def trace(self) -> list[tuple[int, float]]:
         """The anytime record: (evaluations, best torque RMS) at each improvement."""
@@ -273,8 +275,6 @@ class Instance:
     def write_log(self, out_dir: str | Path, optimizer: str, seed: int = 0) -> dict:
         """The run's ``run.mcap`` in ``out_dir`` (as evolve writes it: config, history, result, playback),
         so ``ikbench validate`` checks the best point in MuJoCo; the summary."""
-        from ikbench.suite.record import write_instance_log
-
         return write_instance_log(self, out_dir, optimizer, seed)
 
 

@@ -3,18 +3,34 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
+from ikbench.arm import Arm
 from ikbench.config import EXTERNAL, RunConfig, make_config
 from ikbench.errors import InputError
+from ikbench.evaluation import Improvement
 from ikbench.run import bests_of_samples, record_run
 from ikbench.solvers.driver import Generation
 from ikbench.suite.instances import START_DEG, InstanceSpec
 
-if TYPE_CHECKING:
-    from ikbench.suite.instance import Instance
+
+class Searched(Protocol):
+    """What a run log of a search on an instance is written from (a :class:`~ikbench.suite.instance.Instance`)."""
+
+    spec: InstanceSpec
+    arm: Arm
+    formulation: str
+    optimum: float | None
+
+    @property
+    def id(self) -> str: ...
+    @property
+    def evaluations(self) -> int: ...
+    @property
+    def improvements(self) -> list[Improvement]: ...
+    def samples_of(self, x: np.ndarray) -> np.ndarray: ...
 
 
 def instance_settings(spec: InstanceSpec, seed: int = 0) -> dict:
@@ -32,12 +48,12 @@ def instance_settings(spec: InstanceSpec, seed: int = 0) -> dict:
     }
 
 
-def instance_config(instance: Instance, seed: int = 0) -> RunConfig:
+def instance_config(instance: Searched, seed: int = 0) -> RunConfig:
     """The run config of an external optimiser's run on a suite instance (algorithm ``external``)."""
     return make_config({**instance_settings(instance.spec, seed), "algorithm": EXTERNAL})
 
 
-def write_instance_log(instance: Instance, out_dir: str | Path, optimizer: str, seed: int = 0) -> dict:
+def write_instance_log(instance: Searched, out_dir: str | Path, optimizer: str, seed: int = 0) -> dict:
     """``out_dir/run.mcap`` of what ``instance`` saw: one generation per improvement, the best as the result."""
     if not instance.improvements:
         raise InputError(f"{instance.id}: no evaluation reached the target yet; there is no result to log")
