@@ -5,15 +5,12 @@ from __future__ import annotations
 import argparse
 import atexit
 import contextlib
-import json
-import math
 import os
-import re
 import signal
 import sys
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 # One BLAS thread in this process, set before numpy loads (a user's own setting wins): its linear
 # algebra is small matrices, where more threads only spin, and on a loaded machine they made a run
@@ -21,9 +18,9 @@ from typing import TYPE_CHECKING, Any
 for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
-from ikbench.console import Bar, Stop  # noqa: E402
-from ikbench.errors import InputError, mujoco_gl_error, system_error  # noqa: E402
-from ikbench.solvers import NAMES as ALGORITHMS  # noqa: E402
+from ikbench.console import Bar, Stop, one_json, print_run, print_sections, print_table  # noqa: E402
+from ikbench.errors import InputError, interrupted_import, mujoco_gl_error, system_error  # noqa: E402
+from ikbench.options import numbers_may_be_negative, path_arg, setting_options, settings_of, subcommand  # noqa: E402
 from ikbench.standby import importing  # noqa: E402
 
 if TYPE_CHECKING:
@@ -39,89 +36,6 @@ def _interrupted_while_starting(signum: int, frame: object) -> None:
 signal.signal(signal.SIGINT, _interrupted_while_starting)
 
 
-def _number_or_silverman(text: str) -> float | str:
-    """A kernel width (a number) or ``silverman`` (Silverman's rule each generation)."""
-    if text.strip().lower() == "silverman":
-        return "silverman"
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or 'silverman', got {text!r}") from None
-
-
-def setting_options(command: str = "evolve") -> dict[str, tuple[str, dict]]:
-    """Option -> (setting name, argparse keyword arguments) of ``command`` (evolve: every setting; optimize:
-    the reference optimiser's), generated from the settings' schemas (the problem's, the fitness's, every
-    algorithm's parameters: :data:`ikbench.config.SETTING_SCHEMAS`); the values are checked, with their
-    bounds, by :func:`ikbench.config.make_config`."""
-    from ikbench.config import CONFIG_FILE_ONLY, OPTIMIZE_SETTINGS, RULE_OR_NUMBER, SETTING_SCHEMAS
-
-    options: dict[str, tuple[str, dict]] = {}
-    for name, schema in SETTING_SCHEMAS.items():
-        if name in CONFIG_FILE_ONLY or (command == "optimize" and name not in OPTIMIZE_SETTINGS):
-            continue
-        if command == "evolve" and name == "starts":
-            continue  # the reference optimiser's (evolve --reference grades with its default)
-        kwargs: dict[str, Any] = {"help": schema["description"].replace("%", "%%")}
-        if name in RULE_OR_NUMBER:
-            kwargs.update(type=_number_or_silverman, metavar=f"S|{RULE_OR_NUMBER[name]}")
-        elif schema["type"] == "string":  # evolve runs the registered algorithms (optimize is its own command)
-            kwargs["choices"] = list(ALGORITHMS) if name == "algorithm" else list(schema["enum"])
-        elif schema["type"] == "array":
-            kwargs.update(nargs=schema["minItems"], type=float, metavar=name.upper())
-        else:
-            kwargs["type"] = int if schema["type"] == "integer" else float
-        options["--" + name.replace("_", "-")] = (name, kwargs)
-    return options
-
-
-def _finite(value: Any) -> Any:
-    """``value`` with every non-finite number as None (JSON has no NaN or infinity)."""
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-def _json(summary: dict) -> str:
-    """One line of strict JSON (a figure that is not a number, such as the mean of no runs, is null)."""
-    return json.dumps(_finite(summary), allow_nan=False)
-
-
-def _print_table(rows: dict) -> None:
-    width = max(map(len, rows))
-    for key, value in rows.items():
-        if isinstance(value, float):
-            value = f"{value:.6g}"
-        elif isinstance(value, list):
-            value = "[" + ", ".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in value) + "]"
-        print(f"{key:<{width}}  {value}")
-
-
-def _print_sections(figures: dict, indent: str = "") -> None:
-    for key, value in figures.items():
-        if isinstance(value, dict):
-            print(f"{indent}[{key}]")
-            _print_sections(value, indent + "  ")
-        else:
-            print(f"{indent}{key:42s} {value:.4g}" if isinstance(value, float) else f"{indent}{key:42s} {value}")
-
-
-def _settings(args: argparse.Namespace, options: dict[str, tuple[str, dict]]) -> dict:
-    """The config file's settings, overridden by the options given."""
-    from ikbench.config import read_toml
-
-    settings = read_toml(args.config) if args.config else {}
-    for option, (name, _) in options.items():
-        value = getattr(args, option.lstrip("-").replace("-", "_"))
-        if value is not None:
-            settings[name] = value
-    return settings
-
-
 def _report_run(args: argparse.Namespace, summary: dict, stop: Stop) -> None:
     """After evolve or optimize's search, while the figures are drawn: ``--validate`` in MuJoCo if asked,
     the summary printed."""
@@ -129,7 +43,7 @@ def _report_run(args: argparse.Namespace, summary: dict, stop: Stop) -> None:
         from ikbench.validate import validate
 
         summary["validation"] = validate(summary["log"])
-    _print_run(args, summary)
+    print_run(summary, args.json)
     sys.stdout.flush()  # seen now, not once the figures are drawn
 
 
@@ -142,26 +56,11 @@ def _run_exit_code(summary: dict, stop: Stop) -> int:
     return code
 
 
-def _print_run(args: argparse.Namespace, summary: dict) -> None:
-    if args.json:
-        print(_json(summary))
-        return
-    nested = ("validation", "reference", "baseline")
-    _print_table({k: v for k, v in summary.items() if k not in nested})
-    for key, title in (("baseline", "trivial baseline"), ("reference", "graded against the reference optimum")):
-        if key in summary:
-            print(f"\n{title}:")
-            _print_table({k: v for k, v in summary[key].items() if not isinstance(v, dict)})
-    if "validation" in summary:
-        print("\nvalidation in MuJoCo:")
-        _print_table(summary["validation"])
-
-
 def _cmd_optimize(args: argparse.Namespace) -> int:
     with importing():
         from ikbench.config import OPTIMIZE, make_config
 
-    settings = _settings(args, setting_options("optimize"))
+    settings = settings_of(args, setting_options("optimize"))
     settings["algorithm"] = OPTIMIZE
     cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
     with importing():
@@ -200,7 +99,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
         with importing():
             from ikbench.config import make_config
 
-        settings = _settings(args, setting_options())
+        settings = settings_of(args, setting_options())
         cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
         with importing():
             from ikbench.arm import Arm
@@ -244,9 +143,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
         summary = validate(args.log, args.out, args.tolerance, args.kp, args.kd, args.render, painter)
     if args.json:
-        print(_json(summary))
+        print(one_json(summary))
     else:
-        _print_table(summary)
+        print_table(summary)
         print("PASSED" if summary["passed"] else f"FAILED: {summary['failure']}")
     return 0 if summary["passed"] else 1
 
@@ -274,10 +173,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             finally:
                 bar.close()
     if args.json:
-        print(_json(result))
+        print(one_json(result))
     else:
         print(Path(result["table_md"]).read_text())
-        _print_table({k: v for k, v in result.items() if k != "cells"})
+        print_table({k: v for k, v in result.items() if k != "cells"})
     return stop.exit_code(result["status"] == "interrupted")
 
 
@@ -299,9 +198,9 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     out = args.output if args.output is not None else args.log.with_name(f"{args.log.stem}.recovered.mcap")
     summary = recover(args.log, out)
     if args.json:
-        print(_json(summary))
+        print(one_json(summary))
     else:
-        _print_table(summary)
+        print_table(summary)
     return 0
 
 
@@ -311,7 +210,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     if args.action == "list":
         rows = suite.listing()
         if args.json:
-            print(_json({"suite": suite.SUITE, "instances": rows}))
+            print(one_json({"suite": suite.SUITE, "instances": rows}))
             return 0
         print(f"suite {suite.SUITE}: {len(rows)} instances (rest, 4 nodes, torque RMS, T = 1 s, 20 samples)")
         for r in rows:
@@ -341,20 +240,20 @@ def _cmd_suite(args: argparse.Namespace) -> int:
             finally:
                 bar.close()
         if args.json:
-            print(_json(result))
+            print(one_json(result))
         else:
             for r in result["new_best_known"]:
                 print(
                     f"new best known: {r['instance']} {r['best_energy']:.6g} N m by {r['algorithm']} (seed {r['seed']})"
                 )
-            _print_table({k: v for k, v in result.items() if k != "new_best_known"})
+            print_table({k: v for k, v in result.items() if k != "new_best_known"})
         return stop.exit_code(result["status"] == "interrupted")
     if args.action == "verify":
         from ikbench.suite.optima import verify
 
         rows = verify(ids=[suite.spec(i).id for i in args.instances] if args.instances else None, workers=args.workers)
         if args.json:
-            print(_json({"rows": rows}))
+            print(one_json({"rows": rows}))
         else:
             for r in rows:
                 verdict = "new best known" if r["new_best"] else "agrees" if r["agrees"] else "DISAGREES"
@@ -365,10 +264,10 @@ def _cmd_suite(args: argparse.Namespace) -> int:
 
     summary = report(args.dir, list(PEERS))
     if args.json:
-        print(_json({k: v for k, v in summary.items() if k != "table"}))
+        print(one_json({k: v for k, v in summary.items() if k != "table"}))
     else:
         print(summary["table"])
-        _print_table({k: v for k, v in summary.items() if k not in ("table", "rows", "new_best_known")})
+        print_table({k: v for k, v in summary.items() if k not in ("table", "rows", "new_best_known")})
     return 0
 
 
@@ -377,42 +276,22 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     figures = bench_all(quick=args.quick)
     if args.json:
-        print(_json(figures))
+        print(one_json(figures))
     else:
-        _print_sections(figures)
+        print_sections(figures)
     return 0
-
-
-# argparse takes "-3e1" or "-inf" for an option (it knows only -3 and -3.5 as numbers): these are numbers too.
-_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
-
-
-def _numbers_may_be_negative(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    parser._negative_number_matcher = _NEGATIVE_NUMBER
-    return parser
-
-
-def _path(text: str) -> Path:
-    """An argparse type for file and folder options: an empty name is refused (Path("") is ".")."""
-    if not text.strip():
-        raise argparse.ArgumentTypeError("an empty name is not a path")
-    return Path(text)
-
-
-def _sub(sub: argparse._SubParsersAction, name: str, **kwargs: Any) -> argparse.ArgumentParser:
-    return _numbers_may_be_negative(sub.add_parser(name, **kwargs))
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser for every subcommand."""
-    parser = _numbers_may_be_negative(argparse.ArgumentParser(prog="ikbench", description=__doc__))
+    parser = numbers_may_be_negative(argparse.ArgumentParser(prog="ikbench", description=__doc__))
     sub = parser.add_subparsers(dest="command", required=True)
 
-    evolve = _sub(sub, "evolve", help="plan a motion with a genetic algorithm and log it to MCAP")
-    evolve.add_argument("--config", type=_path, help="TOML file of settings (flags override it)")
+    evolve = subcommand(sub, "evolve", help="plan a motion with a genetic algorithm and log it to MCAP")
+    evolve.add_argument("--config", type=path_arg, help="TOML file of settings (flags override it)")
     for option, (_, kwargs) in setting_options().items():
         evolve.add_argument(option, default=None, **kwargs)
-    evolve.add_argument("--out", type=_path, help="output folder (default runs/<UTC time>-<algorithm>-s<seed>/)")
+    evolve.add_argument("--out", type=path_arg, help="output folder (default runs/<UTC time>-<algorithm>-s<seed>/)")
     evolve.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     evolve.add_argument("--validate", action="store_true", help="validate the result in MuJoCo right after")
     evolve.add_argument(
@@ -420,11 +299,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     evolve.set_defaults(func=_cmd_evolve)
 
-    optimize = _sub(sub, "optimize", help="the reference optimum of a problem (gradient method, many starts)")
-    optimize.add_argument("--config", type=_path, help="TOML file of settings (flags override it)")
+    optimize = subcommand(sub, "optimize", help="the reference optimum of a problem (gradient method, many starts)")
+    optimize.add_argument("--config", type=path_arg, help="TOML file of settings (flags override it)")
     for option, (_, kwargs) in setting_options("optimize").items():
         optimize.add_argument(option, default=None, **kwargs)
-    optimize.add_argument("--out", type=_path, help="output folder (default runs/<UTC time>-optimize-s<seed>/)")
+    optimize.add_argument("--out", type=path_arg, help="output folder (default runs/<UTC time>-optimize-s<seed>/)")
     optimize.add_argument(
         "--front", action="store_true", help="also the reference error-energy front (epsilon-constraint)"
     )
@@ -433,76 +312,65 @@ def build_parser() -> argparse.ArgumentParser:
     optimize.add_argument("--validate", action="store_true", help="validate the optimum in MuJoCo right after")
     optimize.set_defaults(func=_cmd_optimize)
 
-    validate = _sub(sub, "validate", help="replay a run's best trajectory in MuJoCo and check the torques")
-    validate.add_argument("log", type=_path, metavar="RUN.mcap")
+    validate = subcommand(sub, "validate", help="replay a run's best trajectory in MuJoCo and check the torques")
+    validate.add_argument("log", type=path_arg, metavar="RUN.mcap")
     validate.add_argument("--tolerance", type=float, default=1e-9, help="relative torque-RMS tolerance (1e-9)")
     validate.add_argument("--kp", type=float, default=400.0, help="PD proportional gain, N m/rad (400)")
     validate.add_argument("--kd", type=float, default=40.0, help="PD derivative gain, N m s/rad (40)")
-    validate.add_argument("--render", type=_path, metavar="FILE.gif", help="animation by MuJoCo's renderer")
-    validate.add_argument("--out", type=_path, help="output folder (default: beside the run)")
+    validate.add_argument("--render", type=path_arg, metavar="FILE.gif", help="animation by MuJoCo's renderer")
+    validate.add_argument("--out", type=path_arg, help="output folder (default: beside the run)")
     validate.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     validate.set_defaults(func=_cmd_validate)
 
-    sweep = _sub(sub, "sweep", help="run a grid of settings x seeds (the report's tables: table-4.1 ...)")
+    sweep = subcommand(sub, "sweep", help="run a grid of settings x seeds (the report's tables: table-4.1 ...)")
     sweep.add_argument("grid", metavar="GRID.toml", help="a grid file, or table-4.1 ... table-4.6")
     sweep.add_argument("--workers", type=int, help="local worker processes (default: the machine's cores)")
     sweep.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
     sweep.add_argument(
         "--out",
-        type=_path,
+        type=path_arg,
         help="output folder (default runs/sweep-<name>-<UTC time>/); re-running into it skips complete runs",
     )
     sweep.add_argument("--json", action="store_true", help="print one JSON object")
     sweep.set_defaults(func=_cmd_sweep)
 
-    plot = _sub(sub, "plot", help="redraw a run's figures from its log")
-    plot.add_argument("log", type=_path, metavar="RUN.mcap")
-    plot.add_argument("--out", type=_path, help="output folder (default: beside the log)")
+    plot = subcommand(sub, "plot", help="redraw a run's figures from its log")
+    plot.add_argument("log", type=path_arg, metavar="RUN.mcap")
+    plot.add_argument("--out", type=path_arg, help="output folder (default: beside the log)")
     plot.set_defaults(func=_cmd_plot)
-    recover = _sub(sub, "recover", help="a complete, indexed copy of a log cut off by a crash (players open it)")
-    recover.add_argument("log", type=_path, metavar="RUN.mcap")
-    recover.add_argument("-o", "--output", type=_path, help="the copy (default: RUN.recovered.mcap beside it)")
+    recover = subcommand(sub, "recover", help="a complete, indexed copy of a log cut off by a crash (players open it)")
+    recover.add_argument("log", type=path_arg, metavar="RUN.mcap")
+    recover.add_argument("-o", "--output", type=path_arg, help="the copy (default: RUN.recovered.mcap beside it)")
     recover.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     recover.set_defaults(func=_cmd_recover)
-    suite = _sub(sub, "suite", help="the benchmark suite: instances with known optima, peers, ECDFs")
+    suite = subcommand(sub, "suite", help="the benchmark suite: instances with known optima, peers, ECDFs")
     actions = suite.add_subparsers(dest="action", required=True)
-    listing = _sub(actions, "list", help="the suite's instances, targets and E*")
+    listing = subcommand(actions, "list", help="the suite's instances, targets and E*")
     listing.add_argument("--json", action="store_true", help="print one JSON object")
-    run = _sub(actions, "run", help="instances x algorithms x seeds, resumable; IOHprofiler data in OUT/ioh")
+    run = subcommand(actions, "run", help="instances x algorithms x seeds, resumable; IOHprofiler data in OUT/ioh")
     run.add_argument(
         "algorithms", nargs="+", metavar="ALGORITHM", help="peers and ikbench's own (a wrong name lists them)"
     )
-    run.add_argument("--out", type=_path, required=True, help="output folder; re-running into it skips complete runs")
+    run.add_argument("--out", type=path_arg, required=True, help="output folder; a re-run into it skips complete runs")
     run.add_argument("--instances", nargs="+", metavar="ID", help="ids, numbers or names (default: all)")
     run.add_argument("--seeds", nargs="+", type=int, help="seeds (default 0 1 2 3 4)")
     run.add_argument("--budget", type=int, help="evaluations per run (default the report's 15300)")
     run.add_argument("--workers", type=int, help="local worker processes (default: the machine's cores)")
     run.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
     run.add_argument("--json", action="store_true", help="print one JSON object")
-    verify = _sub(actions, "verify", help="recompute the shipped E* by the same wide searches and compare")
+    verify = subcommand(actions, "verify", help="recompute the shipped E* by the same wide searches and compare")
     verify.add_argument("--instances", nargs="+", metavar="ID", help="ids, numbers or names (default: all)")
     verify.add_argument("--workers", type=int, default=1, help="processes per search")
     verify.add_argument("--json", action="store_true", help="print one JSON object")
-    rep = _sub(actions, "report", help="the ECDF, the fixed-budget table and the workspace map of a suite run")
-    rep.add_argument("dir", type=_path, metavar="DIR", help="the folder of ikbench suite run --out")
+    rep = subcommand(actions, "report", help="the ECDF, the fixed-budget table and the workspace map of a suite run")
+    rep.add_argument("dir", type=path_arg, metavar="DIR", help="the folder of ikbench suite run --out")
     rep.add_argument("--json", action="store_true", help="print one JSON object")
     suite.set_defaults(func=_cmd_suite)
-    bench = _sub(sub, "bench", help="speed benchmarks")
+    bench = subcommand(sub, "bench", help="speed benchmarks")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--quick", action="store_true", help="fewer repeats, no GA runs (a smoke test)")
     bench.set_defaults(func=_cmd_bench)
     return parser
-
-
-def _interrupted_import(exc: BaseException) -> bool:
-    """Whether an ImportError is a Ctrl-C during an extension module's initialisation (pybind11
-    modules such as mujoco's re-raise it as "initialization failed")."""
-    seen: BaseException | None = exc
-    while seen is not None:
-        if isinstance(seen, KeyboardInterrupt):
-            return True
-        seen = seen.__cause__ or seen.__context__
-    return False
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -530,7 +398,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\nikbench: interrupted", file=sys.stderr)
         return 130
     except ImportError as exc:
-        if not _interrupted_import(exc):
+        if not interrupted_import(exc):
             raise
         print("\nikbench: interrupted", file=sys.stderr)
         return 130

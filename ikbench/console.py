@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import math
 import signal
 import sys
+from typing import Any
 
 
 class Stop:
@@ -60,3 +63,55 @@ class Bar:
     def close(self) -> None:
         if self._bar is not None:
             self._bar.close()
+
+
+def finite(value: Any) -> Any:
+    """``value`` with every non-finite number as None (JSON has no NaN or infinity)."""
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def one_json(summary: dict) -> str:
+    """One line of strict JSON (a figure that is not a number, such as the mean of no runs, is null)."""
+    return json.dumps(finite(summary), allow_nan=False)
+
+
+def print_table(rows: dict) -> None:
+    width = max(map(len, rows))
+    for key, value in rows.items():
+        if isinstance(value, float):
+            value = f"{value:.6g}"
+        elif isinstance(value, list):
+            value = "[" + ", ".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in value) + "]"
+        print(f"{key:<{width}}  {value}")
+
+
+def print_sections(figures: dict, indent: str = "") -> None:
+    for key, value in figures.items():
+        if isinstance(value, dict):
+            print(f"{indent}[{key}]")
+            print_sections(value, indent + "  ")
+        else:
+            print(f"{indent}{key:42s} {value:.4g}" if isinstance(value, float) else f"{indent}{key:42s} {value}")
+
+
+def print_run(summary: dict, as_json: bool = False) -> None:
+    """Print evolve's or optimize's summary: one JSON object, or its tables (the baseline, the grading
+    against the reference and the validation in MuJoCo under their own titles)."""
+    if as_json:
+        print(one_json(summary))
+        return
+    nested = ("validation", "reference", "baseline")
+    print_table({k: v for k, v in summary.items() if k not in nested})
+    for key, title in (("baseline", "trivial baseline"), ("reference", "graded against the reference optimum")):
+        if key in summary:
+            print(f"\n{title}:")
+            print_table({k: v for k, v in summary[key].items() if not isinstance(v, dict)})
+    if "validation" in summary:
+        print("\nvalidation in MuJoCo:")
+        print_table(summary["validation"])

@@ -25,3 +25,14 @@ def mujoco_gl_error() -> str:
     return (
         f"MUJOCO_GL={value!r} is not a backend MuJoCo knows; use egl (headless), osmesa, glx or glfw, or leave it unset"
     )
+
+
+def interrupted_import(exc: BaseException) -> bool:
+    """Whether an ImportError is a Ctrl-C during an extension module's initialisation (pybind11
+    modules such as mujoco's re-raise it as "initialization failed")."""
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, KeyboardInterrupt):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False

@@ -40,7 +40,7 @@ from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.duration_pb2 import Duration
 from google.protobuf.timestamp_pb2 import Timestamp
 
-from ikbench.arm import JOINTS, LINK_BODIES
+from ikbench.parameters import JOINTS, LINK_BODIES
 
 WORLD_FRAME = "world"
 EFFECTOR_FRAME = "effector"

@@ -14,8 +14,8 @@ from xml.etree import ElementTree as ET
 import mujoco
 import numpy as np
 
-from ikbench.arm import LINK_BODIES
 from ikbench.model import compile_model
+from ikbench.parameters import LINK_BODIES
 
 ROOT_LINK = "world"
 EFFECTOR_LINK = "effector"

@@ -156,7 +156,7 @@ def test_stop_at_energy_ends_a_run_once_its_best_reaches_with_that_energy():
 def test_every_setting_has_a_command_line_flag_generated_from_its_schema():
     from commands import cli
 
-    from ikbench.cli import setting_options
+    from ikbench.options import setting_options
 
     flags = {name for name, _ in setting_options("evolve").values()}
     assert flags == set(SETTING_SCHEMAS) - {"sigma_error_rule", "sigma_energy_rule", "starts"}

@@ -219,7 +219,7 @@ def test_a_replay_whose_simulation_diverges_fails(small_run, tmp_path):
 
 
 def test_json_output_is_strict_json():
-    from ikbench.cli import _json
+    from ikbench.console import one_json as _json
 
     assert json.loads(_json({"a": math.nan, "b": [math.inf, 1.0]})) == {"a": None, "b": [None, 1.0]}
 
@@ -461,10 +461,10 @@ def test_a_full_disk_is_one_line_and_keeps_what_is_complete(small_disk):
 
 def test_the_config_and_start_are_on_disk_before_the_search(arm, tmp_path):
     """A run killed as its search begins leaves a log that says what it was (the first chunk is flushed)."""
-    from ikbench.run import _run_log
+    from ikbench.runwriter import open_run_log
 
     cfg = make_config(SMALL, arm)
-    with _run_log(tmp_path / "run.mcap", arm, cfg, None):
+    with open_run_log(tmp_path / "run.mcap", arm, cfg, None):
         as_a_crash_leaves_it = read_run(tmp_path / "run.mcap")
         assert as_a_crash_leaves_it.contents.truncated
         assert as_a_crash_leaves_it.config == json.loads(json.dumps(cfg.to_dict()))

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from ikbench.arm import LINK_BODIES
+from ikbench.parameters import LINK_BODIES
 from ikbench.urdf import urdf
 
 

@@ -21,8 +21,9 @@ from ikbench.config import RunConfig, make_config
 from ikbench.errors import InputError
 from ikbench.figures import sweep_figure
 from ikbench.files import exclusive, prepare_out_dir
-from ikbench.run import RUN_LOG_NAME, evolve
+from ikbench.run import evolve
 from ikbench.runlog import read_run
+from ikbench.runwriter import RUN_LOG_NAME
 from ikbench.standby import Standby, plotting_standby
 from ikbench.sweep.grid import Grid, run_dir
 from ikbench.sweep.tables import ROW_FIELDS, cell_statistics, grade_rows, write_csv, write_table
