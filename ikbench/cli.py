@@ -25,6 +25,7 @@ from ikbench.standby import importing  # noqa: E402
 
 if TYPE_CHECKING:
     from ikbench.solvers.driver import Generation
+    from ikbench.summary import RunSummary
 
 
 def _interrupted_while_starting(signum: int, frame: object) -> None:
@@ -36,18 +37,18 @@ def _interrupted_while_starting(signum: int, frame: object) -> None:
 signal.signal(signal.SIGINT, _interrupted_while_starting)
 
 
-def _report_run(args: argparse.Namespace, summary: dict, stop: Stop) -> None:
+def _report_run(args: argparse.Namespace, summary: RunSummary, stop: Stop) -> None:
     """After evolve or optimize's search, while the figures are drawn: ``--validate`` in MuJoCo if asked,
     the summary printed."""
     if args.validate and not stop.stop:
         from ikbench.validate import validate
 
-        summary["validation"] = validate(summary["log"])
+        summary.validation = validate(summary["log"])
     print_run(summary, args.json)
     sys.stdout.flush()  # seen now, not once the figures are drawn
 
 
-def _run_exit_code(summary: dict, stop: Stop) -> int:
+def _run_exit_code(summary: RunSummary, stop: Stop) -> int:
     """128 + the signal for an interrupted run (a stop after the search counts too), 1 for a failed
     validation, else 0."""
     code = stop.exit_code(summary["status"] == "interrupted" or stop.stop)
@@ -71,7 +72,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     bar = Bar(None, "start")  # the total comes with the first refinement
     with Stop() as stop:
 
-        def report(summary: dict) -> None:
+        def report(summary: RunSummary) -> None:
             bar.close()
             _report_run(args, summary, stop)
 
@@ -113,7 +114,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
 
         with Stop() as stop:
 
-            def report(summary: dict) -> None:  # the summary while the figures are drawn
+            def report(summary: RunSummary) -> None:  # the summary while the figures are drawn
                 bar.close()
                 _report_run(args, summary, stop)
 

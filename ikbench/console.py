@@ -6,6 +6,7 @@ import json
 import math
 import signal
 import sys
+from collections.abc import Mapping
 from typing import Any
 
 
@@ -76,9 +77,9 @@ def finite(value: Any) -> Any:
     return value
 
 
-def one_json(summary: dict) -> str:
+def one_json(summary: Mapping[str, Any]) -> str:
     """One line of strict JSON (a figure that is not a number, such as the mean of no runs, is null)."""
-    return json.dumps(finite(summary), allow_nan=False)
+    return json.dumps(finite(dict(summary)), allow_nan=False)
 
 
 def print_table(rows: dict) -> None:
@@ -100,7 +101,7 @@ def print_sections(figures: dict, indent: str = "") -> None:
             print(f"{indent}{key:42s} {value:.4g}" if isinstance(value, float) else f"{indent}{key:42s} {value}")
 
 
-def print_run(summary: dict, as_json: bool = False) -> None:
+def print_run(summary: Mapping[str, Any], as_json: bool = False) -> None:
     """Print evolve's or optimize's summary: one JSON object, or its tables (the baseline, the grading
     against the reference and the validation in MuJoCo under their own titles)."""
     if as_json:

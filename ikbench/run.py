@@ -39,6 +39,7 @@ from ikbench.solvers import NAMES, make_algorithm
 from ikbench.solvers.base import Algorithm, Params
 from ikbench.solvers.driver import Best, Generation, Outcome, drive
 from ikbench.standby import Standby, plotting_beside
+from ikbench.summary import RunSummary
 from ikbench.trajectory import SplineTrajectory, spline_operators
 from ikbench.workers import worker_count
 
@@ -54,8 +55,11 @@ class Progress(Observer):
 
 
 def _with_figures(
-    summary: dict, log_path: Path, painter: Standby | None, on_summary: Callable[[dict], None] | None
-) -> dict:
+    summary: RunSummary,
+    log_path: Path,
+    painter: Standby | None,
+    on_summary: Callable[[RunSummary], None] | None,
+) -> RunSummary:
     """The summary, with the figures read from the closed log here and drawn beside it, on several
     processes, when asked; ``on_summary(summary)`` runs while they are drawn (they are complete when
     this returns, whatever it does)."""
@@ -66,7 +70,7 @@ def _with_figures(
     from ikbench.figures import run_figures
 
     figures = run_figures(read_run(log_path))
-    summary["figures"] = [str(log_path.parent / name) for name in figures]  # the paths they are drawn to
+    summary.figures = [str(log_path.parent / name) for name in figures]  # the paths they are drawn to
     drawn = painter.ask(figures, log_path.parent, True)
     try:
         if on_summary is not None:
@@ -76,28 +80,28 @@ def _with_figures(
     return summary
 
 
-def _summary(cfg: RunConfig, arm: Arm, best: Best, status: str, log_path: Path) -> dict:
-    """The keys every run summary has (evolve and optimize)."""
+def _summary(cfg: RunConfig, arm: Arm, best: Best, status: str, log_path: Path) -> RunSummary:
+    """What every run summary has (evolve and optimize): the settings and the best trajectory's figures."""
     p = cfg.problem
-    return {
-        "status": status,
-        "algorithm": cfg.algorithm,
-        "fitness": cfg.fitness.form,
-        "energy": p.energy,
-        "boundary": p.boundary,
-        "quadrature": p.quadrature,
-        "seed": cfg.seed,
-        "target": list(p.target),
-        "effector": arm.effector(best.q[-1]).tolist(),
-        "error": best.error,
-        "distance_mm": distance_mm(best.error),
-        "simple_energy": best.simple_energy,
-        "torque_rms": best.torque_rms,
-        "torque_rms_dense": dense_torque_rms(arm, best.trajectory),
-        "fitness_value": best.fitness,
-        "log": str(log_path),
-        "foxglove_layout": str(foxglove_layout()),
-    }
+    return RunSummary(
+        status=status,
+        algorithm=cfg.algorithm,
+        fitness=cfg.fitness.form,
+        energy=p.energy,
+        boundary=p.boundary,
+        quadrature=p.quadrature,
+        seed=cfg.seed,
+        target=list(p.target),
+        effector=arm.effector(best.q[-1]).tolist(),
+        error=best.error,
+        distance_mm=distance_mm(best.error),
+        simple_energy=best.simple_energy,
+        torque_rms=best.torque_rms,
+        torque_rms_dense=dense_torque_rms(arm, best.trajectory),
+        fitness_value=best.fitness,
+        log=str(log_path),
+        foxglove_layout=str(foxglove_layout()),
+    )
 
 
 def _polish(cfg: RunConfig, algorithm: Any, problem: EvaluatedProblem) -> Any:
@@ -156,15 +160,13 @@ def evolve(
     figures: bool | Standby = True,
     reference: bool = False,
     observers: Sequence[Observer] = (),
-    on_summary: Callable[[dict], None] | None = None,
-) -> dict:
+    on_summary: Callable[[RunSummary], None] | None = None,
+) -> RunSummary:
     """Run the algorithm of ``cfg``, log it to ``out_dir/run.mcap``, draw figures; return the summary.
 
-    The summary (also the ``/ikbench/result`` message, with the samples added) has
-    status, algorithm, fitness, energy, boundary, quadrature, seed, target, effector (m),
-    error (m^2), distance_mm, simple_energy and torque_rms (N m) on the evaluation grid,
-    torque_rms_dense (1 ms grid), fitness_value, generations, evaluations, polish_evaluations,
-    elapsed_s (search wall time) and log (path); with ``reference`` also the ``reference`` block.
+    The summary is a :class:`~ikbench.summary.RunSummary` (its fields and units are there; its
+    ``to_dict()`` is also the ``/ikbench/result`` message, with the samples added); with ``reference``
+    it has the ``reference`` block, and ``stop`` says why the search ended.
     ``progress`` sees every generation's record; ``observers`` watch the run beside the log.
     ``on_summary(summary)`` runs once the log is closed, while the figures are drawn (a command
     prints the summary, or validates the log, meanwhile); they are complete when this returns.
@@ -228,7 +230,7 @@ def record_run(
     extra: dict,
     out_dir: str | Path,
     command_line: list[str] | None = None,
-) -> dict:
+) -> RunSummary:
     """A search made elsewhere (an external optimiser on a suite instance) as a run log like evolve's:
     its config, ``history`` as the generations, the result with ``extra`` in it, the playback; the summary."""
     log_path = claim_log(cfg, out_dir)
@@ -236,7 +238,8 @@ def record_run(
         observer = RunLogObserver(log, cfg, arm, max((record.evaluations for record, _ in history), default=1))
         for record, record_best in history:
             observer.generation(record, record_best)
-        summary = {**_summary(cfg, arm, best, "completed", log_path), **extra}
+        summary = _summary(cfg, arm, best, "completed", log_path)
+        summary.update(**extra)
         close_with_result(log, cfg, arm, best, summary, reference=False)
     return summary
 
@@ -253,8 +256,8 @@ def optimize_run(
     workers: int | None = 1,
     on_start: Callable[[int, Any], None] | None = None,
     budget: int | None = None,
-    on_summary: Callable[[dict], None] | None = None,
-) -> dict:
+    on_summary: Callable[[RunSummary], None] | None = None,
+) -> RunSummary:
     """The reference optimum of ``cfg``'s problem as a run: ``run.mcap`` like evolve's, figures, summary.
 
     ``workers`` processes run the refinements (None: the machine's cores). With ``front`` the
@@ -334,16 +337,16 @@ def optimize_run(
             spent = budget is not None and opt.evaluations >= budget
             stop = "interrupted" if opt.interrupted else "budget" if spent else "converged"
             summary = _summary(cfg, arm, best, status, log_path)
-            summary["fitness"] = "energy"  # exact reach: the objective is the energy alone
+            summary.fitness = "energy"  # exact reach: the objective is the energy alone
             summary.update(
                 generations=0,
                 evaluations=opt.evaluations,
                 elapsed_s=opt.elapsed_s,
                 solver_status=opt.status,
                 stop=stop,
-                **opt.search(),
+                search=opt.search(),
             )
             if front:
-                summary["front"] = reference_front(arm, opt)
+                summary.front = reference_front(arm, opt)
             close_with_result(log, cfg, arm, best, summary, reference=False)
         return _with_figures(summary, log_path, painter, on_summary)

@@ -9,7 +9,7 @@ file's metadata, the end event and the planned motion's playback.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager, suppress
 from datetime import UTC, datetime
 from pathlib import Path
@@ -38,6 +38,7 @@ from ikbench.runlog import (
 )
 from ikbench.scene import ArmScene
 from ikbench.solvers.driver import Best, Generation
+from ikbench.summary import RunSummary
 from ikbench.trajectory import Trajectory, time_grid
 from ikbench.urdf import urdf_of
 
@@ -151,7 +152,7 @@ def claim_log(cfg: RunConfig, out_dir: str | Path | None) -> Path:
 RUN_METADATA = "ikbench.run"  # the MCAP metadata record of how a run ended (players list it)
 
 
-def run_metadata(summary: dict) -> dict[str, object]:
+def run_metadata(summary: Mapping[str, Any]) -> dict[str, object]:
     """What a player's file information shows of a run: algorithm, seed, target, status, distance, energies."""
     keys = ("algorithm", "optimizer", "instance", "seed", "status", "energy", "boundary", "quadrature")
     out: dict[str, object] = {k: summary[k] for k in keys if k in summary}
@@ -181,10 +182,10 @@ def close_with_result(
     cfg: RunConfig,
     arm: Arm,
     best: Best,
-    summary: dict,
+    summary: RunSummary,
     reference: bool,
     should_stop: Callable[[], bool] | None = None,
-) -> dict:
+) -> RunSummary:
     """Grade (if asked, and not stopped), write the result, the end event and the playback; the summary.
     The result is stamped at the end of the search's span."""
     if reference:
@@ -193,8 +194,9 @@ def close_with_result(
         if ref is None:
             log.event("warning", "stopped before the reference optimum was found: the run is not graded")
         else:
-            summary["reference"] = grade(best.energy, summary["distance_mm"], ref)
-    log.write(TOPIC_RESULT, "ikbench.Result", {**summary, **trajectory_message(best, cfg, arm)}, search_time(log, 1.0))
+            summary.reference = grade(best.energy, summary["distance_mm"], ref)
+    result = {**summary.to_dict(), **trajectory_message(best, cfg, arm)}
+    log.write(TOPIC_RESULT, "ikbench.Result", result, search_time(log, 1.0))
     log.add_metadata(RUN_METADATA, run_metadata(summary))
     log.event(
         "info" if summary["status"] == "completed" else "warning",

@@ -46,6 +46,7 @@ from ikbench.fitness import Objective, Scores
 from ikbench.problem import FEASIBLE_M, REACHED_M
 from ikbench.suite.instances import InstanceSpec, optimum, spec
 from ikbench.suite.record import write_instance_log
+from ikbench.summary import RunSummary
 from ikbench.trajectory import blend, evaluation_nodes, time_grid
 
 FORMULATIONS = ("exact", "constrained", "report")
@@ -272,7 +273,7 @@ class Instance:
         """The anytime record: (evaluations, best torque RMS) at each improvement."""
         return [(m.evaluations, m.energy) for m in self.improvements]
 
-    def write_log(self, out_dir: str | Path, optimizer: str, seed: int = 0) -> dict:
+    def write_log(self, out_dir: str | Path, optimizer: str, seed: int = 0) -> RunSummary:
         """The run's ``run.mcap`` in ``out_dir`` (as evolve writes it: config, history, result, playback),
         so ``ikbench validate`` checks the best point in MuJoCo; the summary."""
         return write_instance_log(self, out_dir, optimizer, seed)

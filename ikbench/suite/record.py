@@ -14,6 +14,7 @@ from ikbench.evaluation import Improvement
 from ikbench.run import bests_of_samples, record_run
 from ikbench.solvers.driver import Generation
 from ikbench.suite.instances import START_DEG, InstanceSpec
+from ikbench.summary import RunSummary
 
 
 class Searched(Protocol):
@@ -53,7 +54,7 @@ def instance_config(instance: Searched, seed: int = 0) -> RunConfig:
     return make_config({**instance_settings(instance.spec, seed), "algorithm": EXTERNAL})
 
 
-def write_instance_log(instance: Searched, out_dir: str | Path, optimizer: str, seed: int = 0) -> dict:
+def write_instance_log(instance: Searched, out_dir: str | Path, optimizer: str, seed: int = 0) -> RunSummary:
     """``out_dir/run.mcap`` of what ``instance`` saw: one generation per improvement, the best as the result."""
     if not instance.improvements:
         raise InputError(f"{instance.id}: no evaluation reached the target yet; there is no result to log")

@@ -10,10 +10,11 @@ from __future__ import annotations
 import json
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 from ikbench import __version__
 from ikbench.arm import Arm
@@ -32,7 +33,7 @@ from ikbench.workers import run_on_dask, schedule, worker_count
 FIGURE_NAME = "error_vs_energy.png"
 
 
-def _row(result: dict, log: Path, skipped: bool) -> dict:
+def _row(result: Mapping[str, Any], log: Path, skipped: bool) -> dict:
     return {**{k: result[k] for k in ROW_FIELDS}, "log": str(log), "skipped": skipped}
 
 
