@@ -13,7 +13,7 @@ from typing import Any
 class Stop:
     """SIGINT and SIGTERM ask the work to stop after the current generation (start, run): the log is
     closed as interrupted and the exit code is 128 + the signal's number (130, 143). A second
-    Ctrl-C stops at once."""
+    signal (Ctrl-C or SIGTERM) stops at once."""
 
     def __init__(self) -> None:
         self.signum: int | None = None
@@ -26,6 +26,7 @@ class Stop:
     def _handle(self, signum: int, frame: object) -> None:
         self.signum = signum
         signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, _at_once)  # a second signal, either one, stops at once
         print(f"\n{signal.Signals(signum).name}: finishing the current step and closing the log", file=sys.stderr)
 
     def __enter__(self) -> Stop:
@@ -40,6 +41,10 @@ class Stop:
     def exit_code(self, interrupted: bool) -> int:
         """0, or 128 + the signal that interrupted the work."""
         return 128 + self.signum if interrupted and self.signum is not None else (130 if interrupted else 0)
+
+
+def _at_once(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 class Bar:

@@ -20,7 +20,7 @@ import bisect
 import math
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -42,6 +42,11 @@ STOP_REASONS = ("budget", "generations", "target", "interrupted", "converged")
 
 class BudgetExhausted(RuntimeError):
     """An evaluation past the budget: nothing of it was computed."""
+
+
+class Interrupted(BudgetExhausted):
+    """An evaluation asked after the search was asked to stop (a signal): nothing of it was computed.
+    A BudgetExhausted, so that an optimiser that ends on its budget ends on a stop too."""
 
 
 def check_budget(budget: object) -> int:
@@ -71,6 +76,8 @@ class Evaluations:
         self._spent = 0
         self._caps: list[int] = []
         self._lock = threading.Lock()
+        self.interrupt: Callable[[], bool] | None = None  # true: every claim from now on is refused
+        self.interrupted = False
 
     @property
     def spent(self) -> int:
@@ -97,6 +104,9 @@ class Evaluations:
     def claim(self, n: int = 1) -> int:
         """Count ``n`` evaluations about to be computed; the count before them. BudgetExhausted (nothing
         counted) if they would pass :attr:`limit`."""
+        if self.interrupted or (self.interrupt is not None and self.interrupt()):
+            self.interrupted = True
+            raise Interrupted(f"asked to stop after {self._spent} evaluation(s)")
         with self._lock:
             limit = self.limit
             if limit is not None and self._spent + n > limit:

@@ -8,6 +8,7 @@ that cannot be created or written), raised before any work starts.
 from __future__ import annotations
 
 import os
+import stat
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -44,10 +45,14 @@ def exclusive(folder: Path, what: str) -> Iterator[None]:
     import fcntl
 
     path = folder / LOCK_NAME
-    try:
-        handle = path.open("a+")
+    try:  # never through a link, never blocked by a FIFO planted there
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o666)
     except OSError as exc:
-        raise InputError(f"cannot lock {folder} for {what} ({exc.strerror or exc})") from None
+        raise InputError(f"cannot lock {folder} for {what} ({_why(exc, path)})") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise InputError(f"cannot lock {folder} for {what}: {path} is not a regular file (nothing was touched)")
+    handle = os.fdopen(fd, "r+")
     with handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -67,6 +72,58 @@ def exclusive(folder: Path, what: str) -> Iterator[None]:
             handle.seek(0)
             handle.truncate()
             fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _why(exc: OSError, path: Path) -> str:
+    """What an open refused, in words (a link refused by O_NOFOLLOW is ELOOP)."""
+    import errno
+
+    if exc.errno == errno.ELOOP:
+        return f"{path} is a symbolic link; ikbench reads and writes files in its folders, never through a link"
+    return exc.strerror or str(exc)
+
+
+def inside(root: Path, path: Path, option: str = "--out") -> Path:
+    """``path`` (below ``root``) when no part of it below ``root`` is a symbolic link, so that what a command
+    writes or deletes there stays inside ``root``; InputError naming the link otherwise."""
+    part = root
+    for name in path.relative_to(root).parts:
+        part = part / name
+        if part.is_symlink():
+            raise InputError(
+                f"{part} is a symbolic link; {option} {root}: ikbench writes and deletes only inside the folder, "
+                "never through a link (nothing was touched)"
+            )
+    return path
+
+
+def writable_file(path: Path, option: str = "--out") -> Path:
+    """``path`` when it is missing or a regular file (a command may replace it): InputError for a link, a
+    FIFO, a device or a folder there, which a write would follow, block on or destroy."""
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return path
+    if not stat.S_ISREG(mode):
+        kind = "a symbolic link" if stat.S_ISLNK(mode) else "a folder" if stat.S_ISDIR(mode) else "not a regular file"
+        raise InputError(f"{path} is {kind}; {option}: ikbench writes only regular files there (nothing was touched)")
+    return path
+
+
+def read_regular(path: Path, what: str, max_bytes: int) -> bytes:
+    """The bytes of ``path`` when it is a regular file (not a link, a FIFO or a device) of at most
+    ``max_bytes``; InputError naming it otherwise. Never blocks, never reads without bound."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as exc:
+        raise InputError(f"{what} {path} cannot be read ({_why(exc, path)})") from None
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise InputError(f"{what} {path} is not a regular file")
+        data = f.read(max_bytes + 1)
+    if len(data) > max_bytes:
+        raise InputError(f"{what} {path} is larger than {max_bytes // 1024} KiB")
+    return data
 
 
 MAX_TEXT_BYTES = 1 << 20  # a settings file or a grid: 1 MiB is thousands of lines
@@ -102,7 +159,7 @@ def read_text(path: str | Path, what: str, max_bytes: int = MAX_TEXT_BYTES) -> s
         raise InputError(f"{what} {path} is not UTF-8 text (byte {exc.start})") from None
 
 
-def _umask() -> int:
+def current_umask() -> int:
     """The process's file-creation mask (read by setting it: there is no other way)."""
     mask = os.umask(0)
     os.umask(mask)
@@ -120,7 +177,7 @@ def write_atomic(path: str | Path, data: bytes | str) -> Path:
     try:
         with os.fdopen(handle, "wb") as f:
             f.write(payload)
-        os.chmod(temporary, 0o666 & ~_umask())  # mkstemp's 0600 would hide the file from everyone else
+        os.chmod(temporary, 0o666 & ~current_umask())  # mkstemp's 0600 would hide the file from everyone else
         os.replace(temporary, path)
     except BaseException:
         with suppress(OSError):

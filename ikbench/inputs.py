@@ -30,7 +30,8 @@ MAX_SPEED = 1e10  # rad/s
 MAX_ACCELERATION = 1e16  # rad/s^2
 
 
-def _check(message: object, schema: dict, where: str) -> None:
+def check_schema(message: object, schema: dict, where: str) -> None:
+    """InputError naming ``where`` and the first failing field unless ``message`` meets the JSON Schema."""
     from jsonschema import Draft202012Validator
 
     error = next(iter(sorted(Draft202012Validator(schema).iter_errors(message), key=lambda e: e.path)), None)
@@ -57,7 +58,7 @@ def checked_run(path: str | Path) -> tuple[RunLog, RunConfig, Arm]:
     run = read_run(path)
     where = str(run.path)
     arm = attached_arm(run)
-    _check(run.config, CONFIG_SCHEMA, f"{where}: {TOPIC_CONFIG}")
+    check_schema(run.config, CONFIG_SCHEMA, f"{where}: {TOPIC_CONFIG}")
     try:
         cfg = make_config({k: v for k, v in run.config.items() if v is not None}, arm)  # the target within its reach
     except InputError as exc:
@@ -69,7 +70,7 @@ def checked_run(path: str | Path) -> tuple[RunLog, RunConfig, Arm]:
     ):
         for i, message in enumerate(messages):
             _finite(message, f"{where}: {topic}[{i}]")
-            _check(message, SCHEMAS[name], f"{where}: {topic}[{i}]")
+            check_schema(message, SCHEMAS[name], f"{where}: {topic}[{i}]")
     if run.result is not None or run.bests:
         topic = TOPIC_RESULT if run.result else TOPIC_BEST
         _check_trajectory(run.latest_trajectory(), cfg, arm, f"{where}: {topic}")

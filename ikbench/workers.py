@@ -70,6 +70,11 @@ def process_pool(
     return ProcessPoolExecutor(max_workers=workers, initializer=worker_init, initargs=(halt, setup, *args))
 
 
+def halted() -> bool:
+    """In a worker: whether its pool was asked to stop (a job in progress may end early); else False."""
+    return _halted is not None and _halted.is_set()
+
+
 def unless_halted(remote: Callable[[Any], Any], job: Any) -> Any:
     """``remote(job)`` in a worker, or :class:`NotStarted` if its pool was stopped before the job began."""
     if _halted is not None and _halted.is_set():
@@ -152,6 +157,7 @@ def schedule(
                     if future.cancel():
                         pending.pop(future)
     finally:
+        halt.set()  # an exception here (a second Ctrl-C): the jobs in progress end at their next check
         pool.shutdown(wait=True, cancel_futures=True)
     return out, stopped
 

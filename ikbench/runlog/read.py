@@ -21,7 +21,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory
 
 from ikbench.errors import InputError
-from ikbench.files import existing_file
+from ikbench.files import current_umask, existing_file
 from ikbench.runlog.write import (
     MODEL_ATTACHMENT,
     TOPIC_BEST,
@@ -130,51 +130,55 @@ def recover(path: str | Path, out: str | Path) -> dict:
     are; the copy has a summary, chunk and message indexes and CRCs. ``out`` is never overwritten.
     """
     path, out = existing_file(path, "MCAP log file"), Path(out)
-    if out.exists():
+    if out.exists() or out.is_symlink():
         raise InputError(f"{out} already exists; choose another output (nothing was overwritten)")
     schemas: dict[int, int] = {}
     channels: dict[int, int] = {}
     counts = {"messages": 0, "attachments": 0, "metadata": 0}
     damage = ""
-    partial = out.with_name(f".{out.name}.partial")
+    import tempfile
+
+    # created exclusively, under a name of its own: a file or a link planted beside ``out`` is never written
+    handle, name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".partial")
+    partial = Path(name)
     try:
-        with path.open("rb") as source:
+        with os.fdopen(handle, "wb") as sink, path.open("rb") as source:
+            os.chmod(partial, 0o666 & ~current_umask())  # mkstemp's 0600 would hide the copy from everyone else
             if source.read(8) != b"\x89MCAP0\r\n":
                 raise InputError(f"{path} is not an MCAP file (no MCAP magic at its start)")
             source.seek(0)
-            with partial.open("wb") as sink:
-                writer = Writer(sink, chunk_size=WHOLE_FILE_CHUNK_SIZE, compression=CompressionType.ZSTD)
-                writer.start(profile="", library=f"ikbench {versions()['ikbench']} (recovered)")
-                try:
-                    for record in _records(source, path):
-                        if isinstance(record, Schema):
-                            schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
-                        elif isinstance(record, Channel) and record.schema_id in schemas:
-                            channels[record.id] = writer.register_channel(
-                                record.topic, record.message_encoding, schemas[record.schema_id], record.metadata
-                            )
-                        elif isinstance(record, Message) and record.channel_id in channels:
-                            writer.add_message(
-                                channels[record.channel_id],
-                                record.log_time,
-                                record.data,
-                                record.publish_time,
-                                record.sequence,
-                            )
-                            counts["messages"] += 1
-                        elif isinstance(record, Attachment):
-                            writer.add_attachment(
-                                record.create_time, record.log_time, record.name, record.media_type, record.data
-                            )
-                            counts["attachments"] += 1
-                        elif isinstance(record, Metadata):
-                            writer.add_metadata(record.name, dict(record.metadata))
-                            counts["metadata"] += 1
-                except InputError:
-                    raise
-                except Exception as exc:  # the cut: whatever the reader raises on a partial record
-                    damage = f"{type(exc).__name__}: {exc}"
-                writer.finish()
+            writer = Writer(sink, chunk_size=WHOLE_FILE_CHUNK_SIZE, compression=CompressionType.ZSTD)
+            writer.start(profile="", library=f"ikbench {versions()['ikbench']} (recovered)")
+            try:
+                for record in _records(source, path):
+                    if isinstance(record, Schema):
+                        schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+                    elif isinstance(record, Channel) and record.schema_id in schemas:
+                        channels[record.id] = writer.register_channel(
+                            record.topic, record.message_encoding, schemas[record.schema_id], record.metadata
+                        )
+                    elif isinstance(record, Message) and record.channel_id in channels:
+                        writer.add_message(
+                            channels[record.channel_id],
+                            record.log_time,
+                            record.data,
+                            record.publish_time,
+                            record.sequence,
+                        )
+                        counts["messages"] += 1
+                    elif isinstance(record, Attachment):
+                        writer.add_attachment(
+                            record.create_time, record.log_time, record.name, record.media_type, record.data
+                        )
+                        counts["attachments"] += 1
+                    elif isinstance(record, Metadata):
+                        writer.add_metadata(record.name, dict(record.metadata))
+                        counts["metadata"] += 1
+            except InputError:
+                raise
+            except Exception as exc:  # the cut: whatever the reader raises on a partial record
+                damage = f"{type(exc).__name__}: {exc}"
+            writer.finish()
         os.link(partial, out)  # refuses an ``out`` that appeared meanwhile: never overwritten
     finally:
         with suppress(OSError):

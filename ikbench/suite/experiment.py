@@ -12,32 +12,63 @@ written by the ``ioh`` package's logger, one folder per algorithm.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import json
 import math
 import shutil
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ikbench.errors import InputError
-from ikbench.evaluation import REPORT_BUDGET, check_budget
-from ikbench.files import exclusive, prepare_out_dir, write_atomic
+from ikbench.evaluation import MAX_BUDGET, REPORT_BUDGET, Interrupted, check_budget
+from ikbench.files import exclusive, inside, prepare_out_dir, read_regular, writable_file, write_atomic
 from ikbench.suite.instance import Instance, beats_optimum
 from ikbench.suite.instances import SUITE, optimum, spec, specs
 from ikbench.suite.natives import NATIVES
 from ikbench.suite.peers import PEERS, missing_library
-from ikbench.workers import run_on_dask, schedule, worker_count
-
-if TYPE_CHECKING:
-    pass
+from ikbench.workers import halted, run_on_dask, schedule, worker_count
 
 TRACE_NAME = "trace.json"
 MAX_SEED = 2**32 - 2  # nevergrad's and cma's seeds are 32-bit (cma's is the seed + 1)
+MAX_SEEDS = 1000  # seeds in one suite run
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+MAX_RECORD_BYTES = 64 << 20  # a trace record: its improvements (a few hundred points, at most the budget)
+
+_NUMBER_OR_NULL = {"type": ["number", "null"]}
+# A run's trace record (trace.json), as run_cell writes it: checked whenever one is read back.
+RECORD_SCHEMA = {
+    "type": "object",
+    "required": ["suite", "algorithm", "instance", "seed", "budget", "evaluations", "trace", "best_energy", "log"],
+    "properties": {
+        "suite": {"const": SUITE},
+        "algorithm": {"type": "string", "maxLength": 200},
+        "instance": {"type": "string", "maxLength": 200},
+        "seed": {"type": "integer", "minimum": 0, "maximum": MAX_SEED},
+        "budget": {"type": "integer", "minimum": 1, "maximum": MAX_BUDGET},
+        "evaluations": {"type": "integer", "minimum": 0},
+        "over_budget": {"type": "boolean"},
+        "trace": {
+            "type": "array",
+            "items": {
+                "type": "array",
+                "prefixItems": [{"type": "integer", "minimum": 1}, {"type": "number", "minimum": 0}],
+                "minItems": 2,
+                "maxItems": 2,
+            },
+        },
+        "best_energy": {"type": ["number", "null"], "minimum": 0},
+        "optimum": _NUMBER_OR_NULL,
+        "precision": _NUMBER_OR_NULL,
+        "new_best_known": {"type": "boolean"},
+        "wall_s": {"type": "number", "minimum": 0},
+        "log": {"type": ["string", "null"], "maxLength": 4096},
+    },
+}
 
 
 CONTENDERS = {**PEERS, **NATIVES}  # every contender an adapter (instance, seed) -> None
@@ -57,8 +88,12 @@ def check_contenders(names: Sequence[str]) -> None:
             raise InputError(missing)
 
 
-def run_cell(name: str, instance_id: str, seed: int, budget: int, folder: str) -> dict:
-    """One run of ``name`` on an instance into ``folder`` (a leftover there is replaced): its trace record.
+def run_cell(
+    name: str, instance_id: str, seed: int, budget: int, folder: str, stop: Callable[[], bool] | None = None
+) -> dict | None:
+    """One run of ``name`` on an instance into ``folder`` (a leftover there is replaced): its trace record,
+    or None when ``stop()`` (default: this worker's pool was stopped) ended it between two batches (the
+    folder then has no trace and is run again on a resume).
 
     Top level and picklable: what the worker processes or Dask workers execute.
     """
@@ -69,8 +104,12 @@ def run_cell(name: str, instance_id: str, seed: int, budget: int, folder: str) -
     t0 = time.perf_counter()
     contender = CONTENDERS[name]
     instance = Instance(s, contender.formulation, budget)
-    contender.run(instance, seed)
-    log = str(instance.write_log(out, name, seed)["log"]) if instance.improvements else None
+    instance.counter.interrupt = stop if stop is not None else halted
+    with contextlib.suppress(Interrupted):  # a peer ends on it as on its budget; a native's driver raises it
+        contender.run(instance, seed)
+    if instance.counter.interrupted:
+        return None
+    log = Path(instance.write_log(out, name, seed)["log"]).name if instance.improvements else None
     points, spent = instance.trace(), instance.evaluations
     within = [(e, v) for e, v in points if e <= budget]  # the anytime data stops at the budget
     best = within[-1][1] if within else None
@@ -89,14 +128,14 @@ def run_cell(name: str, instance_id: str, seed: int, budget: int, folder: str) -
         "precision": (best / known - 1.0) if best is not None and known else None,
         "new_best_known": beats_optimum(best, known, contender_formulation(name)),
         "wall_s": time.perf_counter() - t0,
-        "log": log,
+        "log": log,  # relative to the record's folder: a results folder can be moved, copied, archived
     }
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / TRACE_NAME, json.dumps(record, indent=1) + "\n")
     return record
 
 
-def _cell_task(task: tuple[int, tuple]) -> dict:
+def _cell_task(task: tuple[int, tuple]) -> dict | None:
     return run_cell(*task[1])
 
 
@@ -105,14 +144,46 @@ def cell_dir(out: Path, name: str, instance_id: str, seed: int) -> Path:
     return out / "runs" / name / f"{instance_id.rsplit('/', 1)[1]}-s{seed}"
 
 
+def read_record(path: Path) -> dict:
+    """The trace record at ``path``, checked (:data:`RECORD_SCHEMA`, a known algorithm and instance, a trace
+    within the budget), its ``log`` as a path; InputError naming the file and the field otherwise."""
+    from ikbench.inputs import check_schema
+
+    try:
+        record = json.loads(read_regular(path, "trace record", MAX_RECORD_BYTES).decode("utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        raise InputError(f"{path} is not a trace record of ikbench suite run (not JSON)") from None
+    check_schema(record, RECORD_SCHEMA, f"{path} (a trace record of ikbench suite run)")
+    if record["algorithm"] not in CONTENDERS:
+        raise InputError(f"{path}: algorithm {record['algorithm'][:40]!r} is none of the suite's")
+    if spec(record["instance"]).id != record["instance"]:
+        raise InputError(f"{path}: instance {record['instance'][:40]!r} is not an instance id")
+    evaluations = [e for e, _ in record["trace"]]
+    if any(e > record["budget"] for e in evaluations) or evaluations != sorted(evaluations):
+        raise InputError(f"{path}: trace: evaluations must rise within the budget of {record['budget']}")
+    if any(not math.isfinite(v) for _, v in record["trace"]):
+        raise InputError(f"{path}: trace: torque RMS values must be finite")
+    if record["log"] is not None:  # written relative to the record's folder; an absolute one from before
+        log = path.parent / Path(record["log"]).name
+        writable_file(log, str(path.parent))  # a regular file, never a link, a FIFO or a device
+        record["log"] = str(log)
+    return record
+
+
 def read_records(out: str | Path) -> list[dict]:
-    """Every complete run's trace record under ``out`` (sorted by algorithm, instance, seed)."""
+    """Every complete run's trace record under ``out`` (sorted by algorithm, instance, seed), each checked
+    (:func:`read_record`); InputError for a link in ``runs/``, or a record that is not one."""
+    out = Path(out)
+    runs = out / "runs"
+    if not runs.is_dir() or runs.is_symlink():
+        inside(out, runs)
+        return []
     records = []
-    for path in sorted(Path(out).glob(f"runs/*/*/{TRACE_NAME}")):
-        try:
-            records.append(json.loads(path.read_text()))
-        except (OSError, ValueError):
-            continue  # unreadable: that run is run again
+    for algorithm in sorted(runs.iterdir()):
+        for cell in sorted(inside(out, algorithm).iterdir()) if algorithm.is_dir() else []:
+            path = inside(out, cell) / TRACE_NAME
+            if cell.is_dir() and (path.exists() or path.is_symlink()):
+                records.append(read_record(path))
     return records
 
 
@@ -131,6 +202,12 @@ def suite_run(
     data of every complete run to ``out_dir/ioh``. Returns the counts, the paths and the wall time."""
     check_contenders(algorithms)
     check_budget(budget)
+    if scheduler is not None and workers is not None:
+        raise InputError("--workers with --scheduler: the Dask cluster decides how many workers run; give one of them")
+    if scheduler is None:
+        worker_count(workers)  # refused before the folder is made
+    if len(seeds) > MAX_SEEDS:
+        raise InputError(f"at most {MAX_SEEDS} seeds in one suite run, got {len(seeds)}")
     for seed in seeds:
         if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
             raise InputError(
@@ -138,7 +215,7 @@ def suite_run(
             )
     chosen = [spec(i).id for i in instances] if instances else [s.id for s in specs()]
     for what, values in (("algorithm", algorithms), ("instance", chosen), ("seed", seeds)):
-        repeated = sorted({str(v) for v in values if list(values).count(v) > 1})
+        repeated = sorted(str(v) for v, n in Counter(values).items() if n > 1)
         if repeated:
             raise InputError(f"{what} given twice: {', '.join(repeated)}")
     if not algorithms or not seeds:
@@ -149,7 +226,7 @@ def suite_run(
         cells = [(a, i, s) for s in seeds for i in chosen for a in algorithms]  # a seed of each first
         tasks, reused = [], 0
         for k, (a, i, s) in enumerate(cells):
-            folder = cell_dir(out, a, i, s)
+            folder = inside(out, cell_dir(out, a, i, s))
             record = _complete(folder, budget)
             if record is None:
                 tasks.append((k, (a, i, s, budget, str(folder))))
@@ -158,7 +235,9 @@ def suite_run(
         done = [reused]
         stop = should_stop or (lambda: False)
 
-        def finished(_: int, record: dict) -> list:
+        def finished(_: int, record: dict | None) -> list:
+            if record is None:  # stopped between two of its batches: run again on a resume
+                return []
             done[0] += 1
             if progress is not None:
                 progress(done[0], len(cells))
@@ -170,7 +249,12 @@ def suite_run(
             run_on_dask(tasks, run_cell, scheduler, stop, finished)
         else:
             n = worker_count(workers, len(tasks))
-            schedule(tasks, lambda task: run_cell(*task[1]), _cell_task, finished, stop, n)
+
+            def here(task: tuple[int, tuple]) -> dict | None:
+                name, instance_id, seed, cell_budget, folder = task[1]
+                return run_cell(name, instance_id, seed, cell_budget, folder, stop)
+
+            schedule(tasks, here, _cell_task, finished, stop, n)
         records = [r for r in read_records(out) if (r["algorithm"], r["instance"], r["seed"]) in set(cells)]
         ioh = write_ioh(out / "ioh", records, 1 if scheduler is not None else worker_count(workers))
         return {
@@ -198,13 +282,10 @@ def new_bests(records: Sequence[dict]) -> list[dict]:
 def _complete(folder: Path, budget: int) -> dict | None:
     """The trace record of a complete run in ``folder`` with this budget; None: run it (again)."""
     path = folder / TRACE_NAME
-    if not path.is_file():
+    if not (path.exists() or path.is_symlink()):
         return None
-    try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    if record.get("budget") != budget:
+    record = read_record(path)
+    if record["budget"] != budget:
         raise InputError(
             f"{path} was run with budget {record.get('budget')}, this run asks {budget}; "
             "use another --out (nothing was overwritten)"
@@ -245,6 +326,8 @@ def write_ioh(root: Path, records: Sequence[dict], workers: int = 1) -> Path:
         if not optimum(record["instance"]):
             raise InputError(f"{record['instance']} has no shipped optimum: its precision is not defined")
     tmp = root.with_name(root.name + ".partial")
+    for path in (root, tmp):
+        inside(root.parent, path)  # never a link: what is removed here is ikbench's own
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     dimensions = {f: Instance(0, f).dimension for f in {contender_formulation(r["algorithm"]) for r in records}}

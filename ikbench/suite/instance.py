@@ -39,6 +39,7 @@ from ikbench.evaluation import (
     EvaluatedProblem,
     Evaluations,
     Improvement,
+    Interrupted,
     Observer,
     check_budget,
 )
@@ -177,6 +178,8 @@ class Instance:
         """The evaluations spent before a batch of ``rows``, counted (BudgetExhausted: nothing counted)."""
         try:
             return self.counter.claim(rows)
+        except Interrupted:
+            raise
         except BudgetExhausted:
             raise BudgetExhausted(
                 f"{self.id}: {rows} evaluations asked, {self.remaining} left of the budget of {self.budget}"

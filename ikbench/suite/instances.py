@@ -92,14 +92,21 @@ def specs() -> tuple[InstanceSpec, ...]:
 def spec(key: str | int) -> InstanceSpec:
     """An instance by id (``ikb-phys-1/07``), number (7 or "07") or name (``report``); InputError otherwise."""
     all_specs = specs()
-    text = str(key)
-    if text.isdigit() and int(text) < len(all_specs):
-        return all_specs[int(text)]
-    for s in all_specs:
-        if text in (s.id, s.name):
-            return s
+    if isinstance(key, int) and not isinstance(key, bool):
+        if 0 <= key < len(all_specs):
+            return all_specs[key]
+        text = "a number out of range" if abs(key) > 10**9 else str(key)
+    else:
+        text = str(key)
+        # ASCII digits only: a superscript passes isdigit() but not int(), and int() refuses 4,300 digits
+        if text.isascii() and text.isdigit() and len(text) <= 3 and int(text) < len(all_specs):
+            return all_specs[int(text)]
+        for s in all_specs:
+            if text in (s.id, s.name):
+                return s
+    shown = text if len(text) <= 40 else text[:40] + "..."
     raise InputError(
-        f"no instance {key!r} in suite {SUITE}: give an id ({all_specs[0].id}), a number 0-{len(all_specs) - 1} "
+        f"no instance {shown!r} in suite {SUITE}: give an id ({all_specs[0].id}), a number 0-{len(all_specs) - 1} "
         "or a name (ikbench suite list)"
     )
 

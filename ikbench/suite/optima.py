@@ -22,6 +22,7 @@ from ikbench.arm import Arm
 from ikbench.files import write_atomic
 from ikbench.problem import FEASIBLE_M
 from ikbench.suite.instances import SUITE, InstanceSpec, shipped_optima, specs
+from ikbench.workers import worker_count
 
 if TYPE_CHECKING:
     from ikbench.optimize import Transcription
@@ -182,6 +183,7 @@ def verify(
 ) -> list[dict]:
     """Each shipped E* against the same searches run again (``searches``; None: those its record lists):
     ``{id, shipped, recomputed, ratio, agrees}``."""
+    worker_count(workers)  # refused before any work
     arm = arm or Arm.load()
     shipped = shipped_optima()["instances"]
     rows = []
