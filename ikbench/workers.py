@@ -165,6 +165,16 @@ def schedule(
 _ADDRESS = re.compile(r"(tcp|tls|ucx|ws|wss)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):[0-9]{1,5}")
 
 
+def check_scheduler(scheduler: str) -> str:
+    """``scheduler`` when it is a Dask scheduler's address; InputError otherwise (checked before any work)."""
+    if not isinstance(scheduler, str) or not _ADDRESS.fullmatch(scheduler):
+        raise InputError(
+            f"--scheduler {str(scheduler)[:80]!r} is not a Dask scheduler address; expected tcp://HOST:PORT "
+            "(e.g. tcp://127.0.0.1:8786)"
+        )
+    return scheduler
+
+
 def run_on_dask(
     tasks: list[tuple[int, tuple]],
     function: Callable[..., Any],
@@ -183,11 +193,7 @@ def run_on_dask(
         from distributed import as_completed as dask_completed
     except ImportError:
         raise InputError("--scheduler needs Dask: pip install 'ikbench[dask]'") from None
-    if not _ADDRESS.fullmatch(scheduler):
-        raise InputError(
-            f"--scheduler {scheduler!r} is not a Dask scheduler address; expected tcp://HOST:PORT "
-            "(e.g. tcp://127.0.0.1:8786)"
-        )
+    check_scheduler(scheduler)
     try:
         client = Client(scheduler, timeout=10)
     except (OSError, ValueError, TypeError) as exc:

@@ -301,10 +301,17 @@ def test_instance_shortcut_is_the_class():
         ({"algorithms": ["random", "random"]}, "algorithm given twice: random"),
         ({"algorithms": []}, "at least one algorithm"),
         ({"scheduler": "nonsense"}, "is not a Dask scheduler address"),
+        ({"workers": 0}, "--workers must be >= 1, got 0"),
+        ({"workers": 100_000}, "--workers must be at most"),
+        ({"workers": 2, "scheduler": "tcp://127.0.0.1:8786"}, "the Dask cluster decides"),
+        ({"seeds": list(range(1001))}, "at most 1000 seeds"),
+        ({"seeds": [0] * 1000}, "seed given twice: 0"),
+        ({"instances": ["\u00b2"]}, "no instance '\u00b2'"),  # a superscript two passes str.isdigit()
+        ({"instances": ["9" * 5000]}, r"no instance '9{40}\.\.\.'"),  # past int()'s 4,300 digits
     ],
 )
 def test_bad_suite_runs_are_refused_before_any_work(tmp_path, kwargs, message):
     settings = {"algorithms": ["random"], "instances": ["0"], "seeds": [0], "budget": 10, **kwargs}
     with pytest.raises(Exception, match=message):
         suite_run(settings.pop("algorithms"), tmp_path / "out", **settings)
-    assert not list((tmp_path / "out").glob("runs/*/*"))
+    assert not (tmp_path / "out").exists()  # refused before the folder (and its lock) is made

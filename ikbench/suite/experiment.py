@@ -31,7 +31,7 @@ from ikbench.suite.instance import Instance, beats_optimum
 from ikbench.suite.instances import SUITE, optimum, spec, specs
 from ikbench.suite.natives import NATIVES
 from ikbench.suite.peers import PEERS, missing_library
-from ikbench.workers import halted, run_on_dask, schedule, worker_count
+from ikbench.workers import check_scheduler, halted, run_on_dask, schedule, worker_count
 
 TRACE_NAME = "trace.json"
 MAX_SEED = 2**32 - 2  # nevergrad's and cma's seeds are 32-bit (cma's is the seed + 1)
@@ -149,9 +149,10 @@ def read_record(path: Path) -> dict:
     within the budget), its ``log`` as a path; InputError naming the file and the field otherwise."""
     from ikbench.inputs import check_schema
 
+    data = read_regular(path, "trace record", MAX_RECORD_BYTES)
     try:
-        record = json.loads(read_regular(path, "trace record", MAX_RECORD_BYTES).decode("utf-8"))
-    except (UnicodeDecodeError, ValueError):
+        record = json.loads(data.decode("utf-8"))
+    except ValueError:  # and UnicodeDecodeError
         raise InputError(f"{path} is not a trace record of ikbench suite run (not JSON)") from None
     check_schema(record, RECORD_SCHEMA, f"{path} (a trace record of ikbench suite run)")
     if record["algorithm"] not in CONTENDERS:
@@ -206,6 +207,8 @@ def suite_run(
         raise InputError("--workers with --scheduler: the Dask cluster decides how many workers run; give one of them")
     if scheduler is None:
         worker_count(workers)  # refused before the folder is made
+    else:
+        check_scheduler(scheduler)
     if len(seeds) > MAX_SEEDS:
         raise InputError(f"at most {MAX_SEEDS} seeds in one suite run, got {len(seeds)}")
     for seed in seeds:

@@ -21,14 +21,14 @@ from ikbench.arm import Arm
 from ikbench.config import RunConfig, make_config
 from ikbench.errors import InputError
 from ikbench.figures import sweep_figure
-from ikbench.files import exclusive, prepare_out_dir
+from ikbench.files import exclusive, inside, prepare_out_dir
 from ikbench.run import evolve
 from ikbench.runlog import read_run
 from ikbench.runwriter import RUN_LOG_NAME
 from ikbench.standby import Standby, plotting_standby
 from ikbench.sweep.grid import Grid, run_dir
 from ikbench.sweep.tables import ROW_FIELDS, cell_statistics, grade_rows, write_csv, write_table
-from ikbench.workers import run_on_dask, schedule, worker_count
+from ikbench.workers import check_scheduler, run_on_dask, schedule, worker_count
 
 FIGURE_NAME = "error_vs_energy.png"
 
@@ -141,7 +141,11 @@ def sweep(
     (:func:`ikbench.standby.plotting_standby`, started earlier so that it imports beside more of the
     work), else one is started here.
     """
+    if scheduler is not None and workers is not None:
+        raise InputError("--workers with --scheduler: the Dask cluster decides how many workers run; give one of them")
     workers = worker_count(workers)
+    if scheduler is not None:
+        check_scheduler(scheduler)
     # resolved: a Dask worker's working folder is not ours
     out = prepare_out_dir(out_dir if out_dir is not None else default_sweep_dir(grid)).resolve()
     with exclusive(out, f"ikbench sweep {grid.name}"), painter or plotting_standby() as standby:
@@ -163,7 +167,7 @@ def _sweep(
     tasks: list[tuple[int, dict, str]] = []
     for i, (cell, seed) in enumerate(runs):
         settings = grid.settings(cell, seed)
-        folder = run_dir(out, cell, seed)
+        folder = inside(out, run_dir(out, cell, seed))
         log = folder / RUN_LOG_NAME
         done = reusable_result(log, make_config(settings, arm), arm) if log.is_file() else None  # a new sweep: none
         if done is not None:
