@@ -97,7 +97,7 @@ def inside(root: Path, path: Path, option: str = "--out") -> Path:
     return path
 
 
-def writable_file(path: Path, option: str = "--out") -> Path:
+def writable_file(path: Path) -> Path:
     """``path`` when it is missing or a regular file (a command may replace it): InputError for a link, a
     FIFO, a device or a folder there, which a write would follow, block on or destroy."""
     try:
@@ -106,7 +106,9 @@ def writable_file(path: Path, option: str = "--out") -> Path:
         return path
     if not stat.S_ISREG(mode):
         kind = "a symbolic link" if stat.S_ISLNK(mode) else "a folder" if stat.S_ISDIR(mode) else "not a regular file"
-        raise InputError(f"{path} is {kind}; {option}: ikbench writes only regular files there (nothing was touched)")
+        raise InputError(
+            f"{path} is {kind}; ikbench writes only regular files, never through one (nothing was touched)"
+        )
     return path
 
 
@@ -171,7 +173,7 @@ def write_atomic(path: str | Path, data: bytes | str) -> Path:
     full disk or a crash leaves the previous file, or none, never half of one)."""
     import tempfile
 
-    path = Path(path)
+    path = writable_file(Path(path))  # a link, a FIFO or a device there is refused, never replaced
     payload = data.encode() if isinstance(data, str) else data
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:

@@ -52,6 +52,11 @@ DEFAULT_KD = 40.0  # N m s / rad
 MAX_SPEED = 1e4  # rad/s: a joint faster than this has left any motion the plan asks for (the PD diverged)
 
 
+# Feedback gains past this are no controller: MuJoCo's 1 ms step diverged at 1e9 (N m/rad, N m s/rad) on the
+# default run, and gains such as 1e300 make the replay's numbers infinite, which no summary can hold.
+MAX_GAIN = 1e9
+
+
 def rigid_body_model(xml: str) -> mujoco.MjModel:
     """The attached model compiled with its constraint solver (joint limits) disabled."""
     model = mujoco.MjModel.from_xml_string(xml)
@@ -129,8 +134,8 @@ def validate(
     if not (np.isfinite(tolerance) and tolerance > 0):
         raise InputError(f"tolerance must be a positive number, got {tolerance}")
     for name, gain in (("kp", kp), ("kd", kd)):
-        if not (np.isfinite(gain) and gain >= 0):
-            raise InputError(f"{name} must be a number >= 0, got {gain}")
+        if not (np.isfinite(gain) and 0 <= gain <= MAX_GAIN):
+            raise InputError(f"{name} must be a number in [0, {MAX_GAIN:g}], got {gain}")
     if render is not None:
         from ikbench.render import check_render_path
 

@@ -166,7 +166,7 @@ def read_record(path: Path) -> dict:
         raise InputError(f"{path}: trace: torque RMS values must be finite")
     if record["log"] is not None:  # written relative to the record's folder; an absolute one from before
         log = path.parent / Path(record["log"]).name
-        writable_file(log, str(path.parent))  # a regular file, never a link, a FIFO or a device
+        writable_file(log)  # a regular file, never a link, a FIFO or a device
         record["log"] = str(log)
     return record
 

@@ -206,7 +206,9 @@ def report(out: str | Path, peers: Sequence[str]) -> dict:
     from ikbench.files import writable_file
 
     for name in ("fixed_budget.md", "fixed_budget.json", "ecdf.png", "workspace_map.png"):
-        writable_file(out / name, str(out))  # a link, a FIFO or a device there is refused, never written through
+        writable_file(
+            out / name
+        )  # before any is written: a link, a FIFO or a device there is refused, never written through
     rows = fixed_budget_rows(records)
     table = table_markdown(rows)
     write_atomic(out / "fixed_budget.md", table)

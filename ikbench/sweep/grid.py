@@ -12,13 +12,12 @@ from __future__ import annotations
 import itertools
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
 from ikbench.arm import Arm
-from ikbench.config import SETTING_NAMES, make_config
+from ikbench.config import SETTING_NAMES, make_config, parse_toml
 from ikbench.errors import InputError
 from ikbench.files import read_text
 from ikbench.problem import Problem, check_problem
@@ -73,10 +72,7 @@ def _grid_text(name_or_path: str) -> tuple[str, str]:
 def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
     """Read and check a grid; every run's settings are checked before anything runs."""
     name, text = _grid_text(name_or_path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"grid {name_or_path}: not valid TOML: {exc}") from None
+    data = parse_toml(text, f"grid {name_or_path}")
     unknown = sorted(set(data) - {"base", "axes", "run", "variants"})
     if unknown:
         raise InputError(
