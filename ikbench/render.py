@@ -6,7 +6,12 @@ there is no display, before MuJoCo is imported.
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import os
+import subprocess
+import tempfile
+from collections.abc import Generator
 from pathlib import Path
 
 import mujoco
@@ -14,10 +19,10 @@ import numpy as np
 
 from ikbench.arm import Arm
 from ikbench.errors import InputError
-from ikbench.files import write_atomic
+from ikbench.files import current_umask, writable_file
 
 FPS = 25
-MAX_FRAMES = 300  # frames are held in memory (0.9 MB each): a longer motion plays real time at fewer frames
+MAX_FRAMES = 300  # a longer motion plays real time at fewer frames (a file of a reasonable size)
 SIZE = (480, 640)  # height, width in pixels
 FORMATS = (".gif", ".mp4")
 TRAIL_POINTS = 60  # effector positions drawn as the trail, at most
@@ -63,28 +68,17 @@ def _marker(scene: mujoco.MjvScene, position: np.ndarray, radius: float, rgba: t
         scene.ngeom += 1
 
 
-def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, path: str | Path) -> Path:
-    """Render configurations ``q`` ``(K, 4)`` at times ``t`` (s) to ``path`` (.gif or .mp4).
-
-    The links are drawn by the model's visual capsules; the target is a red sphere and the
-    effector's path so far a trail of small blue spheres.
-    """
-    path = check_render_path(path)
-    try:
-        import imageio.v3 as iio
-    except ImportError:
-        raise InputError("--render needs imageio: pip install 'ikbench[render]'") from None
+def _frames(
+    xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, times: np.ndarray
+) -> Generator[np.ndarray, None, None]:
+    """Each frame ``(H, W, 3)`` uint8 of the motion at ``times``, rendered one at a time (none is kept)."""
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "effector")
     arm = Arm.from_xml(xml)
     points = np.concatenate([arm.joint_positions(q).reshape(-1, 3), np.asarray(target, dtype=float)[None]])
     camera = _camera(points, q)
-    frames = []
     trail: list[np.ndarray] = []
-    count = min(round(float(t[-1]) * FPS) + 1, MAX_FRAMES)
-    times = np.linspace(0.0, float(t[-1]), max(count, 2))
-    step_s = float(times[1] - times[0])  # each frame shows this much of the motion: real time playback
     with mujoco.Renderer(model, *SIZE) as renderer:
         for tk in times:
             k = min(int(np.searchsorted(t, tk)), len(t) - 1)
@@ -95,15 +89,68 @@ def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, pa
             _marker(renderer.scene, target, 0.08, (0.9, 0.2, 0.2, 0.8))
             for p in trail[:: max(1, len(trail) // TRAIL_POINTS)]:
                 _marker(renderer.scene, p, 0.025, (0.2, 0.5, 0.95, 0.9))
-            frames.append(renderer.render().copy())
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() == ".gif":
-        gif = iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=1000 * step_s, loop=0)
-        return write_atomic(path, gif)
+            yield renderer.render()
+
+
+def _palette(frame: np.ndarray, path: Path) -> None:
+    """A GIF's 256 colours, chosen from the first frame (the scene's colours: the floor, the arm, the
+    target, the trail), as the 16 x 16 image ffmpeg's ``paletteuse`` reads."""
+    from PIL import Image
+
+    colours = np.asarray((Image.fromarray(frame).quantize(colors=256).getpalette() or [])[: 3 * 256], dtype=np.uint8)
+    colours = np.pad(colours, (0, 3 * 256 - len(colours)))
+    Image.fromarray(colours.reshape(16, 16, 3)).save(path)
+
+
+def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, path: str | Path) -> Path:
+    """Render configurations ``q`` ``(K, 4)`` at times ``t`` (s) to ``path`` (.gif or .mp4).
+
+    The links are drawn by the model's visual capsules; the target is a red sphere and the
+    effector's path so far a trail of small blue spheres. Frames are streamed to ffmpeg as they are
+    rendered (the memory does not grow with the motion), into a temporary file renamed over ``path``.
+    """
+    path = writable_file(check_render_path(path))
     try:
-        movie = iio.imwrite("<bytes>", np.stack(frames), extension=".mp4", fps=1.0 / step_s, codec="libx264")
-        return write_atomic(path, movie)
-    except (ImportError, ValueError) as exc:  # imageio says "no backend" with a ValueError
-        raise InputError(
-            f"--render {path.name}: writing .mp4 needs imageio-ffmpeg (pip install 'ikbench[render]'): {exc}"
-        ) from None
+        import imageio_ffmpeg  # type: ignore[import-untyped]
+    except ImportError:
+        raise InputError("--render needs imageio-ffmpeg: pip install 'ikbench[render]'") from None
+    count = min(round(float(t[-1]) * FPS) + 1, MAX_FRAMES)
+    times = np.linspace(0.0, float(t[-1]), max(count, 2))
+    fps = 1.0 / float(times[1] - times[0])  # each frame shows this much of the motion: real time playback
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(handle)
+    temporary = Path(name)
+    palette = temporary.with_suffix(".palette.png")
+    frames = _frames(xml, t, q, target, times)
+    try:
+        first = next(frames)
+        height, width = first.shape[:2]
+        command = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error"]
+        command += ["-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", f"{fps:.6g}", "-i", "-"]
+        if path.suffix.lower() == ".gif":
+            _palette(first, palette)
+            command += ["-i", str(palette), "-lavfi", "[0:v][1:v]paletteuse=dither=bayer", "-loop", "0"]
+        else:
+            command += ["-c:v", "libx264", "-pix_fmt", "yuv420p", "-movflags", "+faststart"]
+        encoder = subprocess.Popen([*command, str(temporary)], stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+        assert encoder.stdin is not None
+        try:
+            for frame in itertools.chain([first], frames):
+                encoder.stdin.write(np.ascontiguousarray(frame).tobytes())
+        except BrokenPipeError:
+            pass  # ffmpeg stopped: its message follows
+        finally:
+            encoder.stdin.close()
+            error = encoder.stderr.read() if encoder.stderr is not None else b""  # -loglevel error: a few lines
+            encoder.wait()
+        if encoder.returncode != 0:
+            raise InputError(f"--render {path.name}: ffmpeg failed: {error.decode(errors='replace').strip()[-300:]}")
+        os.chmod(temporary, 0o666 & ~current_umask())
+        os.replace(temporary, path)
+    finally:
+        frames.close()
+        for leftover in (temporary, palette):
+            with contextlib.suppress(OSError):
+                leftover.unlink()
+    return path

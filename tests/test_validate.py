@@ -211,3 +211,29 @@ def test_evolve_validate_and_figures_and_render(tmp_path):
     assert wrong.returncode == 2 and "must end in .gif or .mp4" in wrong.stderr
     assert not (tmp_path / "v3").exists()  # refused before any work
     assert time.perf_counter() - started < 30
+
+
+@pytest.mark.slow
+def test_a_render_streams_its_frames_so_memory_does_not_grow_with_the_motion(arm, tmp_path):
+    """Frames go to ffmpeg as they are rendered: a motion of 8 s (200 frames, 0.9 MB each as arrays) peaks
+    at no more Python-side memory than one of 0.5 s (13 frames), within a few frames' worth."""
+    import tracemalloc
+
+    from ikbench.render import render_motion
+
+    try:
+        render_motion(arm.xml, np.array([0.0, 0.1]), np.zeros((2, 4)), np.array([0.3, 0.0, 0.3]), tmp_path / "a.gif")
+    except Exception as exc:  # no headless OpenGL on this machine
+        pytest.skip(f"no headless OpenGL here: {exc}")
+    peaks = {}
+    for seconds in (0.5, 8.0):
+        t = np.linspace(0.0, seconds, 50)
+        q = np.linspace(np.zeros(4), np.array([1.0, 0.5, -0.5, 0.3]), 50)
+        tracemalloc.start()
+        path = render_motion(arm.xml, t, q, np.array([0.3, 0.0, 0.3]), tmp_path / f"m{seconds}.gif")
+        peaks[seconds] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        import imageio.v3 as iio
+
+        assert iio.imread(path).shape[0] == round(seconds * 25) + 1  # every frame is in the file
+    assert peaks[8.0] - peaks[0.5] < 5 * 640 * 480 * 3  # 187 more frames held would be 170 MB
