@@ -9,9 +9,11 @@ import multiprocessing
 import os
 import re
 import signal
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager, suppress
+from pathlib import Path
 from typing import Any
 
 from threadpoolctl import threadpool_limits
@@ -175,19 +177,59 @@ def check_scheduler(scheduler: str) -> str:
     return scheduler
 
 
+DASK_LOG_NAME = "dask.log"
+_DASK_LOGGERS = ("distributed", "tornado", "asyncio")
+
+
+@contextmanager
+def _dask_logs_to(path: Path | None) -> Iterator[None]:
+    """Within the block, Dask's own log records (a lost scheduler's tracebacks, a failed task's) go to
+    ``path`` (None: nowhere), not to the terminal, where ikbench says what happened in one line."""
+    import logging
+
+    saved = []
+    handler = logging.FileHandler(path, delay=True) if path is not None else logging.NullHandler()
+    handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+    for name in _DASK_LOGGERS:
+        logger = logging.getLogger(name)
+        saved.append((logger, list(logger.handlers), logger.propagate))
+        logger.handlers = [handler]
+        logger.propagate = False
+    try:
+        yield
+    finally:
+        for logger, handlers, propagate in saved:
+            logger.handlers, logger.propagate = handlers, propagate
+        handler.close()
+
+
 def run_on_dask(
     tasks: list[tuple[int, tuple]],
     function: Callable[..., Any],
     scheduler: str,
     should_stop: Callable[[], bool],
     on_result: Callable[[int, Any], Any],
+    log: Path | None = None,
 ) -> None:
     """``function(*args)`` of each task ``(index, args)`` on the Dask cluster at ``scheduler`` (top level
     and picklable, with picklable arguments); ``on_result(index, result)`` sees each as it completes.
 
     Once ``should_stop()`` is true the futures not done are cancelled. InputError for an address that
-    is not one, a scheduler out of reach or lost, and failed tasks (a re-run resumes).
+    is not one, a scheduler out of reach or lost, and failed tasks (a re-run resumes); Dask's own log
+    records (its tracebacks) go to ``log``, not to the terminal.
     """
+    with _dask_logs_to(log):
+        _run_on_dask(tasks, function, scheduler, should_stop, on_result, log)
+
+
+def _run_on_dask(
+    tasks: list[tuple[int, tuple]],
+    function: Callable[..., Any],
+    scheduler: str,
+    should_stop: Callable[[], bool],
+    on_result: Callable[[int, Any], Any],
+    log: Path | None,
+) -> None:
     try:
         from distributed import Client
         from distributed import as_completed as dask_completed
@@ -214,8 +256,19 @@ def run_on_dask(
                     client.cancel([f for f in futures if f.key not in done_keys])
                     break
         except OSError as exc:  # the scheduler went away: what completed is kept, the rest re-runs on a resume
-            raise InputError(f"lost the Dask scheduler at {scheduler} ({str(exc)[:200]}); re-run to resume") from None
-        if failed:
             raise InputError(
-                f"{len(failed)} run(s) failed on the Dask cluster (the first: run {failed[0]}); re-run to resume"
+                f"lost the Dask scheduler at {scheduler} ({str(exc)[:200]}); re-run to resume{_see(log)}"
+            ) from None
+        if failed:
+            detail = ""
+            with suppress(Exception):  # a cancelled or lost future has no exception to show
+                first = futures[[i for i, _ in tasks].index(failed[0])].exception(timeout=5)
+                detail = f": {type(first).__name__}: {str(first)[:200]}"
+            raise InputError(
+                f"{len(failed)} run(s) failed on the Dask cluster (the first: run {failed[0]}{detail}); "
+                f"re-run to resume{_see(log)}"
             )
+
+
+def _see(log: Path | None) -> str:
+    return f" (Dask's log: {log})" if log is not None and log.exists() else ""

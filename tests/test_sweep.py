@@ -188,3 +188,24 @@ def test_variants_take_their_settings_together(arm):
     assert settings["reach"] == "exact" and settings["polish"] == 10 and settings["population"] == 100
     assert settings["boundary"] == "rest" and settings["seed"] == 3 and "variant" not in settings
     assert "variant=exact-polish" in run_dir(Path("x"), cell, 3).name
+
+
+def _fails(x: int) -> int:
+    raise RuntimeError(f"run {x} broke")
+
+
+@pytest.mark.slow
+def test_failed_runs_on_a_dask_cluster_are_one_line_and_their_tracebacks_go_to_the_log(tmp_path, capfd):
+    distributed = pytest.importorskip("distributed")
+    from ikbench.errors import InputError
+    from ikbench.workers import run_on_dask
+
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        capfd.readouterr()
+        log = tmp_path / "dask.log"
+        with pytest.raises(InputError, match=r"2 run\(s\) failed .*RuntimeError: run [0-9] broke.*dask\.log"):
+            run_on_dask([(0, (0,)), (1, (1,))], _fails, cluster.scheduler_address, lambda: False, print, log)
+        assert "Traceback" not in capfd.readouterr().err  # the worker's "Compute Failed" is in the log
+    assert "broke" in log.read_text()

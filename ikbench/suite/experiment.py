@@ -31,7 +31,7 @@ from ikbench.suite.instance import Instance, beats_optimum
 from ikbench.suite.instances import SUITE, optimum, spec, specs
 from ikbench.suite.natives import NATIVES
 from ikbench.suite.peers import PEERS, missing_library
-from ikbench.workers import check_scheduler, halted, run_on_dask, schedule, worker_count
+from ikbench.workers import DASK_LOG_NAME, check_scheduler, halted, run_on_dask, schedule, worker_count
 
 TRACE_NAME = "trace.json"
 MAX_SEED = 2**32 - 2  # nevergrad's and cma's seeds are 32-bit (cma's is the seed + 1)
@@ -249,7 +249,7 @@ def suite_run(
         if progress is not None:
             progress(done[0], len(cells))
         if scheduler is not None:
-            run_on_dask(tasks, run_cell, scheduler, stop, finished)
+            run_on_dask(tasks, run_cell, scheduler, stop, finished, out / DASK_LOG_NAME)
         else:
             n = worker_count(workers, len(tasks))
 

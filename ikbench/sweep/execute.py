@@ -28,7 +28,7 @@ from ikbench.runwriter import RUN_LOG_NAME
 from ikbench.standby import Standby, plotting_standby
 from ikbench.sweep.grid import Grid, run_dir
 from ikbench.sweep.tables import ROW_FIELDS, cell_statistics, grade_rows, write_csv, write_table
-from ikbench.workers import check_scheduler, run_on_dask, schedule, worker_count
+from ikbench.workers import DASK_LOG_NAME, check_scheduler, run_on_dask, schedule, worker_count
 
 FIGURE_NAME = "error_vs_energy.png"
 
@@ -94,6 +94,7 @@ def _run_task(task: tuple[int, dict, str]) -> dict:
 
 def _execute(
     tasks: list[tuple[int, dict, str]],
+    out: Path,
     workers: int,
     scheduler: str | None,
     should_stop: Callable[[], bool],
@@ -106,7 +107,8 @@ def _execute(
     cluster, its futures), running ones finish (in this process, they stop as interrupted).
     """
     if scheduler is not None:
-        run_on_dask([(i, (settings, folder)) for i, settings, folder in tasks], run_one, scheduler, should_stop, on_row)
+        dask_tasks = [(i, (settings, folder)) for i, settings, folder in tasks]
+        run_on_dask(dask_tasks, run_one, scheduler, should_stop, on_row, out / DASK_LOG_NAME)
         return
 
     def finished(j: int, row: dict) -> list:
@@ -187,7 +189,7 @@ def _sweep(
 
     if progress is not None:
         progress(finished[0], len(runs))
-    _execute(tasks, worker_count(workers, len(tasks)), scheduler, stop, on_row)
+    _execute(tasks, out, worker_count(workers, len(tasks)), scheduler, stop, on_row)
     complete = [r for r in rows if r is not None]
     references = grade_rows(grid, complete, arm)
     wall = time.perf_counter() - started
