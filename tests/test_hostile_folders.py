@@ -163,3 +163,30 @@ def test_a_second_signal_stops_at_once():
         assert stop.stop and stop.signum == signal.SIGTERM
         with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), signal.SIGTERM)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_sigterm_stops_a_long_suite_run_between_batches(tmp_path, workers):
+    """A run of 10,000,000 evaluations stops within seconds of SIGTERM, in this process or in a worker, exits
+    143 and leaves no trace (the run is resumed, from the start, next time)."""
+    import time
+
+    from commands import start
+
+    out = tmp_path / "long"
+    proc = start(
+        *("suite", "run", "random", "--instances", "0", "--seeds", "0", "--budget", "10000000"),
+        *("--workers", workers, "--out", str(out)),
+    )
+    deadline = time.monotonic() + 60
+    while not (out / LOCK_NAME).exists() or not (out / LOCK_NAME).read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.stderr else ""
+        time.sleep(0.05)
+    time.sleep(1.0)  # inside the run by now
+    signalled = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 143, err
+    assert time.monotonic() - signalled < 10
+    assert not list(out.glob(f"runs/*/*/{TRACE_NAME}"))
