@@ -17,8 +17,11 @@ Three formulations of the same instance (the same problem, the same E*):
 Every call counts its rows against the budget (default the report's 15,300 evaluations; a call
 past it raises :class:`BudgetExhausted` and evaluates nothing). The instance keeps the best
 *reaching* point so far (within 1 micrometre of the target for ``exact`` and ``constrained``,
-1 mm for ``report``) and its precision f / E* - 1. A constraint or a gradient call is not an
-evaluation (each gradient is paid for by the value at the same point).
+1 mm for ``report``) and its precision f / E* - 1. A gradient, a constraint or a Jacobian costs
+what an evaluation costs: nothing at a point of the last evaluated batch (that evaluation computed
+what they need; a value and its gradient together cost one, as reverse-mode differentiation gives
+both), one evaluation at any other point (after which the other derivatives there are paid for), and
+refused there once the budget is spent.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from ikbench.trajectory import blend, evaluation_nodes, time_grid
 
 FORMULATIONS = ("exact", "constrained", "report")
 CHUNK_ROWS = 4096  # rows evaluated at once: a large batch's memory stays bounded
+PAID_ROWS = 4096  # of the last batch, the points whose derivatives are then free
 REPORT_LAMBDA = 0.001  # the report's default weight of the energy in (21)
 REACH_TOLERANCE_M = {"exact": FEASIBLE_M, "constrained": FEASIBLE_M, "report": REACHED_M}
 
@@ -78,6 +82,7 @@ class Instance:
         if formulation not in FORMULATIONS:
             raise InputError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {formulation!r}")
         self.counter = Evaluations(check_budget(budget))  # every evaluation, claimed atomically (threads share it)
+        self._paid: set[bytes] = set()  # the points whose derivatives are paid for (the last batch's)
         self.anytime = Anytime()
         self.spec = key if isinstance(key, InstanceSpec) else spec(key)
         self.formulation = formulation
@@ -101,6 +106,9 @@ class Instance:
         else:
             self.lower, self.upper = self.encoding.box()
             self.x0 = np.clip(self.encoding.middle_vector(), self.lower, self.upper)
+        if formulation == "report":  # the exact formulation's middle, which reaches: x0 reaches in every formulation
+            exact = Instance(self.spec, "exact", 1, self.arm)
+            self.x0 = np.clip(self.x_of(exact.samples_of(exact.x0)[None])[0], self.lower, self.upper)
         self.objective = Objective("mse", p.energy, REPORT_LAMBDA, self.target, grid_weights=self._weights)  # f
 
     # -- what an optimiser reads ---------------------------------------------------------
@@ -213,6 +221,8 @@ class Instance:
         if self.formulation == "constrained":
             ok &= ((x >= self.lower - 1e-9) & (x <= self.upper + 1e-9)).all(axis=1)
         self.anytime.offer(first, x, f, energy, ok)
+        if self.formulation == "constrained":  # what a derivative at these points needs was computed here
+            self._paid = {row.tobytes() for row in x[:PAID_ROWS]}
         return f, distance
 
     def evaluate(self, X: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -248,21 +258,38 @@ class Instance:
         if self.formulation != "constrained":
             raise InputError(f"{what} is the constrained formulation's; this instance is {self.formulation!r}")
 
+    def _paid_point(self, x: ArrayLike, what: str) -> np.ndarray:
+        """One checked point ``(d,)`` for a derivative or a constraint, paid for: free at a point of the last
+        evaluated batch or the last paid point (the evaluation computed what it needs), else one evaluation
+        claimed (BudgetExhausted once the budget is spent)."""
+        self._constrained(what)
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.dimension,):
+            raise ValueError(f"{what}: x must be one point ({self.dimension},), got shape {x.shape}")
+        if not np.isfinite(x).all():
+            raise ValueError(f"{what}: x has NaN or infinite entries")
+        key = x.tobytes()
+        if key not in self._paid:
+            if self.counter.exhausted:
+                raise BudgetExhausted(f"{self.id}: {what} at a new point asked after the budget of {self.budget}")
+            self._claim(1)
+            self._paid = {key}
+        return x
+
     def gradient(self, x: ArrayLike) -> np.ndarray:
-        """df/dx ``(d,)`` of the torque RMS at one point (not an evaluation)."""
-        self._constrained("gradient")
-        square, grad = self._tr.objective(np.asarray(x, dtype=float), None)  # of tau_RMS^2
+        """df/dx ``(d,)`` of the torque RMS at one point: free at a point of the last evaluated batch, else
+        one evaluation (a value and its gradient together cost one, as reverse-mode differentiation gives)."""
+        x = self._paid_point(x, "gradient")
+        square, grad = self._tr.objective(x, None)  # of tau_RMS^2
         return grad / (2.0 * math.sqrt(max(square, 1e-300)))
 
     def constraint(self, x: ArrayLike) -> np.ndarray:
-        """c(x) = effector - target ``(3,)`` m at the final sample (0 when reached)."""
-        self._constrained("constraint")
-        return self._tr.reach(np.asarray(x, dtype=float))
+        """c(x) = effector - target ``(3,)`` m at the final sample (0 when reached); paid as :meth:`gradient`."""
+        return self._tr.reach(self._paid_point(x, "constraint"))
 
     def constraint_jacobian(self, x: ArrayLike) -> np.ndarray:
-        """dc/dx ``(3, d)``."""
-        self._constrained("constraint_jacobian")
-        return self._tr.reach_jacobian(np.asarray(x, dtype=float))
+        """dc/dx ``(3, d)``; paid as :meth:`gradient`."""
+        return self._tr.reach_jacobian(self._paid_point(x, "constraint_jacobian"))
 
     # -- the result ----------------------------------------------------------------------
     def samples_of(self, x: np.ndarray) -> np.ndarray:
