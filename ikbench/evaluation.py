@@ -251,28 +251,32 @@ class Anytime:
 
     def offer(self, first: int, x: np.ndarray, f: np.ndarray, energy: np.ndarray, reached: np.ndarray) -> None:
         """A batch of evaluations ``first + 1 .. first + P``: points ``x`` ``(P, d)``, f and the energy ``(P,)``,
-        and which reach the target; its least reaching energy is recorded if it improves on every earlier one."""
+        and which reach the target; every row whose reaching energy improves on every earlier evaluation's
+        is recorded at its own number (a batch's earlier improvements as well as its best)."""
         with self._lock:
             self.calls += 1
             if not reached.any():
                 return
-            i = int(np.flatnonzero(reached)[np.argmin(energy[reached])])
-            found = Improvement(
-                first + i + 1,
-                float(energy[i]),
-                float(f[i]),
-                self.calls,
-                float(f.mean()),
-                float(f.max()),
-                time.perf_counter() - self.started,
-                np.array(x[i], dtype=float),
-            )
-            # the record: evaluation numbers increasing, energies decreasing
-            at = bisect.bisect_left([m.evaluations for m in self.improvements], found.evaluations)
-            if at and self.improvements[at - 1].energy <= found.energy:
-                return  # an earlier evaluation was as good
-            same = self.improvements[at] if at < len(self.improvements) else None
-            if same is not None and same.evaluations == found.evaluations and same.energy <= found.energy:
-                return
-            later = [m for m in self.improvements[at:] if m.energy < found.energy]
-            self.improvements[at:] = [found, *later]
+            at = bisect.bisect_left([m.evaluations for m in self.improvements], first + 1)
+            before = self.improvements[at - 1].energy if at else math.inf  # the best before this batch
+            e = np.where(reached, energy, math.inf)
+            running = np.minimum.accumulate(np.concatenate([[before], e]))[:-1]
+            elapsed = time.perf_counter() - self.started
+            mean, worst = float(f.mean()), float(f.max())
+            for i in np.flatnonzero(e < running):
+                found = Improvement(
+                    first + int(i) + 1, float(e[i]), float(f[i]), self.calls, mean, worst, elapsed, np.array(x[i])
+                )
+                self._insert(found)
+
+    def _insert(self, found: Improvement) -> None:
+        """Put ``found`` in the record (evaluation numbers increasing, energies decreasing) unless an earlier
+        evaluation was as good; the later ones it beats no longer improve and are dropped."""
+        at = bisect.bisect_left([m.evaluations for m in self.improvements], found.evaluations)
+        if at and self.improvements[at - 1].energy <= found.energy:
+            return
+        same = self.improvements[at] if at < len(self.improvements) else None
+        if same is not None and same.evaluations == found.evaluations and same.energy <= found.energy:
+            return
+        later = [m for m in self.improvements[at:] if m.energy < found.energy]
+        self.improvements[at:] = [found, *later]

@@ -165,3 +165,19 @@ def test_every_setting_has_a_command_line_flag_generated_from_its_schema():
     assert bad.returncode == 2 and "--budget" in bad.stderr and "Traceback" not in bad.stderr
     over = cli("evolve", "--budget", "20000000")
     assert over.returncode == 2 and "budget must be a whole number of evaluations in [1, 10,000,000]" in over.stderr
+
+
+def test_every_improvement_inside_a_batch_is_recorded_at_its_own_evaluation():
+    from ikbench.evaluation import Anytime
+
+    record = Anytime()
+    energy = np.array([5.0, 3.0, 4.0, 9.0, 1.0, 2.0])
+    reached = np.array([True, True, True, True, True, False])
+    record.offer(10, np.arange(6.0)[:, None], energy, energy, reached)
+    assert [(m.evaluations, m.energy) for m in record.improvements] == [(11, 5.0), (12, 3.0), (15, 1.0)]
+    assert [float(m.x[0]) for m in record.improvements] == [0.0, 1.0, 4.0]
+    # an earlier batch arriving late (another thread's) goes in its place; the later points it beats drop out
+    record.offer(0, np.zeros((3, 1)), np.array([6.0, 2.5, 0.5]), np.array([6.0, 2.5, 0.5]), np.ones(3, dtype=bool))
+    assert [(m.evaluations, m.energy) for m in record.improvements] == [(1, 6.0), (2, 2.5), (3, 0.5)]
+    record.offer(20, np.zeros((2, 1)), np.array([0.7, 0.4]), np.array([0.7, 0.4]), np.ones(2, dtype=bool))
+    assert [(m.evaluations, m.energy) for m in record.improvements][-1] == (22, 0.4)  # 0.7 is no improvement
