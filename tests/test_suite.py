@@ -203,19 +203,30 @@ def test_a_small_suite_run_end_to_end_with_ioh_data_and_resume(tmp_path):
     manager = iohinspector.DataManager()
     manager.add_folder(str(out / "ioh"))
     frame = manager.load(monotonic=True, include_meta_data=True)
+    assert set(frame["suite"].to_list()) == {"ikb-phys-1"}
     for r in records:
-        name = "ikb_" + r["instance"].replace("-", "_").replace("/", "_")
-        rows = frame.filter((frame["algorithm_name"] == r["algorithm"]) & (frame["function_name"] == name))
+        number = int(r["instance"][-2:])
+        name = r["instance"].replace("-", "_").replace("/", "_")  # ikb_phys_1_03
+        rows = frame.filter((frame["algorithm_name"] == r["algorithm"]) & (frame["function_id"] == number))
+        assert set(rows["function_name"].to_list()) == {name} and set(rows["instance"].to_list()) == {number}
         runs = sorted(set(rows["run_id"].to_list()))
         mine = rows.filter(rows["run_id"] == runs[r["seed"]])
         logged = [(int(e), float(y)) for e, y in zip(mine["evaluations"], mine["raw_y"], strict=True)]
-        known = listing()[int(r["instance"][-2:])]["optimum"]
+        known = listing()[number]["optimum"]
         assert logged[: len(r["trace"])] == [(e, pytest.approx(v / known - 1.0, rel=1e-9)) for e, v in r["trace"]]
+        meta = json.loads((out / "ioh" / r["algorithm"] / f"IOHprofiler_f{number}_{name}.json").read_text())
+        best = meta["scenarios"][0]["runs"][r["seed"]]["best"]
+        assert best["x"] == r["best_x"] and len(best["x"]) == r["dimension"] and any(best["x"])
     # a re-run reuses every complete run; a run cut off (no trace.json) is run again
     cut = Path(records[0]["log"]).parent
     (cut / TRACE_NAME).unlink()
     again = suite_run(algorithms, out, instances=["report", "floor"], seeds=[0, 1], budget=600, workers=1)
     assert again["reused"] == 7 and again["runs"] == 8
+    # a subset run into the folder adds to its IOHprofiler data and never removes the others' runs
+    suite_run(["random"], out, instances=["report"], seeds=[0], budget=600, workers=1)
+    merged = iohinspector.DataManager()
+    merged.add_folder(str(out / "ioh"))
+    assert len(merged.overview) == 8
     assert json.loads((cut / TRACE_NAME).read_text())["trace"] == records[0]["trace"]
     with pytest.raises(Exception, match="budget 600, this run asks 900"):
         suite_run(algorithms, out, instances=["report"], seeds=[0], budget=900, workers=1)

@@ -6,14 +6,13 @@ The contenders are the peers (:data:`~ikbench.suite.peers.PEERS`) and ikbench's 
 through the instance: one counter, one budget, one anytime record for all. Every run writes
 ``<out>/runs/<algorithm>/<instance>-s<seed>/`` with its ``run.mcap`` and ``trace.json`` (the
 evaluations at which the best reaching torque RMS improved; written last, so a folder without it
-is a run cut off, and run again on a resume). ``<out>/ioh/`` holds the traces as IOHprofiler data,
-written by the ``ioh`` package's logger, one folder per algorithm.
+is a run cut off, and run again on a resume). ``<out>/ioh/`` holds every run's trace in the folder as
+IOHprofiler data (:mod:`ikbench.suite.iohdata`), one folder per algorithm.
 """
 
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import json
 import math
 import shutil
@@ -27,8 +26,9 @@ import numpy as np
 from ikbench.errors import InputError
 from ikbench.evaluation import MAX_BUDGET, REPORT_BUDGET, Interrupted, check_budget
 from ikbench.files import exclusive, inside, prepare_out_dir, read_regular, writable_file, write_atomic
-from ikbench.suite.instance import Instance, beats_optimum
+from ikbench.suite.instance import FORMULATIONS, Instance, beats_optimum
 from ikbench.suite.instances import SUITE, optimum, spec, specs
+from ikbench.suite.iohdata import write_ioh
 from ikbench.suite.natives import NATIVES
 from ikbench.suite.peers import PEERS, missing_library
 from ikbench.workers import DASK_LOG_NAME, check_scheduler, halted, run_on_dask, schedule, worker_count
@@ -46,7 +46,10 @@ RECORD_SCHEMA = {
     "required": ["suite", "algorithm", "instance", "seed", "budget", "evaluations", "trace", "best_energy", "log"],
     "properties": {
         "suite": {"const": SUITE},
-        "algorithm": {"type": "string", "maxLength": 200},
+        "algorithm": {"type": "string", "pattern": "^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$"},
+        "formulation": {"enum": list(FORMULATIONS)},
+        "dimension": {"type": "integer", "minimum": 1, "maximum": 100_000},
+        "best_x": {"type": ["array", "null"], "items": {"type": "number"}, "maxItems": 100_000},
         "instance": {"type": "string", "maxLength": 200},
         "seed": {"type": "integer", "minimum": 0, "maximum": MAX_SEED},
         "budget": {"type": "integer", "minimum": 1, "maximum": MAX_BUDGET},
@@ -113,17 +116,21 @@ def run_cell(
     points, spent = instance.trace(), instance.evaluations
     within = [(e, v) for e, v in points if e <= budget]  # the anytime data stops at the budget
     best = within[-1][1] if within else None
+    best_x = [m.x for m in instance.improvements if m.evaluations <= budget][-1:]
     known = optimum(s.id)
     record = {
         "suite": SUITE,
         "algorithm": name,
         "instance": s.id,
         "seed": seed,
+        "formulation": contender.formulation,
+        "dimension": instance.dimension,
         "budget": budget,
         "evaluations": spent,
         "over_budget": spent > budget,
         "trace": [[e, v] for e, v in within],
         "best_energy": best,
+        "best_x": best_x[0].tolist() if best_x else None,
         "optimum": known,
         "precision": (best / known - 1.0) if best is not None and known else None,
         "new_best_known": beats_optimum(best, known, contender_formulation(name)),
@@ -258,8 +265,9 @@ def suite_run(
                 return run_cell(name, instance_id, seed, cell_budget, folder, stop)
 
             schedule(tasks, here, _cell_task, finished, stop, n)
-        records = [r for r in read_records(out) if (r["algorithm"], r["instance"], r["seed"]) in set(cells)]
-        ioh = write_ioh(out / "ioh", records, 1 if scheduler is not None else worker_count(workers))
+        everyone = read_records(out)  # the IOHprofiler data of every run here: another's is never dropped
+        ioh = write_ioh(out / "ioh", everyone)
+        records = [r for r in everyone if (r["algorithm"], r["instance"], r["seed"]) in set(cells)]
         return {
             "status": "completed" if len(records) == len(cells) else "interrupted",
             "out": str(out),
@@ -302,73 +310,3 @@ def anytime(record: dict) -> np.ndarray:
     for e, v in record["trace"]:
         values[e - 1 :] = v
     return values
-
-
-class _Replay:
-    """The value ioh's problem returns: the next of a run's best-so-far values (a stack, last first)."""
-
-    def __init__(self) -> None:
-        self.values: list[float] = []
-
-    def __call__(self, _x: np.ndarray) -> float:
-        return self.values.pop()
-
-
-def write_ioh(root: Path, records: Sequence[dict], workers: int = 1) -> Path:
-    """The runs' anytime traces as IOHprofiler data under ``root`` (replaced whole), by ``ioh``'s logger.
-
-    Each algorithm is one logger folder (written on ``workers`` processes, an algorithm each), each
-    instance one problem (``ikb_phys_1_07``, its dimension the formulation's), each seed one run.
-    The logged value of an evaluation is the precision f / E* - 1 of the best torque RMS that
-    reached the target by then (inf before any did; E* the shipped optimum): the logger's
-    improvements are the trace's.
-    """
-    if importlib.util.find_spec("ioh") is None:
-        raise InputError('IOHprofiler data needs the ioh package: pip install "ikbench[peers]"')
-    for record in records:
-        if not optimum(record["instance"]):
-            raise InputError(f"{record['instance']} has no shipped optimum: its precision is not defined")
-    tmp = root.with_name(root.name + ".partial")
-    for path in (root, tmp):
-        inside(root.parent, path)  # never a link: what is removed here is ikbench's own
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    dimensions = {f: Instance(0, f).dimension for f in {contender_formulation(r["algorithm"]) for r in records}}
-    jobs = [
-        (str(tmp), name, dimensions[contender_formulation(name)], [r for r in records if r["algorithm"] == name])
-        for name in sorted({r["algorithm"] for r in records})
-    ]
-    schedule(jobs, _ioh_task, _ioh_task, lambda j, r: [], None, worker_count(workers, len(jobs)))
-    shutil.rmtree(root, ignore_errors=True)
-    tmp.rename(root)
-    return root
-
-
-def _ioh_task(job: tuple[str, str, int, list[dict]]) -> None:
-    """One algorithm's logger folder of :func:`write_ioh` (top level: what a worker process runs)."""
-    import ioh
-
-    root, name, dimension, records = job
-    logger = ioh.logger.Analyzer(
-        root=root, folder_name=name, algorithm_name=name, algorithm_info=f"ikbench suite {SUITE}"
-    )
-    for instance_id in sorted({r["instance"] for r in records}):
-        queue = _Replay()
-        problem = ioh.wrap_problem(
-            queue,
-            name="ikb_" + instance_id.replace("-", "_").replace("/", "_"),
-            problem_class=ioh.ProblemClass.REAL,
-            dimension=dimension,
-            lb=-math.pi,
-            ub=math.pi,
-        )
-        problem.attach_logger(logger)
-        x = np.zeros(dimension)
-        for record in sorted((r for r in records if r["instance"] == instance_id), key=lambda r: r["seed"]):
-            known = optimum(record["instance"])
-            values = anytime(record)[: min(record["evaluations"], record["budget"])] / known - 1.0
-            queue.values = values[::-1].tolist()
-            for _ in range(len(values)):
-                problem(x)  # type: ignore[arg-type]
-            problem.reset()
-    logger.close()
