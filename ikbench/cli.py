@@ -237,6 +237,8 @@ def _cmd_suite(args: argparse.Namespace) -> int:
                     args.scheduler,
                     lambda done, _: bar.update(done),
                     lambda: stop.stop,
+                    args.name,
+                    args.formulation,
                 )
             finally:
                 bar.close()
@@ -350,7 +352,14 @@ def build_parser() -> argparse.ArgumentParser:
     listing.add_argument("--json", action="store_true", help="print one JSON object")
     run = subcommand(actions, "run", help="instances x algorithms x seeds, resumable; IOHprofiler data in OUT/ioh")
     run.add_argument(
-        "algorithms", nargs="+", metavar="ALGORITHM", help="peers and ikbench's own (a wrong name lists them)"
+        "algorithms",
+        nargs="+",
+        metavar="ALGORITHM",
+        help="peers and ikbench's own (a wrong name lists them), or yours as module:callable",
+    )
+    run.add_argument("--name", help="the name of your optimiser's runs (default: its import path)")
+    run.add_argument(
+        "--formulation", choices=("exact", "constrained", "report"), help="what your optimiser solves (default exact)"
     )
     run.add_argument("--out", type=path_arg, required=True, help="output folder; a re-run into it skips complete runs")
     run.add_argument("--instances", nargs="+", metavar="ID", help="ids, numbers or names (default: all)")

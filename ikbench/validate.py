@@ -57,6 +57,13 @@ MAX_SPEED = 1e4  # rad/s: a joint faster than this has left any motion the plan 
 MAX_GAIN = 1e9
 
 
+def _algorithm_name(run: RunLog) -> object:
+    """The run's algorithm; an outside optimiser's own name (its result's ``optimizer``), not ``external``."""
+    algorithm = run.config.get("algorithm")
+    optimizer = (run.result or {}).get("optimizer")
+    return f"{optimizer} (external)" if algorithm == "external" and isinstance(optimizer, str) else algorithm
+
+
 def rigid_body_model(xml: str) -> mujoco.MjModel:
     """The attached model compiled with its constraint solver (joint limits) disabled."""
     model = mujoco.MjModel.from_xml_string(xml)
@@ -211,7 +218,7 @@ def _replay(
         "tolerance": tolerance,
         "run_status": run_status,
         "validated": "best-so-far trajectory of an unfinished run" if run_status != "completed" else "final result",
-        "algorithm": run.config.get("algorithm"),
+        "algorithm": _algorithm_name(run),
         "energy": run.config.get("energy"),
         "boundary": run.config.get("boundary", "free"),
         "evaluated_at": f"{quadrature} Gauss-Legendre nodes per segment" if quadrature else "the samples",

@@ -20,6 +20,9 @@ A researcher's optimiser needs only this::
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
 from ikbench.evaluation import REPORT_BUDGET, BudgetExhausted
 from ikbench.suite.instance import FORMULATIONS, Instance
 from ikbench.suite.instances import SUITE, optimum, spec, specs
@@ -44,4 +47,38 @@ def listing() -> list[dict]:
     ]
 
 
-__all__ = ["FORMULATIONS", "REPORT_BUDGET", "SUITE", "BudgetExhausted", "Instance", "instance", "listing", "spec"]
+def run(
+    optimise: Callable[..., object] | str,
+    out: str | Path,
+    instances: Sequence[str | int] | None = None,
+    seeds: Sequence[int] | None = None,
+    budget: int = REPORT_BUDGET,
+    name: str | None = None,
+    formulation: str | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+) -> dict:
+    """Your optimiser through the whole benchmark: ``optimise(instance, seed)`` (or ``optimise(instance)``),
+    a callable or its import path ``module:callable``, on ``instances`` (default: all) x ``seeds`` into
+    ``out``, as ``ikbench suite run`` runs the suite's own: each run's trace, log and IOHprofiler data,
+    resumable. ``name`` names its runs (default: the callable's name), ``formulation`` what it solves
+    (default: its ``formulation`` attribute, else ``exact``); ``seeds`` default 0-4. Returns the counts and
+    paths."""
+    from ikbench.suite.experiment import DEFAULT_SEEDS, suite_run
+
+    keys = None if instances is None else [str(i) for i in instances]
+    chosen = DEFAULT_SEEDS if seeds is None else seeds
+    return suite_run([optimise], out, keys, chosen, budget, workers, scheduler, name=name, formulation=formulation)
+
+
+__all__ = [
+    "FORMULATIONS",
+    "REPORT_BUDGET",
+    "SUITE",
+    "BudgetExhausted",
+    "Instance",
+    "instance",
+    "listing",
+    "run",
+    "spec",
+]

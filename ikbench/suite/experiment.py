@@ -26,11 +26,12 @@ import numpy as np
 from ikbench.errors import InputError
 from ikbench.evaluation import MAX_BUDGET, REPORT_BUDGET, Interrupted, check_budget
 from ikbench.files import exclusive, inside, prepare_out_dir, read_regular, writable_file, write_atomic
+from ikbench.suite import external
 from ikbench.suite.instance import FORMULATIONS, Instance, beats_optimum
 from ikbench.suite.instances import SUITE, optimum, spec, specs
 from ikbench.suite.iohdata import write_ioh
 from ikbench.suite.natives import NATIVES
-from ikbench.suite.peers import PEERS, missing_library
+from ikbench.suite.peers import PEERS, Peer, missing_library
 from ikbench.workers import DASK_LOG_NAME, check_scheduler, halted, run_on_dask, schedule, worker_count
 
 TRACE_NAME = "trace.json"
@@ -48,6 +49,7 @@ RECORD_SCHEMA = {
         "suite": {"const": SUITE},
         "algorithm": {"type": "string", "pattern": "^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$"},
         "formulation": {"enum": list(FORMULATIONS)},
+        "library": {"type": "string", "maxLength": 100},
         "dimension": {"type": "integer", "minimum": 1, "maximum": 100_000},
         "best_x": {"type": ["array", "null"], "items": {"type": "number"}, "maxItems": 100_000},
         "instance": {"type": "string", "maxLength": 200},
@@ -77,22 +79,45 @@ RECORD_SCHEMA = {
 CONTENDERS = {**PEERS, **NATIVES}  # every contender an adapter (instance, seed) -> None
 
 
-def contender_formulation(name: str) -> str:
-    """The formulation a contender's results are held to."""
-    return CONTENDERS[name].formulation
+def contender_of(name: str | Peer) -> Peer:
+    """The contender named ``name`` (the suite's, or an outside optimiser registered in this process)."""
+    if isinstance(name, Peer):
+        return name
+    found = CONTENDERS.get(name) or external.registered(name)
+    if found is None:
+        raise InputError(
+            f"no algorithm {name!r}; the suite's: {', '.join(CONTENDERS)}; or an optimiser of yours as module:callable"
+        )
+    return found
+
+
+def record_formulation(record: dict) -> str:
+    """The formulation a run's results are held to (a record before it was written in: its contender's)."""
+    return record.get("formulation") or CONTENDERS[record["algorithm"]].formulation
 
 
 def check_contenders(names: Sequence[str]) -> None:
     """InputError for a name that is no contender, or a peer whose library is not installed."""
     for name in names:
-        if name not in CONTENDERS:
-            raise InputError(f"no algorithm {name!r}; the suite's: {', '.join(CONTENDERS)}")
-        if missing := missing_library(CONTENDERS[name]):
+        peer = contender_of(name)
+        if peer.library != external.EXTERNAL_LIBRARY and (missing := missing_library(peer)):
             raise InputError(missing)
 
 
+def contenders(
+    algorithms: Sequence[str | Callable[..., object]], name: str | None = None, formulation: str | None = None
+) -> list[str]:
+    """The names of ``algorithms``: the suite's by name, an outside optimiser by its import path
+    (``module:callable``) or as a callable, registered under ``name`` (one outside optimiser only) in
+    ``formulation``."""
+    outside = [a for a in algorithms if callable(a) or external.is_import_path(str(a))]
+    if (name is not None or formulation is not None) and len(outside) != 1:
+        raise InputError(f"--name and --formulation name one outside optimiser; {len(outside)} given")
+    return [external.contender(a, name, formulation).name if a in outside else str(a) for a in algorithms]
+
+
 def run_cell(
-    name: str, instance_id: str, seed: int, budget: int, folder: str, stop: Callable[[], bool] | None = None
+    name: str | Peer, instance_id: str, seed: int, budget: int, folder: str, stop: Callable[[], bool] | None = None
 ) -> dict | None:
     """One run of ``name`` on an instance into ``folder`` (a leftover there is replaced): its trace record,
     or None when ``stop()`` (default: this worker's pool was stopped) ended it between two batches (the
@@ -105,7 +130,8 @@ def run_cell(
         shutil.rmtree(out)
     s = spec(instance_id)
     t0 = time.perf_counter()
-    contender = CONTENDERS[name]
+    contender = contender_of(name)
+    name = contender.name
     instance = Instance(s, contender.formulation, budget)
     instance.counter.interrupt = stop if stop is not None else halted
     with contextlib.suppress(Interrupted):  # a peer ends on it as on its budget; a native's driver raises it
@@ -124,6 +150,7 @@ def run_cell(
         "instance": s.id,
         "seed": seed,
         "formulation": contender.formulation,
+        "library": contender.library,
         "dimension": instance.dimension,
         "budget": budget,
         "evaluations": spent,
@@ -133,7 +160,7 @@ def run_cell(
         "best_x": best_x[0].tolist() if best_x else None,
         "optimum": known,
         "precision": (best / known - 1.0) if best is not None and known else None,
-        "new_best_known": beats_optimum(best, known, contender_formulation(name)),
+        "new_best_known": beats_optimum(best, known, contender.formulation),
         "wall_s": time.perf_counter() - t0,
         "log": log,  # relative to the record's folder: a results folder can be moved, copied, archived
     }
@@ -162,7 +189,7 @@ def read_record(path: Path) -> dict:
     except ValueError:  # and UnicodeDecodeError
         raise InputError(f"{path} is not a trace record of ikbench suite run (not JSON)") from None
     check_schema(record, RECORD_SCHEMA, f"{path} (a trace record of ikbench suite run)")
-    if record["algorithm"] not in CONTENDERS:
+    if record["algorithm"] not in CONTENDERS and record.get("library") != external.EXTERNAL_LIBRARY:
         raise InputError(f"{path}: algorithm {record['algorithm'][:40]!r} is none of the suite's")
     if spec(record["instance"]).id != record["instance"]:
         raise InputError(f"{path}: instance {record['instance'][:40]!r} is not an instance id")
@@ -196,7 +223,7 @@ def read_records(out: str | Path) -> list[dict]:
 
 
 def suite_run(
-    algorithms: Sequence[str],
+    algorithms: Sequence[str | Callable[..., object]],
     out_dir: str | Path,
     instances: Sequence[str] | None = None,
     seeds: Sequence[int] = DEFAULT_SEEDS,
@@ -205,9 +232,15 @@ def suite_run(
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    name: str | None = None,
+    formulation: str | None = None,
 ) -> dict:
     """Run every (algorithm, instance, seed) not already complete in ``out_dir``, then write the IOHprofiler
-    data of every complete run to ``out_dir/ioh``. Returns the counts, the paths and the wall time."""
+    data of every complete run to ``out_dir/ioh``. Returns the counts, the paths and the wall time.
+
+    ``algorithms``: the suite's contenders by name, and outside optimisers (:func:`contenders`) by their
+    import path (``module:callable``) or as callables, ``name`` and ``formulation`` naming the one given."""
+    algorithms = contenders(algorithms, name, formulation)
     check_contenders(algorithms)
     check_budget(budget)
     if scheduler is not None and workers is not None:
@@ -255,8 +288,9 @@ def suite_run(
 
         if progress is not None:
             progress(done[0], len(cells))
-        if scheduler is not None:
-            run_on_dask(tasks, run_cell, scheduler, stop, finished, out / DASK_LOG_NAME)
+        if scheduler is not None:  # an outside contender travels as itself: a Dask worker has no registry
+            shipped = [(k, (contender_of(task[0]), *task[1:])) for k, task in tasks]
+            run_on_dask(shipped, run_cell, scheduler, stop, finished, out / DASK_LOG_NAME)
         else:
             n = worker_count(workers, len(tasks))
 
@@ -285,7 +319,7 @@ def new_bests(records: Sequence[dict]) -> list[dict]:
     out = []
     for r in records:
         known = optimum(r["instance"])
-        if beats_optimum(r["best_energy"], known, contender_formulation(r["algorithm"])):
+        if beats_optimum(r["best_energy"], known, record_formulation(r)):
             out.append({k: r[k] for k in ("algorithm", "instance", "seed", "best_energy", "log")} | {"optimum": known})
     return out
 
