@@ -45,6 +45,9 @@ def slsqp_free(instance, seed):
         x = np.clip(x - 1e-4 * instance.gradient(x), instance.lower, instance.upper)
 
 
+slsqp_free.formulation = "constrained"  # what it solves, read by the suite
+
+
 @pytest.fixture
 def module_dir(tmp_path):
     (tmp_path / "myopt.py").write_text(MODULE)
@@ -86,7 +89,6 @@ def test_a_bad_optimiser_is_refused_in_one_line(module_dir, path, message):
 
 
 def test_a_callable_from_python_runs_on_workers_in_its_formulation(tmp_path):
-    slsqp_free.formulation = "constrained"
     result = run(slsqp_free, tmp_path / "mine", instances=[3], seeds=[0, 1], budget=30, workers=2)
     assert result["runs"] == 2
     records = read_records(tmp_path / "mine")
@@ -107,3 +109,15 @@ def test_bad_names_and_formulations_are_refused_before_any_work(tmp_path, kwargs
     with pytest.raises(InputError, match=re.escape(message)):
         run(slsqp_free, tmp_path / "x", instances=[0], seeds=[0], budget=10, **kwargs)
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.slow
+def test_a_callable_runs_on_a_dask_cluster(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        result = run(
+            slsqp_free, tmp_path / "d", instances=[0], seeds=[0], budget=12, scheduler=cluster.scheduler_address
+        )
+    assert result["runs"] == 1 and read_records(tmp_path / "d")[0]["evaluations"] == 12
