@@ -278,6 +278,11 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
         **{k: v[n] for k, n in _FITNESS_SETTINGS.items() if n in v},
     )
     params, unused = _params(algorithm, {k: x for k, x in v.items() if k in PARAM_SCHEMAS}, problem)
+    if budget is not None and params is not None and budget < params.population:
+        raise InputError(
+            f"budget {budget} is less than one generation of {algorithm} (population {params.population}); "
+            f"give a budget of at least {params.population} or a smaller population"
+        )
     cfg = RunConfig(
         problem, start, fitness, algorithm, params, v.get("seed", 0), v.get("starts", DEFAULT_STARTS), unused, budget
     )

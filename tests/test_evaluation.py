@@ -181,3 +181,13 @@ def test_every_improvement_inside_a_batch_is_recorded_at_its_own_evaluation():
     assert [(m.evaluations, m.energy) for m in record.improvements] == [(1, 6.0), (2, 2.5), (3, 0.5)]
     record.offer(20, np.zeros((2, 1)), np.array([0.7, 0.4]), np.array([0.7, 0.4]), np.ones(2, dtype=bool))
     assert [(m.evaluations, m.energy) for m in record.improvements][-1] == (22, 0.4)  # 0.7 is no improvement
+
+
+def test_a_budget_below_one_generation_is_refused_in_one_line(arm, tmp_path):
+    from ikbench.run import evolve
+
+    with pytest.raises(InputError, match="budget 100 is less than one generation of cga"):
+        make_config({"budget": 100})
+    cfg = make_config({"algorithm": "cmaes", "budget": 5, "samples": 6})  # cma's own population: 13 here
+    with pytest.raises(InputError, match="a budget of 5 evaluations is less than one generation"):
+        evolve(cfg, tmp_path / "r", arm, figures=False)

@@ -313,6 +313,7 @@ def test_instance_shortcut_is_the_class():
         ({"algorithms": []}, "at least one algorithm"),
         ({"scheduler": "nonsense"}, "is not a Dask scheduler address"),
         ({"workers": 0}, "--workers must be >= 1, got 0"),
+        ({"algorithms": ["ikbench-exact"], "budget": 100}, "ikbench-exact needs a budget of at least 300"),
         ({"workers": 100_000}, "--workers must be at most"),
         ({"workers": 2, "scheduler": "tcp://127.0.0.1:8786"}, "the Dask cluster decides"),
         ({"seeds": list(range(1001))}, "at most 1000 seeds"),

@@ -18,6 +18,7 @@ import numpy as np
 from deap import tools
 
 from ikbench.encoding import Encoding
+from ikbench.errors import InputError
 from ikbench.evaluation import EvaluatedProblem
 from ikbench.fitness import Objective, Scores
 from ikbench.problem import distance_mm
@@ -185,6 +186,11 @@ def drive(
             reason = "budget"
             break
         genomes = algorithm.ask(rng)
+        if not gen and counter.remaining is not None and len(genomes) > counter.remaining:
+            raise InputError(
+                f"a budget of {counter.remaining} evaluations is less than one generation "
+                f"({len(genomes)} evaluations); give a larger budget"
+            )
         scores = problem.evaluate(genomes)
         if polish is not None:
             polished += polish.apply(gen, generations, genomes, scores)

@@ -243,6 +243,11 @@ def suite_run(
     algorithms = contenders(algorithms, name, formulation)
     check_contenders(algorithms)
     check_budget(budget)
+    for peer in map(contender_of, algorithms):
+        if budget < peer.min_budget:
+            raise InputError(
+                f"{peer.name} needs a budget of at least {peer.min_budget} (its first generation), got {budget}"
+            )
     if scheduler is not None and workers is not None:
         raise InputError("--workers with --scheduler: the Dask cluster decides how many workers run; give one of them")
     if scheduler is None:

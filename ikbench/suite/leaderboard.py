@@ -1,14 +1,18 @@
 """What a suite experiment shows (``ikbench suite report``): the COCO-style runtime ECDF, the fixed-budget
-table and the map of the workspace, from the runs' trace records, with precision f / E* - 1 against
-the shipped optima.
+table with rank-sum tests and the map of the workspace, from the runs' trace records, with precision
+f / E* - 1 against the shipped optima.
 
 - ECDF: for each algorithm, the fraction of (instance, precision target, seed) triples whose target
-  the best-so-far has reached, against evaluations (log scale); targets 10^0 .. 10^-3 in precision,
-  13 of them, log-spaced (COCO's way of aggregating over targets).
-- Fixed budget: the median precision at 1,000, 5,000 and 15,300 evaluations (inf: no run reached the
-  target by then), and the share of runs within 1% of E* at the end.
-- Map: each instance's target seen from above and from the side, coloured by the best peer's and the
-  report GA's median E / E*.
+  the best-so-far has reached, against evaluations (log scale); the targets log-spaced, five a decade,
+  fitted to the data (:func:`fitted_targets`: from the decade above the worst final precision down to
+  the best reached, within 10^4 .. 10^-8), so that every algorithm's curve shows; over all instances
+  and per group of instances (the four named targets, the spiral's).
+- Fixed budget: the median precision at 1,000, 5,000 and 15,300 evaluations and at the run's own
+  budget (inf: the median run has not reached the target by then), the share of runs within 1% of E*
+  at the end, and at each budget a two-sided Mann-Whitney U test of each algorithm against the best
+  there, Holm-corrected over the comparisons at that budget (:func:`rank_tests`).
+- Map: each instance's target seen from above and from the side, coloured by the best of the peers
+  run (each panel names the algorithms it shows) and, when it ran, the report GA's median E / E*.
 """
 
 from __future__ import annotations
@@ -22,9 +26,31 @@ import numpy as np
 from ikbench.files import write_atomic
 from ikbench.suite.instances import optimum, spec
 
-TARGETS = np.logspace(0, -3, 13)  # precision targets f / E* - 1
 FIXED_BUDGETS = (1_000, 5_000, 15_300)
 WITHIN = 0.01  # "within 1% of E*"
+TARGET_RANGE = (1e4, 1e-8)  # the fitted precision targets stay within these
+TARGETS_A_DECADE = 5
+ALPHA = 0.05  # the rank-sum tests' level, after Holm's correction
+GROUPS = {
+    "named targets": lambda name: not name.startswith("spiral"),
+    "spiral targets": lambda n: n.startswith("spiral"),
+}
+
+
+def fitted_targets(records: Sequence[dict]) -> np.ndarray:
+    """Precision targets, log-spaced, five a decade, from the decade above the worst final precision of
+    a run that reached the target down to the decade of the best precision reached (within
+    :data:`TARGET_RANGE`): every algorithm's runs meet some of them."""
+    finals = np.array([precision_curve(r, [r["budget"]])[0] for r in records]) if records else np.array([])
+    finite = finals[np.isfinite(finals)]
+    if not len(finite):
+        return np.logspace(0, -3, 3 * TARGETS_A_DECADE + 1)
+    hi = min(math.ceil(math.log10(max(float(finite.max()), 1e-8))), round(math.log10(TARGET_RANGE[0])))
+    positive = finite[finite > 0]
+    best = float(positive.min()) if len(positive) else TARGET_RANGE[1]
+    lo = max(math.floor(math.log10(best)), round(math.log10(TARGET_RANGE[1])))
+    hi = max(hi, lo + 1)
+    return np.logspace(hi, lo, (hi - lo) * TARGETS_A_DECADE + 1)
 
 
 def precision_curve(record: dict, budgets: Sequence[int] | np.ndarray) -> np.ndarray:
@@ -38,13 +64,50 @@ def precision_curve(record: dict, budgets: Sequence[int] | np.ndarray) -> np.nda
     return out
 
 
-def ecdf(records: Sequence[dict], grid: np.ndarray) -> np.ndarray:
+def ecdf(records: Sequence[dict], grid: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """The fraction of (run, target) pairs reached by each evaluation count in ``grid``."""
     if not records:
         return np.zeros(len(grid))
     curves = np.array([precision_curve(r, grid) for r in records])  # (R, G)
-    reached = curves[:, None, :] <= TARGETS[None, :, None]  # (R, T, G)
+    reached = curves[:, None, :] <= targets[None, :, None]  # (R, T, G)
     return reached.mean(axis=(0, 1))
+
+
+def _holm(p: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values of ``p`` (in its order)."""
+    order = np.argsort(p)
+    adjusted = np.empty(len(p))
+    running = 0.0
+    for rank, k in enumerate(order):
+        running = max(running, min(1.0, (len(p) - rank) * p[k]))
+        adjusted[k] = running
+    return adjusted.tolist()
+
+
+def rank_tests(records: Sequence[dict], budgets: Sequence[int]) -> dict[int, dict]:
+    """At each budget: the best algorithm (least median precision, then least mean rank) and, for every
+    other, the Holm-adjusted p-value of a two-sided Mann-Whitney U test of its runs' precision against the
+    best's (a run not reaching the target yet ranks last; an algorithm is tested where both ran)."""
+    from scipy.stats import mannwhitneyu
+
+    groups = by_algorithm(records)
+    out: dict[int, dict] = {}
+    for b in budgets:
+        values = {
+            a: np.nan_to_num(np.array([precision_curve(r, [b])[0] for r in mine]), posinf=1e300)
+            for a, mine in groups.items()
+            if all(r["budget"] >= b for r in mine)
+        }
+        if len(values) < 2:
+            continue
+        best = min(values, key=lambda a: (float(np.median(values[a])), float(np.mean(values[a]))))
+        others = [a for a in values if a != best]
+        raw = []
+        for a in others:
+            same = np.array_equal(np.sort(values[a]), np.sort(values[best]))
+            raw.append(1.0 if same else float(mannwhitneyu(values[a], values[best], alternative="two-sided").pvalue))
+        out[b] = {"best": best, "p": dict(zip(others, _holm(raw), strict=True))}
+    return out
 
 
 def by_algorithm(records: Sequence[dict]) -> dict[str, list[dict]]:
@@ -60,7 +123,8 @@ def fixed_budget_rows(records: Sequence[dict]) -> list[dict]:
     the most evaluations a run spent; sorted by the median at the largest budget."""
     rows = []
     for name, mine in by_algorithm(records).items():
-        budgets = [b for b in FIXED_BUDGETS if b <= max(r["budget"] for r in mine)] or [mine[0]["budget"]]
+        own = max(r["budget"] for r in mine)
+        budgets = sorted({b for b in FIXED_BUDGETS if b <= own} | {own})
         curves = np.array([precision_curve(r, budgets) for r in mine])
         final = np.array([precision_curve(r, [r["budget"]])[0] for r in mine])
         rows.append(
@@ -81,8 +145,21 @@ def _cell(value: float) -> str:
     return "not reached" if not math.isfinite(value) else f"{value:.3g}"
 
 
-def table_markdown(rows: Sequence[dict]) -> str:
-    """The fixed-budget table as Markdown."""
+def _marked(row: dict, b: int, tests: dict[int, dict]) -> str:
+    """A median's cell: bold for the best at that budget, ``≈`` where the test cannot tell it from the best."""
+    cell = _cell(row["median"].get(b, math.inf)) if b in row["median"] else "-"
+    test = tests.get(b)
+    if test is None or b not in row["median"]:
+        return cell
+    if row["algorithm"] == test["best"]:
+        return f"**{cell}**"
+    return f"{cell} ≈" if test["p"].get(row["algorithm"], 0.0) >= ALPHA else cell
+
+
+def table_markdown(rows: Sequence[dict], tests: dict[int, dict] | None = None) -> str:
+    """The fixed-budget table as Markdown: bold the best median at each budget, ``≈`` the medians a
+    Holm-corrected rank-sum test at level :data:`ALPHA` cannot tell from it."""
+    tests = tests or {}
     budgets = sorted({b for r in rows for b in r["median"]})
     head = (
         "| algorithm | runs | "
@@ -91,34 +168,57 @@ def table_markdown(rows: Sequence[dict]) -> str:
     )
     lines = [head, "|" + "---|" * (len(budgets) + 4)]
     for r in rows:
-        cells = " | ".join(_cell(r["median"].get(b, math.inf)) for b in budgets)
+        cells = " | ".join(_marked(r, b, tests) for b in budgets)
         lines.append(
             f"| {r['algorithm']} | {r['runs']} | {cells} | {100 * r['within_1pct']:.0f}% | {r['max_evaluations']:,} |"
+        )
+    if tests:
+        lines.append("")
+        lines.append(
+            f"Bold: the best median at that budget; ≈: not different from it by a two-sided Mann-Whitney U test "
+            f"at {ALPHA:g}, Holm-corrected over the comparisons at that budget."
         )
     return "\n".join(lines) + "\n"
 
 
+def ecdf_panels(records: Sequence[dict]) -> list[tuple[str, list[dict]]]:
+    """The ECDF's panels: every instance, then each group of instances that has runs."""
+    panels = [(f"all {len({r['instance'] for r in records})} instances", list(records))]
+    for label, member in GROUPS.items():
+        mine = [r for r in records if member(spec(r["instance"]).name)]
+        if mine and len(mine) < len(records):
+            panels.append((f"{label} ({len({r['instance'] for r in mine})})", mine))
+    return panels
+
+
 def plot_ecdf(path: Path, records: Sequence[dict]) -> Path:
-    """The runtime ECDF figure (one curve per algorithm, evaluations on a log axis)."""
+    """The runtime ECDF figure: one panel over all instances and one a group of instances, one curve an
+    algorithm (named in each panel's legend), evaluations on a log axis, the fitted targets."""
     from matplotlib.figure import Figure
 
     from ikbench.plot import save_figure
 
     budget = max(r["budget"] for r in records)
     grid = np.unique(np.logspace(0, math.log10(budget), 200).astype(int))
-    fig = Figure(figsize=(7.5, 4.8))
-    ax = fig.add_subplot()
-    groups = by_algorithm(records)
-    order = sorted(groups, key=lambda n: -ecdf(groups[n], grid)[-1])
-    for name in order:
-        ax.step(grid, ecdf(groups[name], grid), where="post", label=name)
-    ax.set_xscale("log")
-    ax.set_ylim(0, 1)
-    ax.set_xlabel("evaluations")
-    ax.set_ylabel("fraction of (instance, target, seed) reached")
-    ax.set_title(f"runtime ECDF, precision targets 1 .. 1e-3 ({len({r['instance'] for r in records})} instances)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    targets = fitted_targets(records)
+    panels = ecdf_panels(records)
+    fig = Figure(figsize=(7.5, 4.2 * len(panels)))
+    names = sorted(by_algorithm(records))
+    colours = {n: f"C{k % 10}" for k, n in enumerate(names)}
+    for k, (label, mine) in enumerate(panels):
+        ax = fig.add_subplot(len(panels), 1, k + 1)
+        groups = by_algorithm(mine)
+        for name in sorted(groups, key=lambda n: -ecdf(groups[n], grid, targets)[-1]):
+            ax.step(grid, ecdf(groups[name], grid, targets), where="post", label=name, color=colours[name])
+        ax.set_xscale("log")
+        ax.set_ylim(0, 1)
+        ax.set_xlabel("evaluations")
+        ax.set_ylabel("fraction of (instance, target, seed)")
+        ax.set_title(
+            f"runtime ECDF, {label}: {len(targets)} precision targets {targets[0]:g} .. {targets[-1]:g}", fontsize=9
+        )
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     return save_figure(fig, path, dpi=110)
 
@@ -139,29 +239,55 @@ def final_results(records: Sequence[dict]) -> dict[str, list[tuple[float, float]
     return out
 
 
+def median_ratios(records: Sequence[dict]) -> dict[str, dict[str, float]]:
+    """Per algorithm and instance: the median final E / E* of its runs (inf: the median run never reached)."""
+    ratios: dict[str, dict[str, list[float]]] = {}
+    for r in records:
+        ratios.setdefault(r["algorithm"], {}).setdefault(r["instance"], []).append(
+            1.0 + precision_curve(r, [r["budget"]])[0]
+        )
+    return {a: {i: float(np.median(v)) for i, v in d.items()} for a, d in ratios.items()}
+
+
+def best_peers(records: Sequence[dict], peers: Sequence[str]) -> dict[str, tuple[str, float]]:
+    """Per instance: the peer run with the least median final E / E*, and that ratio."""
+    median = median_ratios(records)
+    out = {}
+    for i in sorted({r["instance"] for r in records}):
+        ran = [(median[a][i], a) for a in peers if i in median.get(a, {})]
+        if ran:
+            ratio, name = min(ran)
+            out[i] = (name, ratio)
+    return out
+
+
 def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: str = "ikbench-cga") -> Path:
     """The workspace map: each instance's target from above (x, y) and from the side (x, z), coloured by
-    the best peer's median E / E* (grey: no run reached the target) and by the report GA's median final
-    E / E* (circled in red where its median run ends more than 1 mm from the target)."""
+    the best peer's median E / E* (grey: no run reached the target; the panel names the peers and the
+    best at each instance is listed in the report) and, when ``report`` ran, by the report GA's median
+    final E / E* (circled in red where its median run ends more than 1 mm from the target)."""
     from matplotlib.colors import LogNorm
     from matplotlib.figure import Figure
 
     from ikbench.plot import save_figure
 
-    ratios: dict[str, dict[str, list[float]]] = {}
-    for r in records:
-        p = precision_curve(r, [r["budget"]])[0]
-        ratios.setdefault(r["algorithm"], {}).setdefault(r["instance"], []).append(1.0 + p)
-    median = {a: {i: float(np.median(v)) for i, v in d.items()} for a, d in ratios.items()}
     instances = sorted({r["instance"] for r in records})
-    best_peer = {
-        i: min((median[a].get(i, math.inf) for a in peers if a in median), default=math.inf) for i in instances
-    }
+    ran = sorted({r["algorithm"] for r in records} & set(peers))
+    best = best_peers(records, peers)
+    panels: list[tuple[str, dict[str, float], dict[str, float]]] = []
+    if ran:
+        shown = ", ".join(ran) if len(ran) <= 4 else f"{len(ran)} peers"
+        panels.append((f"best per instance of {shown}", {i: v for i, (_, v) in best.items()}, {}))
     finals = final_results([r for r in records if r["algorithm"] == report])
-    report_ratio = {i: float(np.median([f[0] for f in v])) for i, v in finals.items()}
-    report_miss = {i: float(np.median([f[1] for f in v])) for i, v in finals.items()}
-    panels = [("best peer", best_peer, {}), (f"{report} (final)", report_ratio, report_miss)]
-    fig = Figure(figsize=(9.5, 8))
+    if finals:
+        report_ratio = {i: float(np.median([f[0] for f in v])) for i, v in finals.items()}
+        report_miss = {i: float(np.median([f[1] for f in v])) for i, v in finals.items()}
+        panels.append((f"{report} (final)", report_ratio, report_miss))
+    if not panels:  # neither peers nor the report GA: the best of whatever ran
+        ours = sorted({r["algorithm"] for r in records})
+        mine = best_peers(records, ours)
+        panels.append((f"best per instance of {', '.join(ours)}", {i: v for i, (_, v) in mine.items()}, {}))
+    fig = Figure(figsize=(9.5, 4 * len(panels)))
     norm = LogNorm(1.0, 10.0)
     pts = np.array([spec(i).target for i in instances])
     for row, (label, values, miss) in enumerate(panels):
@@ -169,7 +295,7 @@ def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: 
         missed = np.array([miss.get(i, 0.0) > 1.0 for i in instances])
         ok = np.isfinite(v)
         for col, (a, b, names) in enumerate(((0, 1, "from above (x, y m)"), (0, 2, "from the side (x, z m)"))):
-            ax = fig.add_subplot(2, 2, 2 * row + col + 1)
+            ax = fig.add_subplot(len(panels), 2, 2 * row + col + 1)
             ax.scatter(pts[~ok, a], pts[~ok, b], c="lightgrey", s=40, edgecolors="k", linewidths=0.4)
             edge = np.where(missed[ok], "red", "black")
             sc = ax.scatter(
@@ -191,35 +317,43 @@ def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: 
     return save_figure(fig, path, dpi=100)
 
 
+REPORT_FILES = ("fixed_budget.md", "fixed_budget.json", "ecdf.png", "workspace_map.png", "report.html")
+
+
 def report(out: str | Path, peers: Sequence[str]) -> dict:
-    """The ECDF figure, the map, the fixed-budget table (Markdown and JSON) of the runs under ``out``."""
+    """The ECDF figure, the map, the fixed-budget table (Markdown and JSON) and ``report.html`` (all of
+    them in one self-contained page) of the runs under ``out``."""
     import json
 
+    from ikbench.errors import InputError
+    from ikbench.files import writable_file
     from ikbench.suite.experiment import new_bests, read_records
+    from ikbench.suite.page import report_page
 
     out = Path(out)
     records = read_records(out)
     if not records:
-        from ikbench.errors import InputError
-
         raise InputError(f"{out} holds no complete suite run (runs/*/*/trace.json); run ikbench suite run first")
-    from ikbench.files import writable_file
-
-    for name in ("fixed_budget.md", "fixed_budget.json", "ecdf.png", "workspace_map.png"):
-        writable_file(
-            out / name
-        )  # before any is written: a link, a FIFO or a device there is refused, never written through
+    for name in REPORT_FILES:
+        writable_file(out / name)  # all checked before any is written
     rows = fixed_budget_rows(records)
-    table = table_markdown(rows)
+    tests = rank_tests(records, sorted({b for r in rows for b in r["median"]}))
+    table = table_markdown(rows, tests)
     write_atomic(out / "fixed_budget.md", table)
-    write_atomic(out / "fixed_budget.json", json.dumps(rows, indent=1) + "\n")
+    write_atomic(out / "fixed_budget.json", json.dumps({"rows": rows, "tests": tests}, indent=1) + "\n")
+    ecdf_png = plot_ecdf(out / "ecdf.png", records)
+    map_png = plot_map(out / "workspace_map.png", records, peers)
+    best = best_peers(records, peers)
+    html = report_page(out, records, rows, tests, fitted_targets(records), best, [ecdf_png, map_png], ALPHA)
+    write_atomic(out / "report.html", html)
     return {
         "runs": len(records),
         "algorithms": len(rows),
         "instances": len({r["instance"] for r in records}),
-        "ecdf": str(plot_ecdf(out / "ecdf.png", records)),
-        "map": str(plot_map(out / "workspace_map.png", records, peers)),
+        "ecdf": str(ecdf_png),
+        "map": str(map_png),
         "table_md": str(out / "fixed_budget.md"),
+        "html": str(out / "report.html"),
         "table": table,
         "rows": rows,
         "new_best_known": new_bests(records),

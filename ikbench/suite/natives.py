@@ -19,6 +19,7 @@ import numpy as np
 from ikbench.config import OPTIMIZE, make_config
 from ikbench.optimize import LocalResult, optimize
 from ikbench.run import search
+from ikbench.solvers.base import Params
 from ikbench.suite.instance import Instance
 from ikbench.suite.peers import Peer
 from ikbench.suite.record import instance_settings
@@ -50,19 +51,24 @@ def reference_optimiser(instance: Instance, seed: int) -> None:
     optimize(instance.arm, problem, cfg.starts, seed, on_start=on_start, evaluations=instance.counter)
 
 
+GA = Params().population  # a GA's first generation: the least budget it runs on
+
 NATIVES = {
     p.name: p
     for p in (
-        Peer("ikbench-cga", evolved({"algorithm": "cga"}), "report", "ikbench", "the report's CGA (lambda 0.001)"),
-        Peer("ikbench-exact", evolved({"algorithm": "cga", "reach": "exact"}), "exact", "ikbench", "CGA, exact reach"),
+        Peer("ikbench-cga", evolved({"algorithm": "cga"}), "report", "ikbench", "the report's CGA (lambda 0.001)", GA),
+        Peer(
+            "ikbench-exact", evolved({"algorithm": "cga", "reach": "exact"}), "exact", "ikbench", "CGA, exact reach", GA
+        ),
         Peer(
             "ikbench-exact-polish",
             evolved({"algorithm": "cga", "reach": "exact", "polish": 10}),
             "exact",
             "ikbench",
             "exact reach with the memetic polish every 10 generations",
+            GA,
         ),
-        Peer("ikbench-nsga2", evolved({"algorithm": "nsga2"}), "report", "ikbench", "NSGA-II on (error, energy)"),
+        Peer("ikbench-nsga2", evolved({"algorithm": "nsga2"}), "report", "ikbench", "NSGA-II on (error, energy)", GA),
         Peer("ikbench-optimize", reference_optimiser, "constrained", "ikbench", "multi-start SLSQP, coarse to fine"),
     )
 }

@@ -168,6 +168,7 @@ class Peer:
     formulation: str
     library: str  # the module it imports (the peers extra)
     description: str
+    min_budget: int = 1  # the least budget it can run on (a GA's first generation)
 
 
 PEERS = {
