@@ -265,7 +265,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     from ikbench.suite.leaderboard import report
     from ikbench.suite.peers import PEERS
 
-    summary = report(args.dir, list(PEERS))
+    summary = report(args.dir, list(PEERS), args.against)
     if args.json:
         print(one_json({k: v for k, v in summary.items() if k != "table"}))
     else:
@@ -374,6 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
     verify.add_argument("--json", action="store_true", help="print one JSON object")
     rep = subcommand(actions, "report", help="the ECDF, the fixed-budget table and the workspace map of a suite run")
     rep.add_argument("dir", type=path_arg, metavar="DIR", help="the folder of ikbench suite run --out")
+    rep.add_argument("--against", metavar="ARCHIVE", help="draw and tabulate beside a shipped archive: leaderboard")
     rep.add_argument("--json", action="store_true", help="print one JSON object")
     suite.set_defaults(func=_cmd_suite)
     bench = subcommand(sub, "bench", help="speed benchmarks")

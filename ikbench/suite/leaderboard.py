@@ -320,9 +320,10 @@ def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: 
 REPORT_FILES = ("fixed_budget.md", "fixed_budget.json", "ecdf.png", "workspace_map.png", "report.html")
 
 
-def report(out: str | Path, peers: Sequence[str]) -> dict:
+def report(out: str | Path, peers: Sequence[str], against: str | None = None) -> dict:
     """The ECDF figure, the map, the fixed-budget table (Markdown and JSON) and ``report.html`` (all of
-    them in one self-contained page) of the runs under ``out``."""
+    them in one self-contained page) of the runs under ``out``, beside archive ``against``'s runs
+    (:mod:`ikbench.suite.archive`) when given."""
     import json
 
     from ikbench.errors import InputError
@@ -336,6 +337,11 @@ def report(out: str | Path, peers: Sequence[str]) -> dict:
         raise InputError(f"{out} holds no complete suite run (runs/*/*/trace.json); run ikbench suite run first")
     for name in REPORT_FILES:
         writable_file(out / name)  # all checked before any is written
+    mine = records
+    if against is not None:
+        from ikbench.suite.archive import load_archive
+
+        records = [*records, *load_archive(against)]
     rows = fixed_budget_rows(records)
     tests = rank_tests(records, sorted({b for r in rows for b in r["median"]}))
     table = table_markdown(rows, tests)
@@ -344,7 +350,7 @@ def report(out: str | Path, peers: Sequence[str]) -> dict:
     ecdf_png = plot_ecdf(out / "ecdf.png", records)
     map_png = plot_map(out / "workspace_map.png", records, peers)
     best = best_peers(records, peers)
-    html = report_page(out, records, rows, tests, fitted_targets(records), best, [ecdf_png, map_png], ALPHA)
+    html = report_page(out, records, rows, tests, fitted_targets(records), best, [ecdf_png, map_png], ALPHA, against)
     write_atomic(out / "report.html", html)
     return {
         "runs": len(records),
@@ -356,5 +362,6 @@ def report(out: str | Path, peers: Sequence[str]) -> dict:
         "html": str(out / "report.html"),
         "table": table,
         "rows": rows,
-        "new_best_known": new_bests(records),
+        "new_best_known": new_bests(mine),
+        "against": against,
     }

@@ -96,6 +96,7 @@ def report_page(
     best: dict[str, tuple[str, float]],
     figures: Sequence[Path],
     alpha: float = 0.05,
+    against: str | None = None,
 ) -> str:
     """The page: what was run, the ECDF, the fixed-budget table with its tests, the map with the best
     peer of each instance, and the new bests known; ``figures`` the ECDF's and the map's PNGs."""
@@ -107,7 +108,13 @@ def report_page(
     seeds = sorted({r["seed"] for r in records})
     budgets = sorted({r["budget"] for r in records})
     ran = ", ".join(f"{escape(a)} ({formulation[a]})" for a in algorithms)
-    news = new_bests(records)
+    news = new_bests([r for r in records if "archive" not in r])
+    compared = (
+        f" Beside them, the runs of archive <code>{escape(against)}</code> (named"
+        f" <i>algorithm ({escape(against)})</i>), shipped with ikbench and not re-run."
+        if against
+        else ""
+    )
     new_list = (
         "<ul>"
         + "".join(
@@ -128,7 +135,7 @@ def report_page(
 <p>{len(algorithms)} algorithms (formulation in brackets): {ran}.
 {len({r["instance"] for r in records})} instances, seeds {", ".join(map(str, seeds))},
 budget {", ".join(f"{b:,}" for b in budgets)} evaluations a run. Precision is f / E* &minus; 1, E* each
-instance's shipped best known optimum; a run counts only points that reach the target.</p>
+instance's shipped best known optimum; a run counts only points that reach the target.{compared}</p>
 <h2>Runtime ECDF</h2>
 <figure>{_image(ecdf_png, "runtime ECDF")}<figcaption>The fraction of (instance, precision target, seed) triples
 whose target the best so far has reached, against evaluations; {len(targets)} targets log-spaced from
