@@ -1,0 +1,80 @@
+"""A chain of hinge joints from any MJCF (issue 34, first step): its kinematics, effector Jacobian and
+batched Newton-Euler torques against MuJoCo's own (mj_kinematics, mj_jacSite, mj_inverse) on random
+in-range states of the 4-DOF arm, the Franka Panda, the UR5e and planar chains of 2 to 40 joints."""
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from ikbench.arm import Arm
+from ikbench.chain import Chain, planar_chain_xml, rigid_model
+from ikbench.errors import InputError
+
+MODELS = Path(__file__).resolve().parents[1] / "models"  # the Panda and the UR5e (MuJoCo Menagerie, Apache 2.0)
+REAL = ("panda", "ur5e")
+
+
+def _models() -> list:
+    out = [pytest.param(Arm.load().xml, "effector", id="arm4dof")]
+    out += [pytest.param(planar_chain_xml(n), "effector", id=f"planar-{n}") for n in (2, 3, 5, 10, 20, 40)]
+    out += [pytest.param((MODELS / f"{name}.xml").read_text(), "attachment_site", id=name) for name in REAL]
+    return out
+
+
+@pytest.mark.parametrize(("xml", "site"), _models())
+def test_kinematics_jacobian_and_torques_match_mujoco(xml, site):
+    model = mujoco.MjModel.from_xml_string(xml)
+    chain = Chain(model, site)
+    rigid = rigid_model(model)
+    data = mujoco.MjData(rigid)
+    rng = np.random.default_rng(7)
+    n = chain.joints
+    q = rng.uniform(np.maximum(chain.lower, -np.pi), np.minimum(chain.upper, np.pi), (20, n))
+    qd, qdd = rng.normal(0.0, 2.0, (20, n)), rng.normal(0.0, 5.0, (20, n))
+    tau, x, jac = chain.torques(q, qd, qdd), chain.effector(q), chain.jacobian(q)
+    sid = mujoco.mj_name2id(rigid, mujoco.mjtObj.mjOBJ_SITE, site)
+    for b in range(len(q)):
+        data.qpos[:], data.qvel[:], data.qacc[:] = q[b], qd[b], qdd[b]
+        mujoco.mj_inverse(rigid, data)
+        reference = data.qfrc_inverse.copy()
+        assert np.abs(tau[b] - reference).max() <= 1e-12 * max(1.0, np.abs(reference).max())
+        assert np.abs(x[b] - data.site_xpos[sid]).max() <= 1e-12
+        expected = np.zeros((3, rigid.nv))
+        mujoco.mj_jacSite(rigid, data, expected, None, sid)
+        assert np.abs(jac[b] - expected).max() <= 1e-12
+
+
+def test_the_chain_agrees_with_the_closed_form_arm():
+    arm = Arm.load()
+    chain = Chain.from_xml(arm.xml)
+    rng = np.random.default_rng(3)
+    q, qd, qdd = (rng.normal(0.0, 1.0, (5, 30, 4)) for _ in range(3))  # any batch shape
+    assert np.allclose(chain.torques(q, qd, qdd), arm.torques(q, qd, qdd), rtol=0, atol=1e-12)
+    assert np.allclose(chain.effector(q), arm.effector(q), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("body", "message"),
+    [
+        ('<body><freejoint/><geom size="0.1"/></body>', "is a free joint; a chain has hinge joints only"),
+        ('<body><joint name="b" type="ball"/><geom size="0.1"/></body>', "joint b is a ball joint"),
+        ('<body><joint name="s" type="slide"/><geom size="0.1"/></body>', "joint s is a slide joint"),
+        (
+            '<body name="two"><joint axis="0 1 0"/><joint axis="1 0 0"/><geom size="0.1"/></body>',
+            "body two has 2 joints",
+        ),
+    ],
+)
+def test_a_model_that_is_no_chain_is_refused_in_one_line(body, message):
+    xml = f'<mujoco><worldbody>{body}<site name="effector"/></worldbody></mujoco>'
+    with pytest.raises(InputError, match=message):
+        Chain.from_xml(xml)
+
+
+def test_a_missing_effector_site_and_a_bad_planar_size_are_refused():
+    with pytest.raises(InputError, match="no site 'tool'"):
+        Chain.from_xml(planar_chain_xml(3), effector="tool")
+    with pytest.raises(InputError, match="a planar chain has 1 to 64 joints, got 0"):
+        planar_chain_xml(0)
