@@ -223,22 +223,6 @@ def plot_ecdf(path: Path, records: Sequence[dict]) -> Path:
     return save_figure(fig, path, dpi=110)
 
 
-def final_results(records: Sequence[dict]) -> dict[str, list[tuple[float, float]]]:
-    """Per instance, each run's final (torque RMS / E*, distance to the target in mm), from its log's
-    result: what a run ends with, whether it reaches the target or not."""
-    from ikbench.runlog import read_run
-
-    out: dict[str, list[tuple[float, float]]] = {}
-    for r in records:
-        known = optimum(r["instance"])
-        if not r.get("log") or not known:
-            continue
-        result = read_run(r["log"]).result or {}
-        if "torque_rms" in result:
-            out.setdefault(r["instance"], []).append((result["torque_rms"] / known, result["distance_mm"]))
-    return out
-
-
 def median_ratios(records: Sequence[dict]) -> dict[str, dict[str, float]]:
     """Per algorithm and instance: the median final E / E* of its runs (inf: the median run never reached)."""
     ratios: dict[str, dict[str, list[float]]] = {}
@@ -263,9 +247,8 @@ def best_peers(records: Sequence[dict], peers: Sequence[str]) -> dict[str, tuple
 
 def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: str = "ikbench-cga") -> Path:
     """The workspace map: each instance's target from above (x, y) and from the side (x, z), coloured by
-    the best peer's median E / E* (grey: no run reached the target; the panel names the peers and the
-    best at each instance is listed in the report) and, when ``report`` ran, by the report GA's median
-    final E / E* (circled in red where its median run ends more than 1 mm from the target)."""
+    the best peer's median final E / E* (grey: its median run reaches no point; the panel names the peers,
+    and the report lists the best at each instance) and, when ``report`` ran, by the report GA's."""
     from matplotlib.colors import LogNorm
     from matplotlib.figure import Figure
 
@@ -273,31 +256,26 @@ def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: 
 
     instances = sorted({r["instance"] for r in records})
     ran = sorted({r["algorithm"] for r in records} & set(peers))
-    best = best_peers(records, peers)
-    panels: list[tuple[str, dict[str, float], dict[str, float]]] = []
+    panels: list[tuple[str, dict[str, float]]] = []
     if ran:
         shown = ", ".join(ran) if len(ran) <= 4 else f"{len(ran)} peers"
-        panels.append((f"best per instance of {shown}", {i: v for i, (_, v) in best.items()}, {}))
-    finals = final_results([r for r in records if r["algorithm"] == report])
-    if finals:
-        report_ratio = {i: float(np.median([f[0] for f in v])) for i, v in finals.items()}
-        report_miss = {i: float(np.median([f[1] for f in v])) for i, v in finals.items()}
-        panels.append((f"{report} (final)", report_ratio, report_miss))
+        panels.append((f"best per instance of {shown}", {i: v for i, (_, v) in best_peers(records, ran).items()}))
+    if report in {r["algorithm"] for r in records}:
+        panels.append((report, median_ratios(records)[report]))
     if not panels:  # neither peers nor the report GA: the best of whatever ran
         ours = sorted({r["algorithm"] for r in records})
-        mine = best_peers(records, ours)
-        panels.append((f"best per instance of {', '.join(ours)}", {i: v for i, (_, v) in mine.items()}, {}))
+        panels.append(
+            (f"best per instance of {', '.join(ours)}", {i: v for i, (_, v) in best_peers(records, ours).items()})
+        )
     fig = Figure(figsize=(9.5, 4 * len(panels)))
     norm = LogNorm(1.0, 10.0)
     pts = np.array([spec(i).target for i in instances])
-    for row, (label, values, miss) in enumerate(panels):
+    for row, (label, values) in enumerate(panels):
         v = np.array([values.get(i, math.inf) for i in instances])
-        missed = np.array([miss.get(i, 0.0) > 1.0 for i in instances])
         ok = np.isfinite(v)
         for col, (a, b, names) in enumerate(((0, 1, "from above (x, y m)"), (0, 2, "from the side (x, z m)"))):
             ax = fig.add_subplot(len(panels), 2, 2 * row + col + 1)
             ax.scatter(pts[~ok, a], pts[~ok, b], c="lightgrey", s=40, edgecolors="k", linewidths=0.4)
-            edge = np.where(missed[ok], "red", "black")
             sc = ax.scatter(
                 pts[ok, a],
                 pts[ok, b],
@@ -305,14 +283,14 @@ def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: 
                 norm=norm,
                 cmap="viridis_r",
                 s=55,
-                edgecolors=edge.tolist(),
-                linewidths=np.where(missed[ok], 1.6, 0.4).tolist(),
+                edgecolors="black",
+                linewidths=0.4,
             )
             ax.plot([0], [0], "r+", ms=10)
             ax.set_aspect("equal")
-            extra = f"\nred ring: ends > 1 mm off ({int(missed.sum())} of {len(instances)})" if miss else ""
-            ax.set_title(f"{label}, {names}{extra}", fontsize=8)
-            fig.colorbar(sc, ax=ax, label="median E / E*")
+            grey = f"\ngrey: the median run reaches no point ({int((~ok).sum())} of {len(instances)})"
+            ax.set_title(f"{label}, {names}{grey if (~ok).any() else ''}", fontsize=8)
+            fig.colorbar(sc, ax=ax, label="median final E / E*")
     fig.tight_layout()
     return save_figure(fig, path, dpi=100)
 
