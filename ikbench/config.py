@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -402,69 +401,9 @@ def _system_memory() -> int:
         return 2**40  # unknown: do not refuse
 
 
-MAX_TOML_DEPTH = 16  # arrays and inline tables nested in a settings file or a grid
-MAX_TOML_KEY_DOTS = 1000  # the dots of its dotted keys, all told (tomllib's cost grows with their square)
-_BARE = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+:.")
-
-
-def _toml_shape(text: str) -> tuple[int, int]:
-    """The deepest nesting of arrays and inline tables, and the dots of dotted keys (a dot in a number or a
-    date is none), in TOML ``text``: one pass outside strings and comments, so both are bounded before
-    tomllib, whose recursion and whose dotted keys are not."""
-    depth = deepest = dots = 0
-    i, n = 0, len(text)
-    while i < n:
-        c = text[i]
-        if c in "\"'":
-            quote = text[i : i + 3] if text[i : i + 3] in ('"""', "'''") else c
-            i += len(quote)
-            while i < n and text[i : i + len(quote)] != quote:
-                i += 2 if c == '"' and text[i] == "\\" else 1
-            i += len(quote)
-        elif c == "#":
-            end = text.find("\n", i)
-            i = n if end < 0 else end
-        elif c in "[{":
-            depth += 1
-            deepest = max(deepest, depth)
-            i += 1
-        elif c in "]}":
-            depth -= 1
-            i += 1
-        elif c in _BARE:
-            j = i
-            while j < n and text[j] in _BARE:
-                j += 1
-            token = text[i:j]
-            count = token.count(".")
-            at = token.find(".")
-            number = count == 1 and 0 < at < len(token) - 1 and token[at - 1].isdigit() and token[at + 1].isdigit()
-            dots += 0 if number else count
-            i = j
-        else:
-            i += 1
-    return deepest, dots
-
-
-def parse_toml(text: str, where: str) -> dict:
-    """TOML ``text`` as a dict; InputError naming ``where`` when it is not TOML or nests arrays, inline
-    tables or dotted keys past :data:`MAX_TOML_DEPTH` / :data:`MAX_TOML_KEY_DOTS` (no settings file does)."""
-    deepest, dots = _toml_shape(text)
-    if deepest > MAX_TOML_DEPTH:
-        raise InputError(f"{where}: arrays or inline tables nested {deepest} deep; at most {MAX_TOML_DEPTH}")
-    if dots > MAX_TOML_KEY_DOTS:
-        raise InputError(f"{where}: dotted keys with {dots} dots in all; at most {MAX_TOML_KEY_DOTS}")
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{where} is not valid TOML: {exc}") from None
-    except RecursionError:
-        raise InputError(f"{where}: nested too deeply") from None
-
-
 def read_toml(path: str | Path) -> dict:
     """The flat table of settings in a TOML file (InputError if missing, too large, not text or malformed)."""
-    from ikbench.files import read_text
+    from ikbench.files import parse_toml, read_text
 
     data = parse_toml(read_text(path, "config file"), f"config file {path}")
     nested = [k for k, v in data.items() if isinstance(v, dict)]

@@ -1,14 +1,17 @@
-"""Output folders, checked: the one place a command makes the folder it writes into, and holds it.
+"""Files, checked: the one place a command makes the folder it writes into and holds it, writes a file
+whole (never through a link, a FIFO or a device), and reads a small file people write (bounded, UTF-8,
+TOML bounded in its nesting before it is parsed).
 
 Every problem is an :class:`~ikbench.errors.InputError` naming the path and what is
 wrong (an empty name, a file where a folder should be, a path under a file, a folder
-that cannot be created or written), raised before any work starts.
+that cannot be created or written, a link), raised before any work starts.
 """
 
 from __future__ import annotations
 
 import os
 import stat
+import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -186,3 +189,63 @@ def write_atomic(path: str | Path, data: bytes | str) -> Path:
             os.unlink(temporary)
         raise
     return path
+
+
+MAX_TOML_DEPTH = 16  # arrays and inline tables nested in a settings file or a grid
+MAX_TOML_KEY_DOTS = 1000  # the dots of its dotted keys, all told (tomllib's cost grows with their square)
+_BARE = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+:.")
+
+
+def _toml_shape(text: str) -> tuple[int, int]:
+    """The deepest nesting of arrays and inline tables, and the dots of dotted keys (a dot in a number or a
+    date is none), in TOML ``text``: one pass outside strings and comments, so both are bounded before
+    tomllib, whose recursion and whose dotted keys are not."""
+    depth = deepest = dots = 0
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c in "\"'":
+            quote = text[i : i + 3] if text[i : i + 3] in ('"""', "'''") else c
+            i += len(quote)
+            while i < n and text[i : i + len(quote)] != quote:
+                i += 2 if c == '"' and text[i] == "\\" else 1
+            i += len(quote)
+        elif c == "#":
+            end = text.find("\n", i)
+            i = n if end < 0 else end
+        elif c in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+            i += 1
+        elif c in "]}":
+            depth -= 1
+            i += 1
+        elif c in _BARE:
+            j = i
+            while j < n and text[j] in _BARE:
+                j += 1
+            token = text[i:j]
+            count = token.count(".")
+            at = token.find(".")
+            number = count == 1 and 0 < at < len(token) - 1 and token[at - 1].isdigit() and token[at + 1].isdigit()
+            dots += 0 if number else count
+            i = j
+        else:
+            i += 1
+    return deepest, dots
+
+
+def parse_toml(text: str, where: str) -> dict:
+    """TOML ``text`` as a dict; InputError naming ``where`` when it is not TOML or nests arrays, inline
+    tables or dotted keys past :data:`MAX_TOML_DEPTH` / :data:`MAX_TOML_KEY_DOTS` (no settings file does)."""
+    deepest, dots = _toml_shape(text)
+    if deepest > MAX_TOML_DEPTH:
+        raise InputError(f"{where}: arrays or inline tables nested {deepest} deep; at most {MAX_TOML_DEPTH}")
+    if dots > MAX_TOML_KEY_DOTS:
+        raise InputError(f"{where}: dotted keys with {dots} dots in all; at most {MAX_TOML_KEY_DOTS}")
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{where} is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise InputError(f"{where}: nested too deeply") from None

@@ -3,9 +3,9 @@ settings checked before the work. Each a one-line InputError naming the value, q
 
 import pytest
 
-from ikbench.config import MAX_TOML_DEPTH, MAX_TOML_KEY_DOTS, parse_toml, read_toml
+from ikbench.config import read_toml
 from ikbench.errors import InputError
-from ikbench.files import write_atomic
+from ikbench.files import MAX_TOML_DEPTH, MAX_TOML_KEY_DOTS, parse_toml, write_atomic
 from ikbench.suite.optima import verify
 from ikbench.sweep.grid import load_grid
 from ikbench.validate import validate

@@ -147,6 +147,7 @@ def test_free_optimum_is_far_below_rest(arm, rest_optimum):
     assert free.energy < 0.5 * rest_optimum.energy
 
 
+@pytest.mark.slow  # a few seconds
 def test_simple_energy_optimum_reports_the_true_value(arm):
     opt = optimize(arm, _problem(energy="simple"), starts=2)
     tr = Transcription(arm, opt.problem)

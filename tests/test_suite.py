@@ -55,6 +55,7 @@ def test_every_instance_ships_an_optimum_whose_samples_reproduce_it(arm):
         assert record["energy"] <= min(r["energy"] for r in record["searches"]) + 1e-9 * record["energy"]
 
 
+@pytest.mark.slow  # a few seconds
 def test_a_small_search_never_beats_a_shipped_optimum(arm):
     from ikbench.suite.optima import verify
 
@@ -63,6 +64,7 @@ def test_a_small_search_never_beats_a_shipped_optimum(arm):
         assert row["ratio"] >= 1.0 - 1e-6, row  # E* is the best known: a small search cannot go below it
 
 
+@pytest.mark.slow  # a few seconds
 def test_limit_kicks_end_a_wide_search_from_its_best_and_never_make_it_worse(arm):
     from ikbench.suite.optima import wide_search
 

@@ -172,6 +172,7 @@ def test_cells_that_would_share_a_folder_are_refused(arm, tmp_path):
         load_grid(str(_grid(tmp_path, text)), arm)
 
 
+@pytest.mark.slow  # a few seconds
 def test_a_second_sweep_into_a_folder_in_use_is_refused_and_touches_nothing(arm, tmp_path):
     grid = load_grid(str(_grid(tmp_path, "[base]\npopulation = 8\ngenerations = 1\nsamples = 6\n[run]\nseeds = [1]\n")))
     out = tmp_path / "out"

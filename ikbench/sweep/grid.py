@@ -17,9 +17,9 @@ from importlib import resources
 from pathlib import Path
 
 from ikbench.arm import Arm
-from ikbench.config import SETTING_NAMES, make_config, parse_toml
+from ikbench.config import SETTING_NAMES, make_config
 from ikbench.errors import InputError
-from ikbench.files import read_text
+from ikbench.files import parse_toml, read_text
 from ikbench.problem import Problem, check_problem
 from ikbench.report import report_tables
 
