@@ -76,6 +76,52 @@ def bench_dynamics(arm: Arm, population: int = 300, samples: int = 20, repeats: 
     }
 
 
+def _us_per_sample(torques: Callable[..., object], states: tuple[np.ndarray, ...], chunk: int, repeats: int) -> float:
+    """Microseconds a sample of ``torques`` over ``states`` (q, qd, qdd), in chunks of ``chunk``."""
+    n = len(states[0])
+    return (
+        _best_time(lambda: [torques(*(a[k : k + chunk] for a in states)) for k in range(0, n, chunk)], repeats)
+        / n
+        * 1e6
+    )
+
+
+def bench_chain(samples: int = 60_000, chunk: int = 4096, repeats: int = 3) -> dict:
+    """The chain's batched Newton-Euler torques (:mod:`ikbench.chain`) on each shipped arm, us a sample on
+    ``samples`` random states in chunks of ``chunk``; beside the closed-form arm's on the 4-DOF arm, and
+    Pinocchio's ``rneaInParallel`` on one thread when it is installed (``pin``), with their ratios."""
+    from ikbench.chain import Chain
+    from ikbench.model import SHIPPED_ARMS, default_model_path
+
+    out: dict = {}
+    rng = np.random.default_rng(0)
+    for name, site in SHIPPED_ARMS.items():
+        xml = (path := default_model_path(f"{name}.xml")).read_text()
+        chain = Chain.from_xml(xml, site)
+        states = tuple(rng.normal(size=(samples, chain.joints)) for _ in range(3))
+        row = {"joints": chain.joints, "chain_us_per_sample": _us_per_sample(chain.torques, states, chunk, repeats)}
+        if name == "arm4dof":
+            row["closed_form_us_per_sample"] = _us_per_sample(Arm.from_xml(xml).torques, states, chunk, repeats)
+            row["chain_over_closed_form"] = row["chain_us_per_sample"] / row["closed_form_us_per_sample"]
+        pinocchio = _pinocchio_rnea(path, states[0], states[1], states[2], repeats)
+        if pinocchio is not None:
+            row["pinocchio_us_per_sample"] = pinocchio / samples * 1e6
+            row["chain_over_pinocchio"] = row["chain_us_per_sample"] / row["pinocchio_us_per_sample"]
+        out[name] = row
+    return out
+
+
+def _pinocchio_rnea(path: Path, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, repeats: int) -> float | None:
+    """Seconds of Pinocchio's ``rneaInParallel`` on one thread over the batch; None without Pinocchio."""
+    try:
+        import pinocchio
+    except ImportError:
+        return None
+    pool = pinocchio.ModelPool(pinocchio.buildModelFromMJCF(str(path)))
+    tau, args = np.empty((q.shape[1], len(q)), order="F"), [np.asfortranarray(a.T) for a in (q, qd, qdd)]
+    return _best_time(lambda: pinocchio.rneaInParallel(1, pool, *args, tau), repeats)
+
+
 def _run(arm: Arm, settings: dict) -> Outcome:
     return search(make_config(settings, arm), arm)
 
@@ -375,6 +421,7 @@ def bench_all(quick: bool = False) -> dict:
             "machine": bench_machine(repeats=1),
             "dynamics": bench_dynamics(arm, repeats=3),
             "suite_api": bench_suite_api(arm, repeats=3),
+            "chain": bench_chain(samples=8192, repeats=1),
         }
     suite_api = bench_suite_api(arm)
     quality = bench_quality(arm)
@@ -393,6 +440,7 @@ def bench_all(quick: bool = False) -> dict:
         "machine": idle["machine"],
         "dynamics": idle["dynamics"],
         "suite_api": suite_api,
+        "chain": bench_chain(),
         "ga_loop_seconds": idle["ga_loop_seconds"],
         "quality_seeds_1_4": quality,
         "optimize": idle["optimize"],

@@ -31,11 +31,9 @@ def _rotation(quat: np.ndarray) -> np.ndarray:
     return out.reshape(3, 3)
 
 
-def _axis_rotations(axis: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Rotations ``(..., 3, 3)`` by angles ``q`` ``(...)`` about the unit ``axis`` (Rodrigues)."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    s, c = np.sin(q)[..., None, None], np.cos(q)[..., None, None]
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+def _cross_matrix(axis: np.ndarray) -> np.ndarray:
+    """K with K v = axis x v."""
+    return np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
 
 
 @dataclass(frozen=True)
@@ -113,6 +111,15 @@ class Chain:
                 )
             )
         self.links = links
+        # the constants of the dynamics (each link's frame, about its anchor): the lever from the parent's
+        # anchor to this one's (fixed in the parent's frame) and the centre of mass from the anchor
+        self._lever = [
+            (link.offset + link.rotation @ link.anchor - (links[link.parent].anchor if link.parent >= 0 else 0.0))[
+                :, None
+            ]
+            for link in links
+        ]
+        self._rho = [(link.com - link.anchor)[:, None] for link in links]
         site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, effector)
         if site < 0:
             raise InputError(f"the model has no site {effector!r} to be the effector")
@@ -135,33 +142,45 @@ class Chain:
             raise InputError(f"MuJoCo refuses the model: {str(exc)[:300]}") from None
         return cls(model, effector)
 
+    # The batch is the last axis inside (vectors (3, B), rotations (3, 3, B)): each product below is a few
+    # whole-batch operations on contiguous rows, where (B, 3, 3) arrays would spend the time on their tiny
+    # last axes (measured on 60,000 samples of the Panda: 9.4 us a sample that way).
+    def _frames(self, q: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Each link's world rotation ``(3, 3, B)`` and origin ``(3, B)`` for ``q`` ``(n, B)``."""
+        rotations: list[np.ndarray] = []
+        origins: list[np.ndarray] = []
+        sines, versines = np.sin(q), 1.0 - np.cos(q)
+        for k, link in enumerate(self.links):
+            s, c1 = sines[k], versines[k]
+            local = self._local(k, s, c1)
+            k_mat = _cross_matrix(link.axis)
+            shift_s, shift_c = -(k_mat @ link.anchor), -(k_mat @ k_mat @ link.anchor)  # anchor - turn anchor
+            hinge = (link.rotation @ shift_s)[:, None] * s + (link.rotation @ shift_c)[:, None] * c1  # (3, B)
+            if link.parent < 0:
+                rotations.append(local)
+                origins.append(link.offset[:, None] + hinge)
+            else:
+                r_p, o_p = rotations[link.parent], origins[link.parent]
+                rotations.append(np.einsum("ikb,kjb->ijb", r_p, local))
+                origins.append(o_p + _apply(r_p, link.offset[:, None] + hinge))
+        return rotations, origins
+
     def frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each link frame's world rotation ``(..., n, 3, 3)`` and origin ``(..., n, 3)`` m at ``q`` ``(..., n)``."""
         q = np.asarray(q, dtype=float)
-        rotations = np.empty((*q.shape, 3, 3))
-        origins = np.empty((*q.shape, 3))
-        for k, link in enumerate(self.links):
-            turn = _axis_rotations(link.axis, q[..., k])  # about the anchor, in the link's own frame
-            if link.parent < 0:
-                r_parent, o_parent = np.eye(3), np.zeros(3)
-            else:
-                r_parent, o_parent = rotations[..., link.parent, :, :], origins[..., link.parent, :]
-            r_fixed = r_parent @ link.rotation
-            rotations[..., k, :, :] = r_fixed @ turn
-            # the anchor is fixed under the turn: origin = o_p + R_p offset + R_f (anchor - turn anchor)
-            shift = link.anchor - np.einsum("...ij,j->...i", turn, link.anchor)
-            origins[..., k, :] = (
-                o_parent
-                + np.einsum("...ij,j->...i", r_parent, link.offset)
-                + np.einsum("...ij,...j->...i", r_fixed, shift)
-            )
-        return rotations, origins
+        flat = q.reshape(-1, q.shape[-1]).T
+        rotations, origins = self._frames(flat)
+        r = np.stack(rotations).transpose(3, 0, 1, 2).reshape(*q.shape, 3, 3)
+        o = np.stack(origins).transpose(2, 0, 1).reshape(*q.shape, 3)
+        return r, o
 
     def effector(self, q: np.ndarray) -> np.ndarray:
         """The effector site's world position ``(..., 3)`` m."""
-        rotations, origins = self.frames(q)
+        q = np.asarray(q, dtype=float)
+        rotations, origins = self._frames(q.reshape(-1, q.shape[-1]).T)
         k = self.effector_link
-        return origins[..., k, :] + np.einsum("...ij,j->...i", rotations[..., k, :, :], self.effector_point)
+        x = origins[k] + _apply(rotations[k], self.effector_point[:, None])
+        return x.T.reshape(*q.shape[:-1], 3)
 
     def _ancestors(self, k: int) -> list[int]:
         out = []
@@ -172,67 +191,88 @@ class Chain:
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """d effector / dq ``(..., 3, n)``: a_k x (effector - anchor_k) for each joint the effector hangs from."""
-        rotations, origins = self.frames(q)
-        x = self.effector(q)
-        out = np.zeros((*np.shape(q)[:-1], 3, self.joints))
-        for k in self._ancestors(self.effector_link):
-            axis = np.einsum("...ij,j->...i", rotations[..., k, :, :], self.links[k].axis)
-            anchor = origins[..., k, :] + np.einsum("...ij,j->...i", rotations[..., k, :, :], self.links[k].anchor)
-            out[..., :, k] = np.cross(axis, x - anchor)
-        return out
+        q = np.asarray(q, dtype=float)
+        flat = q.reshape(-1, q.shape[-1]).T
+        rotations, origins = self._frames(flat)
+        k_eff = self.effector_link
+        x = origins[k_eff] + _apply(rotations[k_eff], self.effector_point[:, None])
+        out = np.zeros((3, self.joints, flat.shape[1]))
+        for k in self._ancestors(k_eff):
+            axis = _apply(rotations[k], self.links[k].axis[:, None])
+            anchor = origins[k] + _apply(rotations[k], self.links[k].anchor[:, None])
+            out[:, k] = _cross(axis, x - anchor)
+        return out.transpose(2, 0, 1).reshape(*q.shape[:-1], 3, self.joints)
+
+    def _local(self, k: int, sine: np.ndarray, versine: np.ndarray) -> np.ndarray:
+        """Link ``k``'s rotation in its parent's frame ``(3, 3, B)``: fixed @ (I + s K + (1 - c) K^2)."""
+        link = self.links[k]
+        k_mat = _cross_matrix(link.axis)
+        fixed, turn_s, turn_c = link.rotation, link.rotation @ k_mat, link.rotation @ (k_mat @ k_mat)
+        return fixed[:, :, None] + turn_s[:, :, None] * sine + turn_c[:, :, None] * versine
 
     def torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Joint torques ``(..., n)`` N m of motions ``q, qd, qdd`` ``(..., n)`` (rad, rad/s, rad/s^2): recursive
-        Newton-Euler in world coordinates, every sample of the batch at once."""
+        Newton-Euler, every sample of the batch at once.
+
+        Each link's quantities are in its own frame and about its hinge's anchor, which is fixed in the
+        parent's frame: the lever from the parent's anchor, the centre of mass, the axis and the inertia are
+        then constants, and only the hinge rotations vary with the batch."""
         q, qd, qdd = (np.asarray(a, dtype=float) for a in (q, qd, qdd))
-        rotations, origins = self.frames(q)
-        shape = q.shape[:-1]
-        n = self.joints
-        w = np.zeros((*shape, n, 3))
-        wd = np.zeros((*shape, n, 3))
-        acc = np.zeros((*shape, n, 3))  # linear acceleration of each link's anchor point
-        anchors = np.zeros((*shape, n, 3))
-        axes = np.zeros((*shape, n, 3))
-        force = np.zeros((*shape, n, 3))
-        moment = np.zeros((*shape, n, 3))  # about each link's centre of mass
-        coms = np.zeros((*shape, n, 3))
-        base = -self.gravity  # gravity as an upward acceleration of the world
+        shape = q.shape
+        q2, qd2, qdd2 = (np.ascontiguousarray(a.reshape(-1, shape[-1]).T) for a in (q, qd, qdd))  # (n, B)
+        n, batch = len(self.links), q2.shape[1]
+        sines, versines = np.sin(q2), 1.0 - np.cos(q2)
+        local = [self._local(k, sines[k], versines[k]) for k in range(n)]
+        w: list[np.ndarray] = []
+        wd: list[np.ndarray] = []
+        acc: list[np.ndarray] = []  # each anchor's linear acceleration, in its link's frame
+        force: list[np.ndarray] = []
+        moment: list[np.ndarray] = []  # about each anchor
+        up = np.broadcast_to(-self.gravity[:, None], (3, batch))  # gravity as an upward acceleration of the world
         for k, link in enumerate(self.links):
-            r = rotations[..., k, :, :]
-            axes[..., k, :] = a = np.einsum("...ij,j->...i", r, link.axis)
-            anchors[..., k, :] = anchor = origins[..., k, :] + np.einsum("...ij,j->...i", r, link.anchor)
+            lever, rho, axis = self._lever[k], self._rho[k], link.axis[:, None]
+            r = local[k]
             if link.parent < 0:
-                w_p, wd_p, acc_p, anchor_p = np.zeros(3), np.zeros(3), base, anchor
+                w_k = axis * qd2[k]
+                wd_k = axis * qdd2[k]
+                acc_k = _apply_t(r, up)
             else:
-                p = link.parent
-                w_p, wd_p, acc_p, anchor_p = w[..., p, :], wd[..., p, :], acc[..., p, :], anchors[..., p, :]
-            spin = a * qd[..., k, None]
-            w[..., k, :] = w_p + spin
-            wd[..., k, :] = wd_p + a * qdd[..., k, None] + np.cross(w_p, spin)
-            lever = anchor - anchor_p
-            acc[..., k, :] = acc_p + np.cross(wd_p, lever) + np.cross(w_p, np.cross(w_p, lever))
-            coms[..., k, :] = c = origins[..., k, :] + np.einsum("...ij,j->...i", r, link.com)
-            arm = c - anchor
-            a_com = acc[..., k, :] + np.cross(wd[..., k, :], arm) + np.cross(w[..., k, :], np.cross(w[..., k, :], arm))
-            force[..., k, :] = link.mass * a_com
-            inertia = r @ link.inertia @ np.swapaxes(r, -1, -2)
-            iw = np.einsum("...ij,...j->...i", inertia, w[..., k, :])
-            moment[..., k, :] = np.einsum("...ij,...j->...i", inertia, wd[..., k, :]) + np.cross(w[..., k, :], iw)
-        total_force = force.copy()
-        total_moment = np.zeros_like(moment)  # about each link's anchor
-        tau = np.zeros((*shape, n))
+                w_p, wd_p = w[link.parent], wd[link.parent]
+                w_k = _apply_t(r, w_p) + axis * qd2[k]
+                wd_k = _apply_t(r, wd_p) + axis * qdd2[k] + _cross(w_k, axis * qd2[k])
+                moved = acc[link.parent] + _cross(wd_p, lever) + _cross(w_p, _cross(w_p, lever))
+                acc_k = _apply_t(r, moved)
+            a_com = acc_k + _cross(wd_k, rho) + _cross(w_k, _cross(w_k, rho))
+            f = link.mass * a_com
+            w.append(w_k)
+            wd.append(wd_k)
+            acc.append(acc_k)
+            force.append(f)
+            moment.append(link.inertia @ wd_k + _cross(w_k, link.inertia @ w_k) + _cross(rho, f))
+        tau = np.empty((n, batch))
         for k in range(n - 1, -1, -1):
-            total_moment[..., k, :] += moment[..., k, :] + np.cross(
-                coms[..., k, :] - anchors[..., k, :], force[..., k, :]
-            )
-            tau[..., k] = np.einsum("...i,...i->...", axes[..., k, :], total_moment[..., k, :])
+            tau[k] = (self.links[k].axis[:, None] * moment[k]).sum(axis=0)
             p = self.links[k].parent
             if p >= 0:
-                total_force[..., p, :] += total_force[..., k, :]
-                total_moment[..., p, :] += total_moment[..., k, :] + np.cross(
-                    anchors[..., k, :] - anchors[..., p, :], total_force[..., k, :]
-                )
-        return tau
+                f_up = _apply(local[k], force[k])  # in the parent's frame
+                force[p] = force[p] + f_up
+                moment[p] = moment[p] + _apply(local[k], moment[k]) + _cross(self._lever[k], f_up)
+        return tau.T.reshape(shape)
+
+
+def _apply(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotations ``(3, 3, B)`` times vectors ``(3, B)`` (or a constant ``(3, 1)``)."""
+    return r[:, 0] * v[0] + r[:, 1] * v[1] + r[:, 2] * v[2]
+
+
+def _apply_t(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The transposed rotations ``(3, 3, B)`` times vectors ``(3, B)``."""
+    return r[0] * v[0] + r[1] * v[1] + r[2] * v[2]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of vectors ``(3, B)``, row by row."""
+    return np.stack((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
 
 
 def _refuse_unsupported(model: mujoco.MjModel) -> None:

@@ -15,19 +15,22 @@ if TYPE_CHECKING:
 MODEL_NAME = "arm4dof.xml"
 
 
-def default_model_path() -> Path:
-    """Path of the bundled ``arm4dof.xml``.
+SHIPPED_ARMS = {"arm4dof": "effector", "panda": "attachment_site", "ur5e": "attachment_site"}  # name -> effector
 
-    An installed wheel carries it as ``ikbench/models/arm4dof.xml``; a clone (or an
-    editable install) has it at ``models/arm4dof.xml`` beside the package.
+
+def default_model_path(name: str = MODEL_NAME) -> Path:
+    """Path of a bundled model file (default ``arm4dof.xml``; also ``panda.xml``, ``ur5e.xml``).
+
+    An installed wheel carries them in ``ikbench/models/``; a clone (or an editable install) has them
+    in ``models/`` beside the package.
     """
-    packaged = resources.files("ikbench") / "models" / MODEL_NAME
+    packaged = resources.files("ikbench") / "models" / name
     if packaged.is_file():
         return Path(str(packaged))
-    clone = Path(__file__).resolve().parent.parent / "models" / MODEL_NAME
+    clone = Path(__file__).resolve().parent.parent / "models" / name
     if clone.is_file():
         return clone
-    raise FileNotFoundError(f"bundled model {MODEL_NAME} not found (looked at {packaged} and {clone})")
+    raise FileNotFoundError(f"bundled model {name} not found (looked at {packaged} and {clone})")
 
 
 def load_mujoco_model(path: str | Path) -> tuple[mujoco.MjModel, str]:
