@@ -14,6 +14,7 @@ Arrays: configurations are the last axis, ``n`` joints in the model's order; a b
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -120,6 +121,14 @@ class Chain:
             for link in links
         ]
         self._rho = [(link.com - link.anchor)[:, None] for link in links]
+        # each hinge's rotation in its parent's frame is fixed + S sin q + C (1 - cos q): S and C
+        self._turns = [
+            (
+                link.rotation @ _cross_matrix(link.axis),
+                link.rotation @ _cross_matrix(link.axis) @ _cross_matrix(link.axis),
+            )
+            for link in links
+        ]
         site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, effector)
         if site < 0:
             raise InputError(f"the model has no site {effector!r} to be the effector")
@@ -205,59 +214,126 @@ class Chain:
 
     def _local(self, k: int, sine: np.ndarray, versine: np.ndarray) -> np.ndarray:
         """Link ``k``'s rotation in its parent's frame ``(3, 3, B)``: fixed @ (I + s K + (1 - c) K^2)."""
-        link = self.links[k]
-        k_mat = _cross_matrix(link.axis)
-        fixed, turn_s, turn_c = link.rotation, link.rotation @ k_mat, link.rotation @ (k_mat @ k_mat)
-        return fixed[:, :, None] + turn_s[:, :, None] * sine + turn_c[:, :, None] * versine
+        turn_s, turn_c = self._turns[k]
+        return self.links[k].rotation[:, :, None] + turn_s[:, :, None] * sine + turn_c[:, :, None] * versine
 
     def torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Joint torques ``(..., n)`` N m of motions ``q, qd, qdd`` ``(..., n)`` (rad, rad/s, rad/s^2): recursive
-        Newton-Euler, every sample of the batch at once.
+        Newton-Euler, every sample of the batch at once (the value of :meth:`torques_vjp`)."""
+        return self.torques_vjp(q, qd, qdd, pullback=False)[0]
+
+    def torques_vjp(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, pullback: bool = True
+    ) -> tuple[np.ndarray, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+        """Torques ``(..., n)`` N m and their pullback: ``pull(g)`` gives the gradients in q, qd, qdd of
+        sum(g * tau), each ``(..., n)`` (reverse mode, written by hand; the value is complex-safe).
 
         Each link's quantities are in its own frame and about its hinge's anchor, which is fixed in the
         parent's frame: the lever from the parent's anchor, the centre of mass, the axis and the inertia are
         then constants, and only the hinge rotations vary with the batch."""
-        q, qd, qdd = (np.asarray(a, dtype=float) for a in (q, qd, qdd))
-        shape = q.shape
-        q2, qd2, qdd2 = (np.ascontiguousarray(a.reshape(-1, shape[-1]).T) for a in (q, qd, qdd))  # (n, B)
+        dtype = np.result_type(q, qd, qdd, float)
+        shape = np.shape(q)
+        q2, qd2, qdd2 = (
+            np.ascontiguousarray(np.asarray(a, dtype=dtype).reshape(-1, shape[-1]).T) for a in (q, qd, qdd)
+        )
         n, batch = len(self.links), q2.shape[1]
         sines, versines = np.sin(q2), 1.0 - np.cos(q2)
         local = [self._local(k, sines[k], versines[k]) for k in range(n)]
         w: list[np.ndarray] = []
         wd: list[np.ndarray] = []
         acc: list[np.ndarray] = []  # each anchor's linear acceleration, in its link's frame
+        moved: list[np.ndarray] = []  # the parent's anchor acceleration carried to this anchor (parent frame)
         force: list[np.ndarray] = []
         moment: list[np.ndarray] = []  # about each anchor
         up = np.broadcast_to(-self.gravity[:, None], (3, batch))  # gravity as an upward acceleration of the world
+        zero = np.zeros((3, batch))
         for k, link in enumerate(self.links):
             lever, rho, axis = self._lever[k], self._rho[k], link.axis[:, None]
             r = local[k]
             if link.parent < 0:
-                w_k = axis * qd2[k]
-                wd_k = axis * qdd2[k]
-                acc_k = _apply_t(r, up)
+                w_k, wd_k, m_k = axis * qd2[k], axis * qdd2[k], up
             else:
                 w_p, wd_p = w[link.parent], wd[link.parent]
                 w_k = _apply_t(r, w_p) + axis * qd2[k]
                 wd_k = _apply_t(r, wd_p) + axis * qdd2[k] + _cross(w_k, axis * qd2[k])
-                moved = acc[link.parent] + _cross(wd_p, lever) + _cross(w_p, _cross(w_p, lever))
-                acc_k = _apply_t(r, moved)
+                m_k = acc[link.parent] + _cross(wd_p, lever) + _cross(w_p, _cross(w_p, lever))
+            acc_k = _apply_t(r, m_k)
             a_com = acc_k + _cross(wd_k, rho) + _cross(w_k, _cross(w_k, rho))
             f = link.mass * a_com
             w.append(w_k)
             wd.append(wd_k)
             acc.append(acc_k)
+            moved.append(m_k)
             force.append(f)
             moment.append(link.inertia @ wd_k + _cross(w_k, link.inertia @ w_k) + _cross(rho, f))
-        tau = np.empty((n, batch))
+        total_f, total_n = list(force), list(moment)
+        tau = np.empty((n, batch), dtype=dtype)
         for k in range(n - 1, -1, -1):
-            tau[k] = (self.links[k].axis[:, None] * moment[k]).sum(axis=0)
+            tau[k] = (self.links[k].axis[:, None] * total_n[k]).sum(axis=0)
             p = self.links[k].parent
             if p >= 0:
-                f_up = _apply(local[k], force[k])  # in the parent's frame
-                force[p] = force[p] + f_up
-                moment[p] = moment[p] + _apply(local[k], moment[k]) + _cross(self._lever[k], f_up)
-        return tau.T.reshape(shape)
+                f_up = _apply(local[k], total_f[k])  # in the parent's frame
+                total_f[p] = total_f[p] + f_up
+                total_n[p] = total_n[p] + _apply(local[k], total_n[k]) + _cross(self._lever[k], f_up)
+        value = tau.T.reshape(shape)
+        if not pullback:
+            return value, _no_pullback
+
+        def pull(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            g2 = np.ascontiguousarray(np.asarray(g).reshape(-1, n).T)
+            bar_l = [np.zeros((3, 3, batch), dtype=dtype) for _ in range(n)]  # d/d local[k]
+            bar_nt, bar_ft = [zero] * n, [zero] * n
+            # the backward recursion's adjoint, root first (a parent's adjoint is whole before its children's)
+            for k, link in enumerate(self.links):
+                p = link.parent
+                bar_nt[k] = link.axis[:, None] * g2[k]
+                if p >= 0:
+                    bar_y = bar_ft[p] + _cross(bar_nt[p], self._lever[k])  # of f_up = local[k] total_f[k]
+                    bar_nt[k] = bar_nt[k] + _apply_t(local[k], bar_nt[p])
+                    bar_ft[k] = _apply_t(local[k], bar_y)
+                    bar_l[k] += bar_nt[p][:, None] * total_n[k][None] + bar_y[:, None] * total_f[k][None]
+            bar_w = [np.zeros((3, batch), dtype=dtype) for _ in range(n)]
+            bar_wd = [np.zeros((3, batch), dtype=dtype) for _ in range(n)]
+            bar_acc = [np.zeros((3, batch), dtype=dtype) for _ in range(n)]
+            bar_q, bar_qd, bar_qdd = (np.zeros((n, batch), dtype=dtype) for _ in range(3))
+            # the forward recursion's adjoint, leaves first
+            for k in range(n - 1, -1, -1):
+                link = self.links[k]
+                lever, rho, axis, inertia = self._lever[k], self._rho[k], link.axis[:, None], link.inertia
+                w_k, r = w[k], local[k]
+                bar_n, bar_f = bar_nt[k], bar_ft[k] + _cross(bar_nt[k], rho)  # n = ... + rho x f
+                iw = inertia @ w_k
+                bar_wd[k] += inertia @ bar_n
+                bar_w[k] += _cross(iw, bar_n) + inertia @ _cross(bar_n, w_k)
+                bar_ac = link.mass * bar_f
+                bar_acc[k] += bar_ac
+                bar_wd[k] += _cross(rho, bar_ac)
+                t = _cross(w_k, rho)
+                bar_w[k] += _cross(t, bar_ac) + _cross(rho, _cross(bar_ac, w_k))
+                bar_m = _apply(r, bar_acc[k])  # acc = local^T m
+                bar_l[k] += moved[k][:, None] * bar_acc[k][None]
+                spin = axis * qd2[k]
+                bar_qdd[k] += (axis * bar_wd[k]).sum(axis=0)
+                bar_w[k] += _cross(spin, bar_wd[k])
+                bar_qd[k] += (axis * _cross(bar_wd[k], w_k)).sum(axis=0) + (axis * bar_w[k]).sum(axis=0)
+                p = link.parent
+                if p >= 0:
+                    w_p, wd_p = w[p], wd[p]
+                    bar_acc[p] += bar_m
+                    bar_wd[p] += _cross(lever, bar_m) + _apply(r, bar_wd[k])
+                    t = _cross(w_p, lever)
+                    bar_w[p] += _cross(t, bar_m) + _cross(lever, _cross(bar_m, w_p)) + _apply(r, bar_w[k])
+                    bar_l[k] += wd_p[:, None] * bar_wd[k][None] + w_p[:, None] * bar_w[k][None]
+                s_mat, c_mat = self._turns[k]
+                dl = s_mat[:, :, None] * np.cos(q2[k]) + c_mat[:, :, None] * sines[k]  # d local / dq
+                bar_q[k] = (bar_l[k] * dl).sum(axis=(0, 1))
+            return tuple(a.T.reshape(shape) for a in (bar_q, bar_qd, bar_qdd))  # type: ignore[return-value]
+
+        return value, pull
+
+
+def _no_pullback(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    raise RuntimeError("the torques were computed without their pullback")
 
 
 def _apply(r: np.ndarray, v: np.ndarray) -> np.ndarray:

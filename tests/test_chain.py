@@ -78,3 +78,20 @@ def test_a_missing_effector_site_and_a_bad_planar_size_are_refused():
         Chain.from_xml(planar_chain_xml(3), effector="tool")
     with pytest.raises(InputError, match="a planar chain has 1 to 64 joints, got 0"):
         planar_chain_xml(0)
+
+
+@pytest.mark.parametrize(("xml", "site"), _models()[:4] + _models()[-2:])
+def test_the_reverse_pass_is_the_gradient_by_complex_steps(xml, site):
+    chain = Chain.from_xml(xml, site)
+    rng = np.random.default_rng(11)
+    n, h = chain.joints, 1e-30
+    q, qd, qdd, g = (rng.normal(0.0, 1.0, (2, 5, n)) for _ in range(4))  # a batch of any shape
+    tau, pull = chain.torques_vjp(q, qd, qdd)
+    assert np.allclose(tau, chain.torques(q, qd, qdd), rtol=0, atol=1e-12)
+    gradients = pull(g)
+    for which, grad in enumerate(gradients):
+        direction = rng.normal(0.0, 1.0, q.shape)
+        args = [q.astype(complex), qd.astype(complex), qdd.astype(complex)]
+        args[which] = args[which] + 1j * h * direction
+        step = float(np.sum(g * chain.torques(*args)).imag / h)
+        assert np.sum(grad * direction) == pytest.approx(step, rel=1e-10, abs=1e-10)
