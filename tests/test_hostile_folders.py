@@ -190,3 +190,16 @@ def test_sigterm_stops_a_long_suite_run_between_batches(tmp_path, workers):
     assert proc.returncode == 143, err
     assert time.monotonic() - signalled < 10
     assert not list(out.glob(f"runs/*/*/{TRACE_NAME}"))
+
+
+@pytest.mark.slow
+def test_evolve_never_writes_a_figure_through_a_planted_link(tmp_path):
+    from commands import cli
+
+    victim = _victim(tmp_path)
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "convergence.png").symlink_to(victim / "keep.txt")
+    done = cli("evolve", "--population", "10", "--generations", "1", "--samples", "6", "--out", str(out))
+    assert done.returncode == 2 and "convergence.png is a symbolic link" in done.stderr
+    assert (victim / "keep.txt").read_text() == "mine" and (out / "convergence.png").is_symlink()

@@ -128,6 +128,9 @@ def test_same_numbers_on_a_dask_cluster(grid_file, tmp_path, arm):
         (GRID.replace("seeds = [1, 2]", "seeds = [-1]"), "seeds must be a list of whole numbers"),
         (GRID.replace("[run]", "[run]\nrepeat = 3"), "unknown key(s) in [run]"),
         ("[base\n", "not valid TOML"),
+        (GRID.replace("lambda = [0.1, 0.01]", 'lambda = ["a", "b"]'), "lambda must be a number, got 'a'"),
+        (GRID.replace("lambda = [0.1, 0.01]", "lambda = [{x = 1}, {y = 2}]"), "lambda must be a number, got {'x': 1}"),
+        (GRID.replace("lambda = [0.1, 0.01]", "lambda = " + "[" * 100 + "]" * 100), "nested 100 deep"),
     ],
 )
 def test_bad_grids_are_refused_before_anything_runs(tmp_path, text, message):
