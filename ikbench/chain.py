@@ -217,6 +217,38 @@ class Chain:
         turn_s, turn_c = self._turns[k]
         return self.links[k].rotation[:, :, None] + turn_s[:, :, None] * sine + turn_c[:, :, None] * versine
 
+    def home(self) -> np.ndarray:
+        """A start configuration ``(n,)`` rad within the limits: the model's keyframe ``home`` if it has one,
+        else its ``qpos0`` clipped into the limits (InputError if the keyframe is outside them)."""
+        model = self.model
+        key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+        if key < 0:
+            return np.clip(np.array(model.qpos0, dtype=float), self.lower, self.upper)
+        q = np.array(model.key_qpos[key], dtype=float)
+        if ((q < self.lower - 1e-9) | (q > self.upper + 1e-9)).any():
+            raise InputError(f"the model's keyframe 'home' {np.round(q, 4).tolist()} is outside its joint limits")
+        return q
+
+    def inverse(
+        self, target: np.ndarray, starts: np.ndarray, iterations: int = 300, tolerance_m: float = 1e-10
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Configurations ``(S, n)`` within the limits that put the effector at ``target`` (m), one from each
+        start ``(S, n)``, by damped least squares on the Jacobian (a numerical IK where no closed form
+        exists), and whether each reached within ``tolerance_m``. All starts step at once."""
+        target = np.asarray(target, dtype=float)
+        q = np.clip(np.asarray(starts, dtype=float), self.lower, self.upper)
+        damping = 1e-6  # m^2: keeps a step finite at a singular configuration
+        for _ in range(iterations):
+            error = target - self.effector(q)
+            if (np.linalg.norm(error, axis=-1) <= tolerance_m).all():
+                break
+            jac = self.jacobian(q)
+            square = jac @ np.swapaxes(jac, -1, -2) + damping * np.eye(3)
+            step = np.einsum("sji,sj->si", jac, np.linalg.solve(square, error[..., None])[..., 0])
+            q = np.clip(q + step, self.lower, self.upper)
+        reached = np.linalg.norm(target - self.effector(q), axis=-1) <= tolerance_m
+        return q, reached
+
     def torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Joint torques ``(..., n)`` N m of motions ``q, qd, qdd`` ``(..., n)`` (rad, rad/s, rad/s^2): recursive
         Newton-Euler, every sample of the batch at once (the value of :meth:`torques_vjp`)."""

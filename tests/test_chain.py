@@ -80,7 +80,7 @@ def test_a_missing_effector_site_and_a_bad_planar_size_are_refused():
         planar_chain_xml(0)
 
 
-@pytest.mark.parametrize(("xml", "site"), _models()[:4] + _models()[-2:])
+@pytest.mark.parametrize(("xml", "site"), [*_models()[:4], *_models()[-2:]])
 def test_the_reverse_pass_is_the_gradient_by_complex_steps(xml, site):
     chain = Chain.from_xml(xml, site)
     rng = np.random.default_rng(11)
@@ -95,3 +95,29 @@ def test_the_reverse_pass_is_the_gradient_by_complex_steps(xml, site):
         args[which] = args[which] + 1j * h * direction
         step = float(np.sum(g * chain.torques(*args)).imag / h)
         assert np.sum(grad * direction) == pytest.approx(step, rel=1e-10, abs=1e-10)
+
+
+@pytest.mark.parametrize(("xml", "site"), [*_models()[-2:], _models()[4], _models()[6]])  # Panda, UR5e, planar 10, 40
+def test_numerical_ik_reaches_targets_the_arm_reaches_within_its_limits(xml, site):
+    chain = Chain.from_xml(xml, site)
+    home = chain.home()
+    assert ((home >= chain.lower) & (home <= chain.upper)).all()
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        target = chain.effector(rng.uniform(np.maximum(chain.lower, -2.5), np.minimum(chain.upper, 2.5)))
+        starts = np.vstack(
+            [home, rng.uniform(np.maximum(chain.lower, -3), np.minimum(chain.upper, 3), (7, chain.joints))]
+        )
+        q, reached = chain.inverse(target, starts)
+        assert reached.any()
+        good = q[reached]
+        assert np.abs(chain.effector(good) - target).max() <= 1e-10
+        assert ((good >= chain.lower) & (good <= chain.upper)).all()
+    far = chain.inverse(np.array([50.0, 0.0, 0.0]), starts)[1]
+    assert not far.any()  # out of reach: refused, not pretended
+
+
+def test_the_panda_starts_from_its_home_keyframe_not_its_out_of_range_qpos0():
+    chain = Chain.from_xml((MODELS / "panda.xml").read_text(), "attachment_site")
+    assert np.allclose(chain.home(), [0, 0, 0, -1.57079, 0, 1.57079, -0.7853])
+    assert ((chain.model.qpos0 < chain.lower) | (chain.model.qpos0 > chain.upper)).any()
