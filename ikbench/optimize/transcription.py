@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
+from typing import Any, Protocol
 
 import numpy as np
 from scipy.linalg import solve_triangular
@@ -136,7 +137,27 @@ class LocalResult:
     evaluations: int = 0  # trajectories it evaluated (a value with its gradient counts as one)
 
 
-def _preconditioner(tr: Transcription, x0: np.ndarray, scale: float) -> np.ndarray:
+class Transcribed(Protocol):
+    """What :func:`refine` needs of a transcription: the 4-DOF arm's (:class:`Transcription`) or a chain's
+    (:class:`ikbench.optimize.chain.ChainTranscription`)."""
+
+    arm: Any  # its joint limits (len(arm.lower): the joints), the energy's smoothing scale
+    problem: Any  # its quadrature
+    energy_kind: Any
+    lower: np.ndarray
+    upper: np.ndarray
+    last_x: np.ndarray | None
+
+    def x_of(self, samples: np.ndarray) -> np.ndarray: ...
+    def samples_of(self, x: np.ndarray) -> np.ndarray: ...
+    def energy(self, samples: np.ndarray) -> np.ndarray: ...
+    def objective(self, x: np.ndarray, width: float | None) -> tuple[float, np.ndarray]: ...
+    def torque_jacobian(self, samples: np.ndarray) -> np.ndarray: ...
+    def reach(self, x: np.ndarray) -> np.ndarray: ...
+    def reach_jacobian(self, x: np.ndarray) -> np.ndarray: ...
+
+
+def _preconditioner(tr: Transcribed, x0: np.ndarray, scale: float) -> np.ndarray:
     """P ``(n, n)`` such that in y, x = x0 + P y, the Gauss-Newton Hessian of tau_RMS^2 / ``scale``
     at x0 is the identity (up to a relative 1e-6 floor for directions of no curvature).
 
@@ -144,7 +165,7 @@ def _preconditioner(tr: Transcription, x0: np.ndarray, scale: float) -> np.ndarr
     the accelerations (the spline's second derivative, ~1 / h^2), so in x it needs ~2x more
     iterations to learn the curvature (measured: 200 -> 90 on the default problem).
     """
-    jac = tr.torque_jacobian(tr.samples_of(x0))[:, 4:]
+    jac = tr.torque_jacobian(tr.samples_of(x0))[:, len(tr.arm.lower) :]  # the start is fixed
     h = 2.0 * (jac.T @ jac) / scale
     h += 1e-6 * float(np.trace(h)) / len(h) * np.eye(len(h))
     upper = np.linalg.cholesky(h).T  # h = upper^T upper
@@ -152,7 +173,7 @@ def _preconditioner(tr: Transcription, x0: np.ndarray, scale: float) -> np.ndarr
 
 
 def refine(
-    tr: Transcription,
+    tr: Transcribed,
     samples0: np.ndarray,
     max_iterations: int = 500,
     tolerance: float = 1e-12,
