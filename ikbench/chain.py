@@ -143,6 +143,21 @@ class Chain:
         return len(self.links)
 
     @classmethod
+    def shipped(cls, name: str) -> Chain:
+        """A shipped arm by name: ``arm4dof``, ``panda``, ``ur5e`` (MuJoCo Menagerie's), or ``planar-N``
+        (N = 1 .. 64 rods in the vertical plane); InputError naming the choices otherwise."""
+        from ikbench.model import SHIPPED_ARMS, default_model_path
+
+        if name in SHIPPED_ARMS:
+            return cls.from_xml(default_model_path(f"{name}.xml").read_text(), SHIPPED_ARMS[name])
+        joints = name.removeprefix("planar-")
+        if name.startswith("planar-") and joints.isascii() and joints.isdigit() and len(joints) <= 2:
+            return cls.from_xml(planar_chain_xml(int(joints)))
+        raise InputError(
+            f"no shipped arm {name[:40]!r}; the shipped: {', '.join(SHIPPED_ARMS)}, planar-N (N = 1 to 64)"
+        )
+
+    @classmethod
     def from_xml(cls, xml: str, effector: str = "effector") -> Chain:
         """The chain of an MJCF document (InputError if MuJoCo refuses it)."""
         try:
