@@ -189,15 +189,6 @@ class Chain:
                 origins.append(o_p + _apply(r_p, link.offset[:, None] + hinge))
         return rotations, origins
 
-    def frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Each link frame's world rotation ``(..., n, 3, 3)`` and origin ``(..., n, 3)`` m at ``q`` ``(..., n)``."""
-        q = np.asarray(q, dtype=float)
-        flat = q.reshape(-1, q.shape[-1]).T
-        rotations, origins = self._frames(flat)
-        r = np.stack(rotations).transpose(3, 0, 1, 2).reshape(*q.shape, 3, 3)
-        o = np.stack(origins).transpose(2, 0, 1).reshape(*q.shape, 3)
-        return r, o
-
     def effector(self, q: np.ndarray) -> np.ndarray:
         """The effector site's world position ``(..., 3)`` m."""
         q = np.asarray(q, dtype=float)

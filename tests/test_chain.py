@@ -126,5 +126,5 @@ def test_the_panda_starts_from_its_home_keyframe_not_its_out_of_range_qpos0():
 def test_shipped_arms_by_name():
     assert [Chain.shipped(n).joints for n in ("arm4dof", "panda", "ur5e", "planar-1", "planar-40")] == [4, 7, 6, 1, 40]
     for bad in ("kuka", "planar-0", "planar-65", "planar-²"):
-        with pytest.raises(InputError, match="shipped|planar chain has 1 to 64"):
+        with pytest.raises(InputError, match=r"shipped|planar chain has 1 to 64"):
             Chain.shipped(bad)
