@@ -219,55 +219,44 @@ def run_on_dask(
     records (its tracebacks) go to ``log``, not to the terminal.
     """
     with _dask_logs_to(log):
-        _run_on_dask(tasks, function, scheduler, should_stop, on_result, log)
-
-
-def _run_on_dask(
-    tasks: list[tuple[int, tuple]],
-    function: Callable[..., Any],
-    scheduler: str,
-    should_stop: Callable[[], bool],
-    on_result: Callable[[int, Any], Any],
-    log: Path | None,
-) -> None:
-    try:
-        from distributed import Client
-        from distributed import as_completed as dask_completed
-    except ImportError:
-        raise InputError("--scheduler needs Dask: pip install 'ikbench[dask]'") from None
-    check_scheduler(scheduler)
-    try:
-        client = Client(scheduler, timeout=10)
-    except (OSError, ValueError, TypeError) as exc:
-        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {str(exc)[:300]}") from None
-    with client:
-        futures = [client.submit(function, *args, pure=False) for _, args in tasks]
-        index = {f.key: i for (i, _), f in zip(tasks, futures, strict=True)}
-        done_keys = set()
-        failed = []
         try:
-            for future in dask_completed(futures):
-                done_keys.add(future.key)
-                if future.status == "finished":
-                    on_result(index[future.key], future.result())
-                else:
-                    failed.append(index[future.key])
-                if should_stop():
-                    client.cancel([f for f in futures if f.key not in done_keys])
-                    break
-        except OSError as exc:  # the scheduler went away: what completed is kept, the rest re-runs on a resume
-            raise InputError(
-                f"lost the Dask scheduler at {scheduler} ({str(exc)[:200]}); re-run to resume{_see(log)}"
-            ) from None
-        if failed:
-            detail = ""
-            with suppress(Exception):  # a cancelled or lost future has no exception to show
-                first = futures[[i for i, _ in tasks].index(failed[0])].exception(timeout=5)
-                detail = f": {type(first).__name__}: {str(first)[:200]}"
-            raise InputError(
-                f"{len(failed)} run(s) failed on the Dask cluster (the first: run {failed[0]}{detail}); "
-                f"re-run to resume{_see(log)}"
-            )
+            from distributed import Client
+            from distributed import as_completed as dask_completed
+        except ImportError:
+            raise InputError("--scheduler needs Dask: pip install 'ikbench[dask]'") from None
+        check_scheduler(scheduler)
+        try:
+            client = Client(scheduler, timeout=10)
+        except (OSError, ValueError, TypeError) as exc:
+            raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {str(exc)[:300]}") from None
+        with client:
+            futures = [client.submit(function, *args, pure=False) for _, args in tasks]
+            index = {f.key: i for (i, _), f in zip(tasks, futures, strict=True)}
+            done_keys = set()
+            failed = []
+            try:
+                for future in dask_completed(futures):
+                    done_keys.add(future.key)
+                    if future.status == "finished":
+                        on_result(index[future.key], future.result())
+                    else:
+                        failed.append(index[future.key])
+                    if should_stop():
+                        client.cancel([f for f in futures if f.key not in done_keys])
+                        break
+            except OSError as exc:  # the scheduler went away: what completed is kept, the rest re-runs on a resume
+                raise InputError(
+                    f"lost the Dask scheduler at {scheduler} ({str(exc)[:200]}); re-run to resume{_see(log)}"
+                ) from None
+            if failed:
+                detail = ""
+                with suppress(Exception):  # a cancelled or lost future has no exception to show
+                    first = futures[[i for i, _ in tasks].index(failed[0])].exception(timeout=5)
+                    detail = f": {type(first).__name__}: {str(first)[:200]}"
+                raise InputError(
+                    f"{len(failed)} run(s) failed on the Dask cluster (the first: run {failed[0]}{detail}); "
+                    f"re-run to resume{_see(log)}"
+                )
 
 
 def _see(log: Path | None) -> str:

@@ -21,21 +21,18 @@ DOTTED = {
 }
 
 
-@pytest.mark.parametrize("text", NESTED.values(), ids=NESTED)
-def test_deep_nesting_is_refused_in_a_config_and_a_grid(tmp_path, text):
-    path = tmp_path / "deep.toml"
-    path.write_text(text)
-    for read in (read_toml, load_grid):
-        with pytest.raises(InputError, match=f"nested [0-9]+ deep; at most {MAX_TOML_DEPTH}"):
-            read(str(path))
+CASES = {
+    **{f"nested {k}": (v, f"nested [0-9]+ deep; at most {MAX_TOML_DEPTH}") for k, v in NESTED.items()},
+    **{f"dotted {k}": (v, f"dots in all; at most {MAX_TOML_KEY_DOTS}") for k, v in DOTTED.items()},
+}
 
 
-@pytest.mark.parametrize("text", DOTTED.values(), ids=DOTTED)
-def test_a_dotted_key_of_thousands_of_parts_is_refused_before_tomllib(tmp_path, text):
-    path = tmp_path / "dots.toml"
+@pytest.mark.parametrize(("text", "message"), CASES.values(), ids=CASES)
+def test_deep_nesting_and_long_dotted_keys_are_refused_before_tomllib_in_a_config_and_a_grid(tmp_path, text, message):
+    path = tmp_path / "hostile.toml"
     path.write_text(text)
     for read in (read_toml, load_grid):
-        with pytest.raises(InputError, match=f"dots in all; at most {MAX_TOML_KEY_DOTS}"):
+        with pytest.raises(InputError, match=message):
             read(str(path))
 
 
