@@ -263,11 +263,17 @@ class Anytime:
             running = np.minimum.accumulate(np.concatenate([[before], e]))[:-1]
             elapsed = time.perf_counter() - self.started
             mean, worst = float(f.mean()), float(f.max())
-            for i in np.flatnonzero(e < running):
-                found = Improvement(
+            found = [
+                Improvement(
                     first + int(i) + 1, float(e[i]), float(f[i]), self.calls, mean, worst, elapsed, np.array(x[i])
                 )
-                self._insert(found)
+                for i in np.flatnonzero(e < running)
+            ]
+            if at == len(self.improvements):  # the usual case: after every recorded one, each improves in turn
+                self.improvements.extend(found)
+                return
+            for one in found:  # a batch from another thread that came late
+                self._insert(one)
 
     def _insert(self, found: Improvement) -> None:
         """Put ``found`` in the record (evaluation numbers increasing, energies decreasing) unless an earlier
