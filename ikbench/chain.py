@@ -21,15 +21,9 @@ import mujoco
 import numpy as np
 
 from ikbench.errors import InputError
+from ikbench.model import body_inertia, rotation_of
 
 MAX_JOINTS = 64  # a chain's joints (the suite's family goes to 40)
-
-
-def _rotation(quat: np.ndarray) -> np.ndarray:
-    """The 3 x 3 rotation of a unit quaternion (w, x, y, z)."""
-    out = np.empty(9)
-    mujoco.mju_quat2Mat(out, np.asarray(quat, dtype=float))
-    return out.reshape(3, 3)
 
 
 def _cross_matrix(axis: np.ndarray) -> np.ndarray:
@@ -59,23 +53,22 @@ class Chain:
         self.model = model
         self.gravity = np.array(model.opt.gravity, dtype=float)
         bodies = [b for b in range(1, model.nbody) if model.body_jntnum[b] == 1]
-        self.names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, int(model.body_jntadr[b])) for b in bodies]
         self.lower = np.array([model.jnt_range[model.body_jntadr[b]][0] for b in bodies])
         self.upper = np.array([model.jnt_range[model.body_jntadr[b]][1] for b in bodies])
         index = {b: k for k, b in enumerate(bodies)}
-        # each body's pose relative to the moving body (or the world) it is welded to
+        # each body's link (-1: the world) and its pose in that link's frame (a moving body's own: identity)
         mover, pose = {0: -1}, {0: (np.zeros(3), np.eye(3))}
         hung: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}  # a moving body: its parent link, its pose there
         for b in range(1, model.nbody):
             parent = int(model.body_parentid[b])
-            p_off, p_rot = pose[parent] if parent not in index else (np.zeros(3), np.eye(3))
+            p_off, p_rot = pose[parent]
             offset = p_off + p_rot @ model.body_pos[b]
-            rotation = p_rot @ _rotation(model.body_quat[b])
+            rotation = p_rot @ rotation_of(model.body_quat[b])
             if b in index:
                 mover[b], pose[b] = index[b], (np.zeros(3), np.eye(3))
-                hung[b] = (index[parent] if parent in index else mover[parent], offset, rotation)
+                hung[b] = (mover[parent], offset, rotation)
             else:
-                mover[b], pose[b] = (index[parent] if parent in index else mover[parent]), (offset, rotation)
+                mover[b], pose[b] = mover[parent], (offset, rotation)
         mass = np.zeros(len(bodies))
         first_moment = np.zeros((len(bodies), 3))
         second = np.zeros((len(bodies), 3, 3))  # inertia about each link frame's origin
@@ -85,8 +78,7 @@ class Chain:
                 continue  # welded to the world: carried by nothing that moves
             off, rot = pose[b]
             c = off + rot @ model.body_ipos[b]
-            principal = rot @ _rotation(model.body_iquat[b])
-            inertia = principal @ np.diag(model.body_inertia[b]) @ principal.T
+            inertia = rot @ body_inertia(model, b) @ rot.T
             m = float(model.body_mass[b])
             mass[k] += m
             first_moment[k] += m * c
@@ -121,13 +113,13 @@ class Chain:
             for link in links
         ]
         self._rho = [(link.com - link.anchor)[:, None] for link in links]
-        # each hinge's rotation in its parent's frame is fixed + S sin q + C (1 - cos q): S and C
-        self._turns = [
-            (
-                link.rotation @ _cross_matrix(link.axis),
-                link.rotation @ _cross_matrix(link.axis) @ _cross_matrix(link.axis),
-            )
-            for link in links
+        # each hinge's rotation in its parent's frame is fixed + S sin q + C (1 - cos q): S and C; and as the
+        # anchor stays where it is, the link's origin moves in the parent's frame by -(S a) sin q - (C a) (1 - cos q)
+        crosses = [_cross_matrix(link.axis) for link in links]
+        self._turns = [(link.rotation @ k, link.rotation @ k @ k) for link, k in zip(links, crosses, strict=True)]
+        self._shifts = [
+            (-(s @ link.anchor)[:, None], -(c @ link.anchor)[:, None])
+            for link, (s, c) in zip(links, self._turns, strict=True)
         ]
         site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, effector)
         if site < 0:
@@ -177,9 +169,8 @@ class Chain:
         for k, link in enumerate(self.links):
             s, c1 = sines[k], versines[k]
             local = self._local(k, s, c1)
-            k_mat = _cross_matrix(link.axis)
-            shift_s, shift_c = -(k_mat @ link.anchor), -(k_mat @ k_mat @ link.anchor)  # anchor - turn anchor
-            hinge = (link.rotation @ shift_s)[:, None] * s + (link.rotation @ shift_c)[:, None] * c1  # (3, B)
+            shift_s, shift_c = self._shifts[k]
+            hinge = shift_s * s + shift_c * c1  # (3, B)
             if link.parent < 0:
                 rotations.append(local)
                 origins.append(link.offset[:, None] + hinge)
@@ -206,6 +197,10 @@ class Chain:
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """d effector / dq ``(..., 3, n)``: a_k x (effector - anchor_k) for each joint the effector hangs from."""
+        return self.effector_and_jacobian(q)[1]
+
+    def effector_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The effector ``(..., 3)`` m and its Jacobian ``(..., 3, n)``, from one pass over the frames."""
         q = np.asarray(q, dtype=float)
         flat = q.reshape(-1, q.shape[-1]).T
         rotations, origins = self._frames(flat)
@@ -216,7 +211,7 @@ class Chain:
             axis = _apply(rotations[k], self.links[k].axis[:, None])
             anchor = origins[k] + _apply(rotations[k], self.links[k].anchor[:, None])
             out[:, k] = _cross(axis, x - anchor)
-        return out.transpose(2, 0, 1).reshape(*q.shape[:-1], 3, self.joints)
+        return x.T.reshape(*q.shape[:-1], 3), out.transpose(2, 0, 1).reshape(*q.shape[:-1], 3, self.joints)
 
     def _local(self, k: int, sine: np.ndarray, versine: np.ndarray) -> np.ndarray:
         """Link ``k``'s rotation in its parent's frame ``(3, 3, B)``: fixed @ (I + s K + (1 - c) K^2)."""
@@ -245,10 +240,10 @@ class Chain:
         q = np.clip(np.asarray(starts, dtype=float), self.lower, self.upper)
         damping = 1e-6  # m^2: keeps a step finite at a singular configuration
         for _ in range(iterations):
-            error = target - self.effector(q)
+            x, jac = self.effector_and_jacobian(q)
+            error = target - x
             if (np.linalg.norm(error, axis=-1) <= tolerance_m).all():
                 break
-            jac = self.jacobian(q)
             square = jac @ np.swapaxes(jac, -1, -2) + damping * np.eye(3)
             step = np.einsum("sji,sj->si", jac, np.linalg.solve(square, error[..., None])[..., 0])
             q = np.clip(q + step, self.lower, self.upper)
@@ -363,7 +358,7 @@ class Chain:
                     bar_w[p] += _cross(t, bar_m) + _cross(lever, _cross(bar_m, w_p)) + _apply(r, bar_w[k])
                     bar_l[k] += wd_p[:, None] * bar_wd[k][None] + w_p[:, None] * bar_w[k][None]
                 s_mat, c_mat = self._turns[k]
-                dl = s_mat[:, :, None] * np.cos(q2[k]) + c_mat[:, :, None] * sines[k]  # d local / dq
+                dl = s_mat[:, :, None] * (1.0 - versines[k]) + c_mat[:, :, None] * sines[k]  # d local / dq
                 bar_q[k] = (bar_l[k] * dl).sum(axis=(0, 1))
             return tuple(a.T.reshape(shape) for a in (bar_q, bar_qd, bar_qdd))  # type: ignore[return-value]
 

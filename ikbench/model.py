@@ -55,6 +55,21 @@ def compile_model(xml: str) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(xml)
 
 
+def rotation_of(wxyz: np.ndarray) -> np.ndarray:
+    """The 3 x 3 rotation of a unit quaternion (w, x, y, z), as MuJoCo computes it."""
+    import mujoco
+
+    flat = np.zeros(9)
+    mujoco.mju_quat2Mat(flat, np.asarray(wxyz, dtype=float))
+    return flat.reshape(3, 3)
+
+
+def body_inertia(model: mujoco.MjModel, body: int) -> np.ndarray:
+    """The 3 x 3 inertia tensor (kg m^2) of ``body`` about its centre of mass, in the body's frame."""
+    rot = rotation_of(model.body_iquat[body])
+    return rot @ np.diag(model.body_inertia[body]) @ rot.T
+
+
 def inverse_dynamics(model: mujoco.MjModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
     """MuJoCo's ``qfrc_inverse`` (N m) at each state: ``(K, 4)`` each -> ``(K, 4)``, one ``mj_inverse`` per row."""
     import mujoco

@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ikbench.model import body_inertia
+
 if TYPE_CHECKING:
     import mujoco
 
@@ -37,16 +39,6 @@ class ArmParameters:
     lower: np.ndarray  # (4,) rad joint limits
     upper: np.ndarray  # (4,) rad
     gravity: float  # m/s^2 along -z
-
-
-def _link_inertia_in_body(model: mujoco.MjModel, body: int) -> np.ndarray:
-    """The 3x3 inertia tensor of ``body`` about its COM, in the body frame."""
-    import mujoco
-
-    flat = np.zeros(9)
-    mujoco.mju_quat2Mat(flat, model.body_iquat[body])
-    rot = flat.reshape(3, 3)
-    return rot @ np.diag(model.body_inertia[body]) @ rot.T
 
 
 def read_parameters(model: mujoco.MjModel) -> ArmParameters:
@@ -83,7 +75,7 @@ def read_parameters(model: mujoco.MjModel) -> ArmParameters:
 
     masses, com, axial, joint_axis, other = [], [], [], [], []
     for k, b in enumerate(bodies):
-        inertia = _link_inertia_in_body(model, b)
+        inertia = body_inertia(model, b)
         ipos = model.body_ipos[b]
         off_diagonal = inertia - np.diag(np.diag(inertia))
         if np.abs(off_diagonal).max() > _STRUCTURE_TOL:

@@ -14,7 +14,7 @@ from xml.etree import ElementTree as ET
 import mujoco
 import numpy as np
 
-from ikbench.model import compile_model
+from ikbench.model import compile_model, rotation_of
 from ikbench.parameters import LINK_BODIES
 
 ROOT_LINK = "world"
@@ -27,9 +27,7 @@ def _f(values: np.ndarray | list[float]) -> str:
 
 def _rpy(wxyz: np.ndarray) -> np.ndarray:
     """URDF's fixed-axis roll, pitch, yaw (rad) of a unit quaternion (w, x, y, z)."""
-    m = np.zeros(9)
-    mujoco.mju_quat2Mat(m, np.asarray(wxyz, dtype=float))
-    r = m.reshape(3, 3)
+    r = rotation_of(wxyz)
     pitch = float(np.arcsin(np.clip(-r[2, 0], -1.0, 1.0)))
     if abs(r[2, 0]) < 1.0 - 1e-12:
         return np.array([np.arctan2(r[2, 1], r[2, 2]), pitch, np.arctan2(r[1, 0], r[0, 0])])
@@ -49,9 +47,7 @@ def _visuals(link: ET.Element, model: mujoco.MjModel, body: int) -> None:
             continue
         radius, half = (float(v) for v in model.geom_size[g][:2])
         pos, quat = model.geom_pos[g], model.geom_quat[g]
-        axis = np.zeros(9)
-        mujoco.mju_quat2Mat(axis, quat)
-        along = axis.reshape(3, 3)[:, 2]  # a MuJoCo capsule lies along its frame's z, as URDF's cylinder
+        along = rotation_of(quat)[:, 2]  # a MuJoCo capsule lies along its frame's z, as URDF's cylinder
         name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
         rgba = _f(model.geom_rgba[g])
         shapes = [("cylinder", pos, {"radius": f"{radius:.9g}", "length": f"{2 * half:.9g}"})]

@@ -11,6 +11,7 @@ import pytest
 from ikbench.arm import Arm
 from ikbench.chain import Chain, planar_chain_xml, rigid_model
 from ikbench.errors import InputError
+from ikbench.model import inverse_dynamics
 
 MODELS = Path(__file__).resolve().parents[1] / "models"  # the Panda and the UR5e (MuJoCo Menagerie, Apache 2.0)
 REAL = ("panda", "ur5e")
@@ -34,12 +35,13 @@ def test_kinematics_jacobian_and_torques_match_mujoco(xml, site):
     q = rng.uniform(np.maximum(chain.lower, -np.pi), np.minimum(chain.upper, np.pi), (20, n))
     qd, qdd = rng.normal(0.0, 2.0, (20, n)), rng.normal(0.0, 5.0, (20, n))
     tau, x, jac = chain.torques(q, qd, qdd), chain.effector(q), chain.jacobian(q)
+    reference = inverse_dynamics(rigid, q, qd, qdd)
+    assert (np.abs(tau - reference).max(axis=1) <= 1e-12 * np.maximum(1.0, np.abs(reference).max(axis=1))).all()
     sid = mujoco.mj_name2id(rigid, mujoco.mjtObj.mjOBJ_SITE, site)
     for b in range(len(q)):
-        data.qpos[:], data.qvel[:], data.qacc[:] = q[b], qd[b], qdd[b]
-        mujoco.mj_inverse(rigid, data)
-        reference = data.qfrc_inverse.copy()
-        assert np.abs(tau[b] - reference).max() <= 1e-12 * max(1.0, np.abs(reference).max())
+        data.qpos[:] = q[b]
+        mujoco.mj_kinematics(rigid, data)
+        mujoco.mj_comPos(rigid, data)  # what mj_jacSite needs
         assert np.abs(x[b] - data.site_xpos[sid]).max() <= 1e-12
         expected = np.zeros((3, rigid.nv))
         mujoco.mj_jacSite(rigid, data, expected, None, sid)
