@@ -31,11 +31,14 @@ CHANNELS = {
     "/robot_description",
     "/log",
 }
+# Every field of evolve's summary, in its order (the --json object keeps all of them, in this order)
 SUMMARY_KEYS = (
     "status",
     "algorithm",
     "fitness",
     "energy",
+    "boundary",
+    "quadrature",
     "seed",
     "target",
     "effector",
@@ -43,9 +46,15 @@ SUMMARY_KEYS = (
     "distance_mm",
     "simple_energy",
     "torque_rms",
+    "torque_rms_dense",
     "fitness_value",
+    "log",
+    "foxglove_layout",
     "generations",
     "evaluations",
+    "polish_evaluations",
+    "elapsed_s",
+    "stop",
 )
 JS_CHECK = Path(__file__).parent / "js" / "check_mcap.mjs"
 

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from test_evolve import SUMMARY_KEYS
 
 from ikbench.config import make_config
 from ikbench.console import one_json
@@ -14,32 +15,6 @@ from ikbench.summary import RunSummary
 
 SMALL = {"population": 16, "generations": 2, "samples": 6, "seed": 3}
 
-# The fields evolve's summary had as a dict (before the typed result), in their order: --json keeps them all.
-EVOLVE_FIELDS = [
-    "status",
-    "algorithm",
-    "fitness",
-    "energy",
-    "boundary",
-    "quadrature",
-    "seed",
-    "target",
-    "effector",
-    "error",
-    "distance_mm",
-    "simple_energy",
-    "torque_rms",
-    "torque_rms_dense",
-    "fitness_value",
-    "log",
-    "foxglove_layout",
-    "generations",
-    "evaluations",
-    "polish_evaluations",
-    "elapsed_s",
-    "stop",
-]
-
 
 @pytest.fixture(scope="module")
 def summary(tmp_path_factory, arm) -> RunSummary:
@@ -48,8 +23,8 @@ def summary(tmp_path_factory, arm) -> RunSummary:
 
 def test_evolve_returns_a_typed_result_whose_json_has_every_field_in_order(summary):
     assert isinstance(summary, RunSummary)
-    assert list(summary.to_dict()) == EVOLVE_FIELDS
-    assert list(json.loads(one_json(summary))) == EVOLVE_FIELDS
+    assert list(summary.to_dict()) == list(SUMMARY_KEYS)
+    assert list(json.loads(one_json(summary))) == list(SUMMARY_KEYS)
     assert summary.evaluations == summary["evaluations"] == 16 * 3 and summary.stop == "generations"
     assert "reference" not in summary and summary.get("validation") is None  # absent blocks are not keys
 

@@ -139,10 +139,9 @@ def run_cell(
     if instance.counter.interrupted:
         return None
     log = Path(instance.write_log(out, name, seed)["log"]).name if instance.improvements else None
-    points, spent = instance.trace(), instance.evaluations
-    within = [(e, v) for e, v in points if e <= budget]  # the anytime data stops at the budget
-    best = within[-1][1] if within else None
-    best_x = [m.x for m in instance.improvements if m.evaluations <= budget][-1:]
+    spent = instance.evaluations
+    within = [m for m in instance.improvements if m.evaluations <= budget]  # the anytime data stops at the budget
+    best = within[-1].energy if within else None
     known = optimum(s.id)
     record = {
         "suite": SUITE,
@@ -155,9 +154,9 @@ def run_cell(
         "budget": budget,
         "evaluations": spent,
         "over_budget": spent > budget,
-        "trace": [[e, v] for e, v in within],
+        "trace": [[m.evaluations, m.energy] for m in within],
         "best_energy": best,
-        "best_x": best_x[0].tolist() if best_x else None,
+        "best_x": within[-1].x.tolist() if within else None,
         "optimum": known,
         "precision": (best / known - 1.0) if best is not None and known else None,
         "new_best_known": beats_optimum(best, known, contender.formulation),
@@ -175,7 +174,7 @@ def _cell_task(task: tuple[int, tuple]) -> dict | None:
 
 def cell_dir(out: Path, name: str, instance_id: str, seed: int) -> Path:
     """``<out>/runs/<algorithm>/<instance number>-s<seed>``."""
-    return out / "runs" / name / f"{instance_id.rsplit('/', 1)[1]}-s{seed}"
+    return out / "runs" / name / f"{spec(instance_id).number:02d}-s{seed}"
 
 
 def read_record(path: Path) -> dict:

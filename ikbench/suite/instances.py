@@ -53,6 +53,11 @@ class InstanceSpec:
     name: str  # "report", "spiral-12"
     target: tuple[float, float, float]
 
+    @property
+    def number(self) -> int:
+        """The instance's number in its suite (``ikb-phys-1/07`` -> 7)."""
+        return int(self.id.rsplit("/", 1)[1])
+
     def problem(self) -> Problem:
         """The physical benchmark's problem at this target."""
         return physical_problem(self.target)

@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ikbench.files import inside
-from ikbench.suite.instances import SUITE, optimum
+from ikbench.suite.instances import SUITE, optimum, spec
 
 # The IOHexperimenter version whose file layout this is (its readers key on the layout, not on the writer).
 IOH_FORMAT_VERSION = "0.3.14"
@@ -30,7 +30,7 @@ IOH_FORMAT_VERSION = "0.3.14"
 
 def function_id(instance_id: str) -> int:
     """The IOHprofiler function id of an instance: its number in the suite (``ikb-phys-1/07`` -> 7)."""
-    return int(instance_id.rsplit("/", 1)[1])
+    return spec(instance_id).number
 
 
 def function_name(instance_id: str) -> str:

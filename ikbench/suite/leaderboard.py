@@ -191,25 +191,25 @@ def ecdf_panels(records: Sequence[dict]) -> list[tuple[str, list[dict]]]:
     return panels
 
 
-def plot_ecdf(path: Path, records: Sequence[dict]) -> Path:
+def plot_ecdf(path: Path, records: Sequence[dict], targets: np.ndarray) -> Path:
     """The runtime ECDF figure: one panel over all instances and one a group of instances, one curve an
-    algorithm (named in each panel's legend), evaluations on a log axis, the fitted targets."""
+    algorithm (named in each panel's legend), evaluations on a log axis, the precision ``targets``
+    (:func:`fitted_targets`)."""
     from matplotlib.figure import Figure
 
     from ikbench.plot import save_figure
 
     budget = max(r["budget"] for r in records)
     grid = np.unique(np.logspace(0, math.log10(budget), 200).astype(int))
-    targets = fitted_targets(records)
     panels = ecdf_panels(records)
     fig = Figure(figsize=(7.5, 4.2 * len(panels)))
     names = sorted(by_algorithm(records))
     colours = {n: f"C{k % 10}" for k, n in enumerate(names)}
     for k, (label, mine) in enumerate(panels):
         ax = fig.add_subplot(len(panels), 1, k + 1)
-        groups = by_algorithm(mine)
-        for name in sorted(groups, key=lambda n: -ecdf(groups[n], grid, targets)[-1]):
-            ax.step(grid, ecdf(groups[name], grid, targets), where="post", label=name, color=colours[name])
+        curves = {name: ecdf(runs, grid, targets) for name, runs in by_algorithm(mine).items()}
+        for name in sorted(curves, key=lambda n: -curves[n][-1]):
+            ax.step(grid, curves[name], where="post", label=name, color=colours[name])
         ax.set_xscale("log")
         ax.set_ylim(0, 1)
         ax.set_xlabel("evaluations")
@@ -325,10 +325,11 @@ def report(out: str | Path, peers: Sequence[str], against: str | None = None) ->
     table = table_markdown(rows, tests)
     write_atomic(out / "fixed_budget.md", table)
     write_atomic(out / "fixed_budget.json", json.dumps({"rows": rows, "tests": tests}, indent=1) + "\n")
-    ecdf_png = plot_ecdf(out / "ecdf.png", records)
+    targets = fitted_targets(records)
+    ecdf_png = plot_ecdf(out / "ecdf.png", records, targets)
     map_png = plot_map(out / "workspace_map.png", records, peers)
     best = best_peers(records, peers)
-    html = report_page(out, records, rows, tests, fitted_targets(records), best, [ecdf_png, map_png], ALPHA, against)
+    html = report_page(out, records, rows, tests, targets, best, [ecdf_png, map_png], ALPHA, against)
     write_atomic(out / "report.html", html)
     return {
         "runs": len(records),
