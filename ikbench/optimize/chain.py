@@ -13,9 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ikbench.arm import torque_rms_of
 from ikbench.chain import Chain
 from ikbench.errors import InputError
-from ikbench.optimize.transcription import LocalResult, refine
+from ikbench.optimize.transcription import LocalResult, gradient_in_x, refine, residual_jacobian
 from ikbench.problem import ENERGIES
 from ikbench.trajectory import blend, evaluation_grid, time_grid
 
@@ -75,17 +76,14 @@ class ChainTranscription:
 
     def energy(self, samples: np.ndarray) -> np.ndarray:
         """The torque RMS (N m) of samples ``(..., N, n)``."""
-        tau = self.arm.torques(*self.on_grid(samples))
-        return np.sqrt(np.einsum("...ki,k->...", tau * tau, self.grid.weights))
+        return torque_rms_of(self.arm.torques(*self.on_grid(samples)), self.grid.weights)
 
     def objective(self, x: np.ndarray, width: float | None) -> tuple[float, np.ndarray]:
-        """tau_RMS^2 and its gradient in x."""
+        """tau_RMS^2 and its gradient in x (the torque RMS's objective, :class:`~ikbench.problem.TorqueRMS`)."""
         self.last_x = np.array(x, dtype=float)
-        g = self.grid
-        tau, pull = self.arm.torques_vjp(*self.on_grid(self.samples_of(x)))
-        gq, gqd, gqdd = pull(2.0 * g.weights[:, None] * tau)
-        grad = g.b0.T @ gq + g.b1.T @ gqd + g.b2.T @ gqdd
-        return float(g.weights @ (tau * tau).sum(-1)), grad[1:].ravel()
+        q, qd, qdd = self.on_grid(self.samples_of(x))
+        value, gradients = self.energy_kind.objective(self.arm, q, qd, qdd, self.grid.weights, width)  # type: ignore[arg-type]
+        return value, gradient_in_x(self.grid, *gradients)
 
     def torque_jacobian(self, samples: np.ndarray) -> np.ndarray:
         """d r / d samples ``(n M, n N)`` of the residuals r = sqrt(w_k) tau_k (tau_RMS^2 = r . r)."""
@@ -93,14 +91,7 @@ class ChainTranscription:
         q, qd, qdd = (np.broadcast_to(a, (n, *a.shape)) for a in self.on_grid(samples))
         _, pull = self.arm.torques_vjp(q, qd, qdd)  # each output joint's unit vector at every point at once
         units = np.broadcast_to(np.eye(n)[:, None, :], (n, len(g.t), n))
-        jq, jqd, jqdd = (np.moveaxis(j, 0, -2) for j in pull(units))  # (M, n out, n in)
-        root_w = np.sqrt(g.weights)[:, None, None, None]
-        jac = root_w * (
-            np.einsum("kij,kn->kinj", jq, g.b0)
-            + np.einsum("kij,kn->kinj", jqd, g.b1)
-            + np.einsum("kij,kn->kinj", jqdd, g.b2)
-        )
-        return jac.reshape(n * len(g.t), n * self.problem.samples)
+        return residual_jacobian(g, *(np.moveaxis(j, 0, -2) for j in pull(units)))  # (M, n out, n in) each
 
     def reach(self, x: np.ndarray) -> np.ndarray:
         """Effector - target m at the last sample, in the directions the effector moves in."""

@@ -84,11 +84,7 @@ class Transcription:
     # -- objective and constraint with exact gradients ------------------------------
     def _chain(self, gq: np.ndarray, gqd: np.ndarray, gqdd: np.ndarray | None) -> np.ndarray:
         """Gradient in x from gradients in q, qd, qdd at the grid points ``(M, 4)``."""
-        g = self.grid
-        total = g.b0.T @ gq + g.b1.T @ gqd
-        if gqdd is not None:
-            total = total + g.b2.T @ gqdd
-        return total[1:].ravel()
+        return gradient_in_x(self.grid, gq, gqd, gqdd)
 
     def torque_jacobian(self, samples: np.ndarray) -> np.ndarray:
         """d r / d samples ``(4 M, 4 N)`` of the residuals r = sqrt(w_k) tau_k (tau_RMS^2 = r . r)."""
@@ -96,14 +92,7 @@ class Transcription:
         _, pull = self.arm.torques_vjp(*self.on_grid(samples))
         # the pullbacks of each output's unit vector, the four in one broadcast call: (M, 4 out, 4 in)
         units = np.broadcast_to(np.eye(4)[:, None, :], (4, len(g.t), 4))
-        jq, jqd, jqdd = (np.moveaxis(j, 0, -2) for j in pull(units))
-        root_w = np.sqrt(g.weights)[:, None, None, None]
-        jac = root_w * (
-            np.einsum("kij,kn->kinj", jq, g.b0)
-            + np.einsum("kij,kn->kinj", jqd, g.b1)
-            + np.einsum("kij,kn->kinj", jqdd, g.b2)
-        )
-        return jac.reshape(4 * len(g.t), 4 * self.problem.samples)
+        return residual_jacobian(g, *(np.moveaxis(j, 0, -2) for j in pull(units)))
 
     def objective(self, x: np.ndarray, width: float | None) -> tuple[float, np.ndarray]:
         """The energy's objective (:meth:`~ikbench.problem.Energy.objective`) and its gradient in x."""
@@ -122,6 +111,28 @@ class Transcription:
         jac = np.zeros((3, len(self.lower)))
         jac[:, -4:] = self.arm.effector_jacobian(np.asarray(x, dtype=float)[-4:])
         return jac
+
+
+def gradient_in_x(grid: EvaluationGrid, gq: np.ndarray, gqd: np.ndarray, gqdd: np.ndarray | None) -> np.ndarray:
+    """The gradient in x (the samples after the start, flattened) of gradients in q, qd, qdd at the grid's
+    points ``(M, n)``: through the spline's linear maps from the samples."""
+    total = grid.b0.T @ gq + grid.b1.T @ gqd
+    if gqdd is not None:
+        total = total + grid.b2.T @ gqdd
+    return total[1:].ravel()
+
+
+def residual_jacobian(grid: EvaluationGrid, jq: np.ndarray, jqd: np.ndarray, jqdd: np.ndarray) -> np.ndarray:
+    """d r / d samples ``(n M, n N)`` of the residuals r = sqrt(w_k) tau_k, from each grid point's torque
+    derivatives in q, qd and qdd ``(M, n out, n in)`` and the spline's linear maps from the samples."""
+    m, n = jq.shape[0], jq.shape[1]
+    root_w = np.sqrt(grid.weights)[:, None, None, None]
+    jac = root_w * (
+        np.einsum("kij,kn->kinj", jq, grid.b0)
+        + np.einsum("kij,kn->kinj", jqd, grid.b1)
+        + np.einsum("kij,kn->kinj", jqdd, grid.b2)
+    )
+    return jac.reshape(n * m, n * grid.b0.shape[1])
 
 
 @dataclass
