@@ -20,12 +20,14 @@ and inertias. This is the same model as the report's (33)-(42), evaluated withou
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ikbench.errors import InputError
 from ikbench.model import compile_model, default_model_path, load_mujoco_model
 from ikbench.parameters import read_parameters
 
@@ -115,6 +117,15 @@ def torque_rms_of(tau: np.ndarray, weights: np.ndarray | None = None) -> np.ndar
     return np.sqrt(np.einsum("...ki,k->...", tau * tau, weights))
 
 
+def base_angles(target: np.ndarray, start_base: float) -> tuple[float, float]:
+    """theta_1 (rad) of the 4-DOF arm's front and back branches to ``target``; a target on the vertical axis
+    keeps ``start_base``."""
+    on_axis = target[0] == 0.0 and target[1] == 0.0
+    front = float(start_base) if on_axis else float(np.arctan2(target[1], target[0]))
+    back = front - np.pi if front > 0 else front + np.pi
+    return front, float(back)
+
+
 def integral_rms(t: np.ndarray, tau: np.ndarray) -> float:
     """Integral form of (18) on a fine grid ``t`` ``(K,)`` s: sqrt(sum_i (1/T) int tau_i^2 dt), trapezoidal rule."""
     return float(np.sqrt(np.trapezoid((tau * tau).sum(axis=1), t) / (t[-1] - t[0])))
@@ -123,8 +134,15 @@ def integral_rms(t: np.ndarray, tau: np.ndarray) -> float:
 class Arm:
     """The 4-DOF arm with batched kinematics, dynamics and energies.
 
-    Build it with :meth:`Arm.load`; its parameters come from the MuJoCo model.
+    Build it with :meth:`Arm.load`; its parameters come from the MuJoCo model. Any other arm is a
+    :class:`~ikbench.chain.Chain`, which offers the same methods (this is its closed-form fast path).
     """
+
+    joints = 4
+    closed_form = True
+    name = "arm4dof"
+    START_DEG = (90.0, -30.0, 30.0, -20.0)  # the report's start and target: the runs' defaults
+    TARGET = (1.0, 1.0, 2.0)
 
     def __init__(self, model: mujoco.MjModel, xml: str, path: Path | None = None) -> None:
         self.model = model
@@ -198,6 +216,31 @@ class Arm:
     def reach(self) -> float:
         """L2 + L3 + L4 (m): the farthest the effector gets from the shoulder."""
         return float(self._L.sum())
+
+    def home(self) -> np.ndarray:
+        """The default start (rad): the report's."""
+        return np.radians(self.START_DEG)
+
+    def home_target(self) -> np.ndarray:
+        """The default target (m): the report's."""
+        return np.array(self.TARGET)
+
+    def final_fixed(self, target: np.ndarray, start: np.ndarray) -> dict[int, float]:
+        """Joints whose final angle the target fixes: the base's, atan2(y, x) (the one nearest the start's at
+        the axis), as the spline encoding keeps it."""
+        return {0: float(base_angles(np.asarray(target, dtype=float), float(start[0]))[0])}
+
+    def refuse_target(self, target: np.ndarray) -> None:
+        """InputError unless ``target`` (m) is within reach: at most L2 + L3 + L4 from the shoulder, not below
+        the foot of the base."""
+        target = np.asarray(target, dtype=float)
+        distance = math.hypot(*target)  # no overflow warning for a huge target
+        if distance > self.reach + 1e-12:
+            raise InputError(
+                f"target {target.tolist()} is {distance:.4g} m from the shoulder; the arm reaches {self.reach:g} m (L2+L3+L4)"
+            )
+        if target[2] < -self.lengths[0]:
+            raise InputError(f"target z = {target[2]:g} m is below the foot of the base (z >= {-self.lengths[0]:g} m)")
 
     # -- kinematics ---------------------------------------------------------------
     def _planar(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -21,9 +21,7 @@ import mujoco
 import numpy as np
 
 from ikbench.errors import InputError
-from ikbench.model import body_inertia, rotation_of
-
-MAX_JOINTS = 64  # a chain's joints (the suite's family goes to 40)
+from ikbench.model import MAX_JOINTS, body_inertia, rotation_of
 
 
 def _cross_matrix(axis: np.ndarray) -> np.ndarray:
@@ -48,9 +46,14 @@ class Link:
 class Chain:
     """A tree of hinge joints from an MJCF model, with its effector site."""
 
-    def __init__(self, model: mujoco.MjModel, effector: str = "effector") -> None:
+    closed_form = False  # the 4-DOF arm's :class:`~ikbench.arm.Arm` is the closed-form one
+
+    def __init__(self, model: mujoco.MjModel, effector: str = "effector", xml: str = "", name: str = "") -> None:
         _refuse_unsupported(model)
         self.model = model
+        self.xml = xml  # the MJCF text it was compiled from (a run log attaches it)
+        self.name = name or "chain"  # the shipped name or the file's, for messages and logs
+        self.effector_site = effector
         self.gravity = np.array(model.opt.gravity, dtype=float)
         bodies = [b for b in range(1, model.nbody) if model.body_jntnum[b] == 1]
         self.lower = np.array([model.jnt_range[model.body_jntadr[b]][0] for b in bodies])
@@ -128,6 +131,23 @@ class Chain:
         self.effector_link = mover[body]
         off, rot = pose[body]
         self.effector_point = off + rot @ model.site_pos[site]  # in its link's frame, m
+        # where each link's "end" is, for the simple energy (20): its first child's anchor, the effector on the
+        # effector's link, a leaf's centre of mass (in the link's frame)
+        ends = [link.com for link in links]
+        for k in range(len(links) - 1, -1, -1):
+            p = links[k].parent
+            if p >= 0:
+                ends[p] = links[k].offset + links[k].rotation @ links[k].anchor
+        ends[self.effector_link] = self.effector_point
+        self._ends = [e[:, None] for e in ends]
+        self.masses = np.array([link.mass for link in links])
+        root = [k for k, link in enumerate(links) if link.parent < 0]
+        self.base = links[root[0]].offset + links[root[0]].rotation @ links[root[0]].anchor  # first anchor, world m
+        path = self._ancestors(self.effector_link)
+        self.reach = float(
+            sum(np.linalg.norm(self._lever[k]) for k in path[1:])
+            + np.linalg.norm(self.effector_point - links[path[-1]].anchor)
+        )  # m from the first anchor: no configuration puts the effector farther
 
     @property
     def joints(self) -> int:
@@ -141,22 +161,22 @@ class Chain:
         from ikbench.model import SHIPPED_ARMS, default_model_path
 
         if name in SHIPPED_ARMS:
-            return cls.from_xml(default_model_path(f"{name}.xml").read_text(), SHIPPED_ARMS[name])
+            return cls.from_xml(default_model_path(f"{name}.xml").read_text(), SHIPPED_ARMS[name], name)
         joints = name.removeprefix("planar-")
         if name.startswith("planar-") and joints.isascii() and joints.isdigit() and len(joints) <= 2:
-            return cls.from_xml(planar_chain_xml(int(joints)))
+            return cls.from_xml(planar_chain_xml(int(joints)), name=name)
         raise InputError(
             f"no shipped arm {name[:40]!r}; the shipped: {', '.join(SHIPPED_ARMS)}, planar-N (N = 1 to 64)"
         )
 
     @classmethod
-    def from_xml(cls, xml: str, effector: str = "effector") -> Chain:
+    def from_xml(cls, xml: str, effector: str = "effector", name: str = "") -> Chain:
         """The chain of an MJCF document (InputError if MuJoCo refuses it)."""
         try:
             model = mujoco.MjModel.from_xml_string(xml)
         except ValueError as exc:
             raise InputError(f"MuJoCo refuses the model: {str(exc)[:300]}") from None
-        return cls(model, effector)
+        return cls(model, effector, xml, name)
 
     # The batch is the last axis inside (vectors (3, B), rotations (3, 3, B)): each product below is a few
     # whole-batch operations on contiguous rows, where (B, 3, 3) arrays would spend the time on their tiny
@@ -212,6 +232,83 @@ class Chain:
             anchor = origins[k] + _apply(rotations[k], self.links[k].anchor[:, None])
             out[:, k] = _cross(axis, x - anchor)
         return x.T.reshape(*q.shape[:-1], 3), out.transpose(2, 0, 1).reshape(*q.shape[:-1], 3, self.joints)
+
+    # -- what every arm offers (as :class:`~ikbench.arm.Arm` does): the runs' inner loops call these ----------
+    def effector_unchecked(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`effector` (the name the runs' inner loops call on any arm)."""
+        return self.effector(q)
+
+    def effector_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`jacobian` (the name the runs' inner loops call on any arm)."""
+        return self.jacobian(q)
+
+    def torques_unchecked(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """:meth:`torques` (the name the runs' inner loops call on any arm)."""
+        return self.torques(q, qd, qdd)
+
+    def _anchors(self, rotations: list[np.ndarray], origins: list[np.ndarray]) -> list[np.ndarray]:
+        return [o + _apply(r, link.anchor[:, None]) for link, r, o in zip(self.links, rotations, origins, strict=True)]
+
+    def joint_positions(self, q: object) -> np.ndarray:
+        """Each hinge's anchor, then the effector, in the world (m): ``(..., n)`` -> ``(..., n + 1, 3)``."""
+        q = np.asarray(q, dtype=float)
+        rotations, origins = self._frames(q.reshape(-1, q.shape[-1]).T)
+        k = self.effector_link
+        points = [*self._anchors(rotations, origins), origins[k] + _apply(rotations[k], self.effector_point[:, None])]
+        return np.stack(points).transpose(2, 0, 1).reshape(*q.shape[:-1], len(points), 3)
+
+    def speeds_squared(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The squared speed (m^2/s^2) of each link's end (its child's anchor, the effector, a leaf's centre of
+        mass): ``(..., n)`` -> ``(..., n)``, the world's velocities carried out from the base."""
+        shape = np.shape(q)
+        q2, qd2 = (np.asarray(a, dtype=float).reshape(-1, shape[-1]).T for a in (q, qd))
+        rotations, origins = self._frames(q2)
+        anchors = self._anchors(rotations, origins)
+        spin: list[np.ndarray] = []
+        speed: list[np.ndarray] = []  # of each anchor
+        out = np.empty_like(q2)
+        for k, link in enumerate(self.links):
+            axis = _apply(rotations[k], link.axis[:, None])
+            if link.parent < 0:
+                v = np.zeros_like(axis)
+                w = axis * qd2[k]
+            else:
+                p = link.parent
+                v = speed[p] + _cross(spin[p], anchors[k] - anchors[p])
+                w = spin[p] + axis * qd2[k]
+            spin.append(w)
+            speed.append(v)
+            end = origins[k] + _apply(rotations[k], self._ends[k])
+            v_end = v + _cross(w, end - anchors[k])
+            out[k] = (v_end * v_end).sum(axis=0)
+        return out.T.reshape(shape)
+
+    def simple_energy_unchecked(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The simple energy (20) of trajectories ``(..., N, n)``: sum over samples and links of
+        m_k |v_k(t_j+1)^2 - v_k(t_j)^2|, v_k the speed of link k's end (on the 4-DOF arm: the elbow, wrist and
+        effector, as :meth:`ikbench.arm.Arm.simple_energy`; the first link's end, the shoulder, stays put)."""
+        v2 = self.speeds_squared(q, qd)
+        return (np.abs(np.diff(v2, axis=-2)) @ self.masses).sum(-1)
+
+    def home_target(self) -> np.ndarray:
+        """A default target (m) the arm reaches: the effector at the keyframe ``target`` if the model has one,
+        else at the middle of the joint ranges."""
+        key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "target")
+        q = self.model.key_qpos[key] if key >= 0 else 0.5 * (self.lower + self.upper)
+        return self.effector(np.clip(np.asarray(q, dtype=float), self.lower, self.upper))
+
+    def final_fixed(self, target: np.ndarray, start: np.ndarray) -> dict[int, float]:
+        """Joints whose final angle a target fixes (the 4-DOF arm's base points at it): none on a chain."""
+        return {}
+
+    def refuse_target(self, target: np.ndarray) -> None:
+        """InputError if ``target`` (m) is beyond the chain's reach from its first anchor."""
+        distance = float(np.linalg.norm(np.asarray(target, dtype=float) - self.base))
+        if not distance <= self.reach + 1e-12:
+            raise InputError(
+                f"target {np.asarray(target).tolist()} is {distance:.4g} m from the first joint of {self.name}; "
+                f"it reaches {self.reach:.4g} m"
+            )
 
     def _local(self, k: int, sine: np.ndarray, versine: np.ndarray) -> np.ndarray:
         """Link ``k``'s rotation in its parent's frame ``(3, 3, B)``: fixed @ (I + s K + (1 - c) K^2)."""
@@ -421,7 +518,9 @@ def rigid_model(model: mujoco.MjModel) -> mujoco.MjModel:
 
 def planar_chain_xml(joints: int, length: float = 1.0, mass: float = 1.0) -> str:
     """An MJCF chain of ``joints`` uniform rods (total length ``length`` m, each of mass ``mass`` / joints kg)
-    in the vertical x-z plane under gravity, hinges about y, limits +-170 degrees, an effector site at the tip."""
+    in the vertical x-z plane under gravity, hinges about -y, limits +-170 degrees, an effector site at the tip,
+    a ``foot`` site (the floor drawn) below its reach; keyframes ``home`` (hanging straight down, at rest under
+    gravity) and ``target`` (the first joint at -30 degrees, the others sharing a 120 degree curl upwards)."""
     if not 1 <= joints <= MAX_JOINTS:
         raise InputError(f"a planar chain has 1 to {MAX_JOINTS} joints, got {joints}")
     piece, m = length / joints, mass / joints
@@ -432,8 +531,17 @@ def planar_chain_xml(joints: int, length: float = 1.0, mass: float = 1.0) -> str
             f'<body name="link{k + 1}" pos="{pos}"><joint name="joint{k + 1}" axis="0 -1 0" range="-170 170"/>'
             f'<geom type="capsule" fromto="0 0 0 {piece:.12g} 0 0" size="0.01" mass="{m:.12g}"/>{body}</body>'
         )
+    home = " ".join(["-90"] + ["0"] * (joints - 1))
+    curl = " ".join(["-30"] + [f"{120.0 / (joints - 1):.12g}"] * (joints - 1)) if joints > 1 else "0"
     return (
         f'<mujoco model="planar-{joints}"><compiler angle="degree" autolimits="true"/>'
         '<option gravity="0 0 -9.81"><flag contact="disable"/></option>'
-        f"<worldbody>{body}</worldbody></mujoco>"
+        f'<worldbody><site name="foot" pos="0 0 {-1.05 * length:.12g}"/>{body}</worldbody>'
+        f'<keyframe><key name="home" qpos="{_radians(home)}"/><key name="target" qpos="{_radians(curl)}"/></keyframe>'
+        "</mujoco>"
     )
+
+
+def _radians(degrees: str) -> str:
+    """A keyframe's qpos (MuJoCo reads a key's angles in radians, whatever the compiler's angle unit)."""
+    return " ".join(f"{np.radians(float(d)):.17g}" for d in degrees.split())

@@ -65,10 +65,10 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     settings["algorithm"] = OPTIMIZE
     cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
     with importing():
-        from ikbench.arm import Arm
+        from ikbench.robot import load_arm
         from ikbench.run import optimize_run
 
-    arm = Arm.load()
+    arm = load_arm(cfg.model)
     bar = Bar(None, "start")  # the total comes with the first refinement
     with Stop() as stop:
 
@@ -103,10 +103,10 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
         settings = settings_of(args, setting_options())
         cfg = make_config(settings)  # bad settings are refused before the model and the run are loaded
         with importing():
-            from ikbench.arm import Arm
+            from ikbench.robot import load_arm
             from ikbench.run import evolve
 
-        arm = Arm.load()
+        arm = load_arm(cfg.model)
         bar = Bar(cfg.generations + 1, "gen")
 
         def progress(record: Generation) -> None:

@@ -21,19 +21,21 @@ from typing import TYPE_CHECKING, Any, get_type_hints
 
 import numpy as np
 
+from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.evaluation import check_budget
 from ikbench.fitness import FITNESSES
 from ikbench.optimize import DEFAULT_STARTS
 from ikbench.problem import ENERGIES, Problem, check_problem
-from ikbench.schemas import Schema, integer, num, run_config_schema, text, vector
+from ikbench.robot import DEFAULT_MODEL, MODEL_CHOICES, load_arm
+from ikbench.schemas import Schema, integer, joint_vector, num, run_config_schema, text, vector
 from ikbench.solvers import DEFAULT_ALGORITHM, NAMES, registry
 from ikbench.solvers.base import MAX_GENERATIONS, Params
 from ikbench.trajectory import BOUNDARIES, evaluation_nodes
 
 if TYPE_CHECKING:
-    from ikbench.arm import Arm
     from ikbench.fitness import Objective
+    from ikbench.robot import AnyArm
 
 OPTIMIZE = "optimize"  # the reference optimiser's runs (ikbench optimize)
 EXTERNAL = "external"  # an optimiser outside ikbench, on a suite instance (ikbench.suite)
@@ -65,7 +67,7 @@ class RunConfig:
     """One run: what is solved, how it is scored, which algorithm with which parameters, the seed."""
 
     problem: Problem
-    start_deg: tuple[float, float, float, float]  # the start as given (degrees), as the log records it
+    start_deg: tuple[float, ...]  # the start as given (degrees, one per joint), as the log records it
     fitness: FitnessSettings
     algorithm: str = DEFAULT_ALGORITHM
     params: Params | None = None  # the algorithm's (None: the reference optimiser)
@@ -73,6 +75,7 @@ class RunConfig:
     starts: int = DEFAULT_STARTS  # the reference optimiser's first-phase starts (optimize, and grading)
     unused: tuple[tuple[str, Any], ...] = ()  # settings given that this algorithm does not take (logged)
     budget: int | None = None  # evaluations the search may spend, as set (None: the algorithm's own accounting)
+    model: str = DEFAULT_MODEL  # the arm: a shipped name or an MJCF file (:func:`ikbench.robot.load_arm`)
 
     @property
     def evaluation_budget(self) -> int | None:
@@ -139,6 +142,7 @@ class RunConfig:
             "sigma_energy_rule": f.sigma_energy_rule,
             "generations": self.generations,
             "budget": self.budget or 0,
+            "model": self.model,
             **(dataclasses.asdict(self.params) if self.params is not None else {}),
             **dict(self.unused),
         }
@@ -169,7 +173,7 @@ SETTING_SCHEMAS: dict[str, Schema] = {
     "fitness": text("fitness form (21)-(24)", FITNESSES),
     "energy": text("the optimised energy", tuple(ENERGIES)),
     "target": vector(3, "target position, m, world frame (origin at the shoulder)"),
-    "start": vector(4, "start configuration, degrees, per joint 1..4"),
+    "start": joint_vector("start configuration, degrees, one per joint (default: the report's, or the model's home)"),
     "lambda": num("energy weight of (21), in (0, 1)"),
     "samples": integer("N_s, samples of the trajectory"),
     "duration": num("T, s"),
@@ -185,19 +189,20 @@ SETTING_SCHEMAS: dict[str, Schema] = {
         "evaluations the search may spend (0: the algorithm's own, population x (generations + 1); "
         "optimize: no cap); given without generations, the budget alone ends a GA's run"
     ),
+    "model": text(f"the arm: {MODEL_CHOICES}"),
     **PARAM_SCHEMAS,
 }
 SETTING_NAMES: tuple[str, ...] = tuple(SETTING_SCHEMAS)
 # what the reference optimiser (ikbench optimize) takes: the problem, the seed, its starts and the budget
 OPTIMIZE_SETTINGS: tuple[str, ...] = (
     *("energy", "boundary", "target", "start", "samples", "duration", "quadrature"),
-    *("seed", "starts", "budget"),
+    *("seed", "starts", "budget", "model"),
 )
 # settings that take a number or the name of a rule (sigma_error = "silverman": Silverman's rule)
 RULE_OR_NUMBER = {"sigma_error": SIGMA_RULES[1], "sigma_energy": SIGMA_RULES[1]}
 CONFIG_FILE_ONLY = ("sigma_error_rule", "sigma_energy_rule")  # set by RULE_OR_NUMBER's values on the command line
 # ikbench.RunConfig, the /ikbench/config channel's (a log written before the budget setting lacks it)
-CONFIG_SCHEMA = run_config_schema(SETTING_SCHEMAS, optional=("budget",))
+CONFIG_SCHEMA = run_config_schema(SETTING_SCHEMAS, optional=("budget", "model"))
 
 
 def _number(name: str, value: object, *, integer: bool = False) -> float | int:
@@ -214,9 +219,10 @@ def _number(name: str, value: object, *, integer: bool = False) -> float | int:
     return float(value)
 
 
-def _vector(name: str, value: object, n: int) -> tuple[float, ...]:
-    if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray) or len(value) != n:
-        raise InputError(f"{name} must be {n} numbers, got {value!r}")
+def _vector(name: str, value: object, n: int, most: int) -> tuple[float, ...]:
+    if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray) or not n <= len(value) <= most:
+        count = f"{n}" if n == most else f"{n} to {most}"
+        raise InputError(f"{name} must be {count} numbers, got {str(value)[:200]}")
     return tuple(float(_number(f"{name}[{i}]", v)) for i, v in enumerate(value))
 
 
@@ -230,13 +236,17 @@ def _value(name: str, value: object) -> Any:
     """A setting's value checked against its schema's type (a number, a whole number, a choice, a vector)."""
     schema = SETTING_SCHEMAS[name]
     if schema["type"] == "string":
+        if "enum" not in schema:
+            if not isinstance(value, str) or not value or len(value) > 4096:
+                raise InputError(f"{name} must be a name or a file path, got {str(value)[:200]!r}")
+            return value
         return _choice(name, value, tuple(schema["enum"]))
     if schema["type"] == "array":
-        return _vector(name, value, schema["minItems"])
+        return _vector(name, value, schema["minItems"], schema["maxItems"])
     return _number(name, value, integer=schema["type"] == "integer")
 
 
-def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunConfig:
+def make_config(settings: Mapping[str, object], arm: AnyArm | None = None) -> RunConfig:
     """A checked :class:`RunConfig` from setting names to values (missing: defaults).
 
     Raises InputError naming the bad key or value and what is allowed: unknown keys, values of
@@ -263,10 +273,17 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
         own = registry().get(algorithm)
         if "generations" not in v and own is not None and own.params().generations:
             v["generations"] = MAX_GENERATIONS  # a GA given a budget alone runs until the budget is spent
-    start = v.get("start", (90.0, -30.0, 30.0, -20.0))
+    model = v.get("model", DEFAULT_MODEL)
+    if arm is None and model != DEFAULT_MODEL:
+        arm = load_arm(model)  # its home and its default target; the problem is checked against it
+    default_start, default_target = Arm.START_DEG, Arm.TARGET
+    if arm is not None and not arm.closed_form:
+        default_start = tuple(float(a) for a in np.degrees(arm.home()))
+        default_target = tuple(float(x) for x in arm.home_target())
+    start = v.get("start", default_start)
     problem = Problem(
         start=tuple(float(a) for a in np.radians(np.asarray(start, dtype=float))),
-        target=v.get("target", (1.0, 1.0, 2.0)),
+        target=v.get("target", default_target),
         samples=v.get("samples", 20),
         duration=v.get("duration", 1.0),
         boundary=v.get("boundary", "free"),
@@ -283,9 +300,22 @@ def make_config(settings: Mapping[str, object], arm: Arm | None = None) -> RunCo
             f"give a budget of at least {params.population} or a smaller population"
         )
     cfg = RunConfig(
-        problem, start, fitness, algorithm, params, v.get("seed", 0), v.get("starts", DEFAULT_STARTS), unused, budget
+        problem,
+        start,
+        fitness,
+        algorithm,
+        params,
+        v.get("seed", 0),
+        v.get("starts", DEFAULT_STARTS),
+        unused,
+        budget,
+        model,
     )
     _check(cfg)
+    if arm is None and len(start) != Arm.joints:
+        raise InputError(
+            f"start has {len(start)} angle(s); the arm {DEFAULT_MODEL} has {Arm.joints} joints (one angle each)"
+        )
     if arm is not None:
         check_problem(problem, arm, exact_reach=cfg.exact_reach)
     return cfg
@@ -372,8 +402,9 @@ def memory_estimate(cfg: RunConfig) -> int:
     points = p.samples if p.quadrature == 0 else p.quadrature * (p.samples - 1)
     population = cfg.params.population if cfg.params is not None else 8 * p.samples  # optimize: one gradient
     genes = int(getattr(cfg.params, "coefficients", 0))
-    ga = population * max(points, p.samples, genes) * 4 * 8 * _WORKING_COPIES
-    dense = (p.duration / 1e-3 + 1) * 4 * 8 * _DENSE_COPIES
+    joints = len(p.start)
+    ga = population * max(points, p.samples, genes) * joints * 8 * _WORKING_COPIES
+    dense = (p.duration / 1e-3 + 1) * joints * 8 * _DENSE_COPIES
     return int(max(ga, dense))
 
 

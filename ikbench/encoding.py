@@ -2,10 +2,12 @@
 
 An encoding is what every algorithm searching the same representation shares; how the
 genomes are varied is the algorithm's (:mod:`ikbench.solvers`). Trajectories follow the
-public convention ``(..., samples, 4)``, radians; a genome keeps its own layout.
+public convention ``(..., samples, n)`` (n joints: 4 on the report's arm), radians; a genome keeps
+its own layout. The ``4`` in the shapes below is the report's arm's n.
 
 - :class:`SplineEncoding`: the genome is the samples themselves ``(P, N, 4)``, joined by the
-  cubic spline (clamped for ``rest``); the start sample and theta_1's final sample are fixed.
+  cubic spline (clamped for ``rest``); the start sample and theta_1's final sample are fixed (on a
+  chain, the start sample alone).
   With exact reach the final sample is not a free gene: one more row ``[u, 0, 0, 0]`` after the
   N samples holds u in [0, 1], which places it on the target's IK set
   (:class:`~ikbench.inverse.ReachMap`), so every genome reaches the target to round-off. The
@@ -18,12 +20,12 @@ public convention ``(..., samples, 4)``, radians; a genome keeps its own layout.
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from ikbench.arm import Arm
-from ikbench.inverse import ReachMap, base_angles
+from ikbench.errors import InputError
+from ikbench.inverse import ReachMap
 from ikbench.operators import regularize, repair
 from ikbench.problem import Problem
 from ikbench.trajectory import (
@@ -37,6 +39,9 @@ from ikbench.trajectory import (
     rest_projection,
     time_grid,
 )
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 REACHES = ("penalty", "exact")
 
@@ -55,22 +60,28 @@ class Encoding(Protocol):
 class SplineEncoding:
     """Genome ``(P, N, 4)`` rad (``(P, N + 1, 4)`` with exact reach); q(t) a cubic spline through the samples."""
 
-    def __init__(self, problem: Problem, arm: Arm, reach: str = "penalty") -> None:
+    def __init__(self, problem: Problem, arm: AnyArm, reach: str = "penalty") -> None:
         self.problem = problem
         self.lower, self.upper = arm.lower, arm.upper
         self.start = np.asarray(problem.start, dtype=float)
         self.target = np.asarray(problem.target, dtype=float)
         n = self.n = problem.samples
+        joints = self.joints = arm.joints
         self.grid = evaluation_grid(n, problem.duration, problem.boundary, problem.quadrature)
         self._samples = evaluation_grid(n, problem.duration, problem.boundary, 0)
-        self.fixed = np.zeros((n, 4), dtype=bool)
+        self.fixed = np.zeros((n, joints), dtype=bool)
         self.fixed[0] = True
-        self.fixed[-1, 0] = True
         self._lower_rows, self._upper_rows = np.tile(self.lower, (n, 1)), np.tile(self.upper, (n, 1))  # per sample
-        self.values = np.zeros((n, 4))
+        self.values = np.zeros((n, joints))
         self.values[0] = self.start
-        self.values[-1, 0] = base_angles(self.target, self.start[0])[0]  # atan2(y, x)
-        self.reach_map = ReachMap(arm, self.target, self.start[0]) if reach == "exact" else None
+        for j, angle in arm.final_fixed(self.target, self.start).items():  # the 4-DOF arm's base: atan2(y, x)
+            self.fixed[-1, j], self.values[-1, j] = True, angle
+        self._free_end = ~self.fixed[-1]  # the final sample's entries a search vector holds
+        if reach == "exact" and not arm.closed_form:
+            raise InputError(
+                f"reach = exact needs the 4-DOF arm's closed-form IK set; on {arm.name} use reach = penalty"
+            )
+        self.reach_map = ReachMap(arm, self.target, self.start[0]) if reach == "exact" else None  # type: ignore[arg-type]
 
     @property
     def exact(self) -> bool:
@@ -85,7 +96,7 @@ class SplineEncoding:
         """Exact reach: the genome of samples ``(P, N, 4)`` whose final sample is rebuilt from ``u`` ``(P,)``."""
         assert self.reach_map is not None
         u = np.clip(u, 0.0, 1.0)
-        out = np.empty((len(samples), self.n + 1, 4))
+        out = np.empty((len(samples), self.n + 1, self.joints))
         out[:, : self.n] = self.repair(samples)
         out[:, self.n - 1] = self.reach_map.final(u)
         out[:, self.n] = 0.0
@@ -135,30 +146,31 @@ class SplineEncoding:
     # -- the genomes as box-bounded vectors ---------------------------------------------
     def box(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds ``(D,)`` of the search vector: the interior samples q_1..q_{N-2} (rad, in the joint
-        limits) and the end (u in [0, 1] with exact reach, else theta_2..theta_4 of the final sample)."""
+        limits) and the end (u in [0, 1] with exact reach, else the final sample's angles that the target does
+        not fix: theta_2..theta_4 on the 4-DOF arm, every joint on a chain)."""
         n = self.n
         inner_lo, inner_hi = np.tile(self.lower, n - 2), np.tile(self.upper, n - 2)
-        end_lo = np.zeros(1) if self.exact else self.lower[1:]
-        end_hi = np.ones(1) if self.exact else self.upper[1:]
+        end_lo = np.zeros(1) if self.exact else self.lower[self._free_end]
+        end_hi = np.ones(1) if self.exact else self.upper[self._free_end]
         return np.concatenate([inner_lo, end_lo]), np.concatenate([inner_hi, end_hi])
 
     def from_vectors(self, x: np.ndarray) -> np.ndarray:
         """The genomes of search vectors ``(P, D)``."""
-        n, p = self.n, len(x)
-        samples = np.empty((p, n, 4))
+        n, p, j = self.n, len(x), self.joints
+        samples = np.empty((p, n, j))
         samples[:, 0] = self.start
-        samples[:, 1:-1] = x[:, : 4 * (n - 2)].reshape(p, n - 2, 4)
+        samples[:, 1:-1] = x[:, : j * (n - 2)].reshape(p, n - 2, j)
         if self.exact:
             return self.reached(samples, x[:, -1])
-        samples[:, -1, 0] = self.values[-1, 0]
-        samples[:, -1, 1:] = x[:, -3:]
+        samples[:, -1] = self.values[-1]
+        samples[:, -1, self._free_end] = x[:, j * (n - 2) :]
         return self.repair(samples)
 
     def to_vectors(self, genome: np.ndarray) -> np.ndarray:
         """The search vectors ``(P, D)`` of genomes (the inverse of :meth:`from_vectors` on repaired genomes)."""
         n, p = self.n, len(genome)
-        inner = genome[:, 1 : n - 1].reshape(p, 4 * (n - 2))
-        end = genome[:, n, :1] if self.exact else genome[:, n - 1, 1:]
+        inner = genome[:, 1 : n - 1].reshape(p, self.joints * (n - 2))
+        end = genome[:, n, :1] if self.exact else genome[:, n - 1, self._free_end]
         return np.concatenate([inner, end], axis=1)
 
     def middle_vector(self) -> np.ndarray:
@@ -169,15 +181,15 @@ class SplineEncoding:
             final = self.reach_map.final(np.array([0.5]))
             samples = blend(self.start, final, t, self.problem.boundary)[0]
             return np.concatenate([samples[1:-1].ravel(), [0.5]])
-        final = np.concatenate([[self.values[-1, 0]], 0.5 * (self.lower[1:] + self.upper[1:])])
+        final = np.where(self._free_end, 0.5 * (self.lower + self.upper), self.values[-1])
         samples = blend(self.start, final[None], t, self.problem.boundary)[0]
-        return np.concatenate([samples[1:-1].ravel(), final[1:]])
+        return np.concatenate([samples[1:-1].ravel(), final[self._free_end]])
 
 
 class PolynomialEncoding:
     """Genome ``(P, N_T, 4)``: coefficient m (1..N_T) of t^m (t in s) for each joint."""
 
-    def __init__(self, problem: Problem, arm: Arm, coefficients: int) -> None:
+    def __init__(self, problem: Problem, arm: AnyArm, coefficients: int) -> None:
         self.problem = problem
         self.coefficients = coefficients
         self.lower, self.upper = arm.lower, arm.upper

@@ -30,10 +30,10 @@ import numpy as np
 from ikbench.errors import InputError
 
 if TYPE_CHECKING:
-    from ikbench.arm import Arm
     from ikbench.encoding import Encoding
     from ikbench.fitness import Objective, Scores
     from ikbench.problem import Problem
+    from ikbench.robot import AnyArm
 
 REPORT_BUDGET = 15_300  # the report's evaluations: population 300 x (50 generations + 1)
 MAX_BUDGET = 10_000_000  # a run's anytime record is held in memory
@@ -164,7 +164,7 @@ class EvaluatedProblem:
     """A problem on an arm, scored by ``objective`` through ``encoding``, every evaluation claimed from
     ``evaluations``, watched by ``observers``."""
 
-    arm: Arm
+    arm: AnyArm
     problem: Problem
     objective: Objective
     encoding: Encoding

@@ -19,7 +19,7 @@ import numpy as np
 from ikbench.errors import InputError
 
 if TYPE_CHECKING:
-    from ikbench.arm import Arm
+    from ikbench.robot import AnyArm
     from ikbench.runlog import RunLog
 
 
@@ -191,7 +191,7 @@ def _views(points: np.ndarray, theta1: float | np.ndarray) -> tuple[View, View]:
     return View(np.atleast_1d(_in_plane(points, theta1)), points[:, 2]), View(points[:, 0], points[:, 1])
 
 
-def joints_figure(run: RunLog, arm: Arm) -> JointsFigure:
+def joints_figure(run: RunLog, arm: AnyArm) -> JointsFigure:
     """The joint angles of the run's latest trajectory."""
     from ikbench.runlog import sampled
     from ikbench.trajectory import trajectory_from_dict
@@ -211,7 +211,7 @@ def joints_figure(run: RunLog, arm: Arm) -> JointsFigure:
     )
 
 
-def arm_figure(run: RunLog, arm: Arm) -> ArmFigure:
+def arm_figure(run: RunLog, arm: AnyArm) -> ArmFigure:
     """The arm at the start and at the end of the run's latest trajectory, with the target."""
     from ikbench.problem import distance_mm
     from ikbench.runlog import sampled
@@ -301,7 +301,7 @@ def front_figure(run: RunLog) -> FrontFigure:
     )
 
 
-def run_figures(run: RunLog, arm: Arm | None = None) -> dict[str, object]:
+def run_figures(run: RunLog, arm: AnyArm | None = None) -> dict[str, object]:
     """Every figure of a run, by file name: ``joints.png``, ``arm.png``, ``convergence.png`` and, for a run
     with fronts, ``front.png``. ``arm``: the arm of the log's attached model (read from it if not given)."""
     from ikbench.runlog import TOPIC_FRONT

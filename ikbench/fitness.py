@@ -12,12 +12,16 @@ grid (the samples, or Gauss-Legendre nodes: :class:`ikbench.trajectory.Evaluatio
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ikbench.arm import Arm, integral_rms, torque_rms_of
+from ikbench.arm import integral_rms, torque_rms_of
 from ikbench.problem import ENERGIES, Energy
 from ikbench.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 FITNESSES = ("mse", "inverse", "correntropy")
 MAXIMISED = {"mse": False, "inverse": True, "correntropy": True}
@@ -95,7 +99,7 @@ class Objective:
     # The solvers' arrays are well-formed by construction: the arm's unchecked inner functions
     # save the per-call checks in the GA's hot loop (they were a tenth of its time).
     def energies(
-        self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, optimised: np.ndarray | None = None
+        self, arm: AnyArm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, optimised: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """Simple energy (20) and torque RMS (18, N m) of trajectories on the grid ``(P, M, 4)`` -> ``(P,)`` each.
 
@@ -111,16 +115,16 @@ class Objective:
         )
         return simple, rms
 
-    def energy_of(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    def energy_of(self, arm: AnyArm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """The optimised energy of trajectories on the grid ``(P, M, 4)`` -> ``(P,)``."""
         return self.energy_kind.value(arm, q, qd, qdd, self.grid_weights)
 
-    def error_of(self, arm: Arm, final: np.ndarray) -> np.ndarray:
+    def error_of(self, arm: AnyArm, final: np.ndarray) -> np.ndarray:
         """e = |r_target - r(theta(T))|^2 (m^2) of final configurations ``(P, 4)`` -> ``(P,)``."""
         diff = arm.effector_unchecked(final) - self.target
         return (diff * diff).sum(-1)
 
-    def evaluate(self, arm: Arm, final: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> Scores:
+    def evaluate(self, arm: AnyArm, final: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> Scores:
         """Scores of a population: final configurations ``(P, 4)`` rad, trajectories on the grid ``(P, M, 4)``."""
         error = self.error_of(arm, final)
         energy = self.energy_of(arm, q, qd, qdd)
@@ -136,7 +140,7 @@ class Objective:
 DENSE_STEP_S = 1e-3  # the dense grid of torque_rms_dense (SPEC: a 1 ms grid)
 
 
-def dense_torque_rms(arm: Arm, trajectory: Trajectory, step: float = DENSE_STEP_S) -> float:
+def dense_torque_rms(arm: AnyArm, trajectory: Trajectory, step: float = DENSE_STEP_S) -> float:
     """Torque RMS (N m) of q(t) on a ``step`` grid over [0, T], integral form by the trapezoidal rule.
 
     What the arm really needs between the samples: the figure to set beside any energy

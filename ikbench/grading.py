@@ -24,13 +24,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, overload
 
 from ikbench import __version__
-from ikbench.arm import Arm
 from ikbench.fitness import dense_torque_rms
 from ikbench.optimize import DEFAULT_STARTS
 from ikbench.problem import REACHED_M, Problem, distance_mm
 
 if TYPE_CHECKING:
     from ikbench.optimize import Optimum
+    from ikbench.robot import AnyArm
 
 COMPARABLE_MM = REACHED_M * 1000.0  # a result farther than this from the target is not comparable to E*
 CACHE_FORMAT = 7  # bumped when a search finds other optima for the same key (CHANGELOG)
@@ -44,7 +44,7 @@ def cache_dir() -> Path:
     return root / "ikbench" / "reference"
 
 
-def cache_key(problem: Problem, arm: Arm, starts: int, seed: int) -> str:
+def cache_key(problem: Problem, arm: AnyArm, starts: int, seed: int) -> str:
     """The hash of everything a reference optimum depends on."""
     ident = {
         "format": CACHE_FORMAT,
@@ -57,7 +57,7 @@ def cache_key(problem: Problem, arm: Arm, starts: int, seed: int) -> str:
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:32]
 
 
-def optimum_record(arm: Arm, opt: Optimum) -> dict:
+def optimum_record(arm: AnyArm, opt: Optimum) -> dict:
     """What is kept of an optimum: its figures, how it was searched, the baseline and its samples."""
     return {
         "problem": opt.problem.to_dict(),
@@ -76,11 +76,11 @@ def optimum_record(arm: Arm, opt: Optimum) -> dict:
 
 @overload
 def reference_optimum(
-    arm: Arm, problem: Problem, starts: int = ..., seed: int = ..., use_cache: bool = ..., should_stop: None = None
+    arm: AnyArm, problem: Problem, starts: int = ..., seed: int = ..., use_cache: bool = ..., should_stop: None = None
 ) -> dict: ...
 @overload
 def reference_optimum(
-    arm: Arm,
+    arm: AnyArm,
     problem: Problem,
     starts: int = ...,
     seed: int = ...,
@@ -88,7 +88,7 @@ def reference_optimum(
     should_stop: Callable[[], bool] | None = ...,
 ) -> dict | None: ...
 def reference_optimum(
-    arm: Arm,
+    arm: AnyArm,
     problem: Problem,
     starts: int = DEFAULT_STARTS,
     seed: int = 0,

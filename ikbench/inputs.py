@@ -14,14 +14,17 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ikbench.arm import Arm
 from ikbench.config import CONFIG_SCHEMA, RunConfig, make_config
 from ikbench.errors import InputError
+from ikbench.robot import DEFAULT_MODEL, arm_from_xml
 from ikbench.runlog import TOPIC_BEST, TOPIC_CONFIG, TOPIC_GENERATION, TOPIC_RESULT, RunLog, read_run
 from ikbench.schemas import SCHEMAS
 from ikbench.trajectory import time_grid
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 LIMIT_SLACK = 1e-6  # rad: a logged angle this far past a joint limit is round-off, farther is not a plan
 # A logged velocity or acceleration beyond these is no plan: the settings' extremes (1000 samples in 0.01 s,
@@ -52,7 +55,7 @@ def _finite(value: Any, where: str) -> None:
             _finite(v, f"{where}/{i}")
 
 
-def checked_run(path: str | Path) -> tuple[RunLog, RunConfig, Arm]:
+def checked_run(path: str | Path) -> tuple[RunLog, RunConfig, AnyArm]:
     """A run log read and checked, its config as a checked :class:`RunConfig` and the arm of its attached
     model; InputError naming the file, the channel and the field otherwise."""
     run = read_run(path)
@@ -77,15 +80,15 @@ def checked_run(path: str | Path) -> tuple[RunLog, RunConfig, Arm]:
     return run, cfg, arm
 
 
-def attached_arm(run: RunLog) -> Arm:
+def attached_arm(run: RunLog) -> AnyArm:
     """The arm of the model a log carries; InputError naming the file if it cannot be used."""
     try:
-        return Arm.from_xml(run.model_xml)
+        return arm_from_xml(run.model_xml, str(run.config.get("model", DEFAULT_MODEL)))
     except ValueError as exc:
         raise InputError(f"{run.path}: the attached model cannot be used ({str(exc)[:300]})") from None
 
 
-def _check_trajectory(message: dict, cfg: RunConfig, arm: Arm, where: str) -> None:
+def _check_trajectory(message: dict, cfg: RunConfig, arm: AnyArm, where: str) -> None:
     """The trajectory a reader will rebuild and replay: of the config's duration and samples, every
     angle finite and within the joint limits of the attached model."""
     rep = message["representation"]
@@ -105,6 +108,12 @@ def _check_trajectory(message: dict, cfg: RunConfig, arm: Arm, where: str) -> No
     if rows is not None and len(rows) != p.samples:
         raise InputError(f"{where}: samples has {len(rows)} entries, the config {p.samples}")
     rows = rows or []
+    vectors = [(f"knots[{k}]/q", r["q"]) for k, r in enumerate(rep.get("knots", []))]
+    vectors += [(f"coefficients[{k}]/a", r["a"]) for k, r in enumerate(rep.get("coefficients", []))]
+    vectors += [(f"samples[{k}]/{f}", r[f]) for k, r in enumerate(rows) for f in ("q", "qd", "qdd", "torque") if f in r]
+    for name, vector in vectors:
+        if len(vector) != arm.joints:
+            raise InputError(f"{where}: {name} has {len(vector)} entries; the attached arm has {arm.joints} joints")
     for k, (row, t) in enumerate(zip(rows, time_grid(p.samples, p.duration)[: len(rows)], strict=True)):
         if not math.isclose(row["t"], t, rel_tol=1e-9, abs_tol=1e-12 * p.duration):
             raise InputError(f"{where}: samples[{k}]/t = {row['t']} s is not the config's sample time {t:.12g} s")

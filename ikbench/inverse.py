@@ -11,10 +11,14 @@ places it. So every configuration at the target is (branch, elbow, phi).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ikbench.arm import Arm
+from ikbench.arm import Arm, base_angles
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 BRANCHES = ("front", "back")  # theta_1 towards the target, or pi away from it (reaching back)
 ELBOWS = (1.0, -1.0)  # sign of theta_3
@@ -22,14 +26,6 @@ ELBOWS = (1.0, -1.0)  # sign of theta_3
 
 def _wrap(x: np.ndarray) -> np.ndarray:
     return (x + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def base_angles(target: np.ndarray, start_base: float) -> tuple[float, float]:
-    """theta_1 (rad) of the front and back branches; a target on the vertical axis keeps ``start_base``."""
-    on_axis = target[0] == 0.0 and target[1] == 0.0
-    front = float(start_base) if on_axis else float(np.arctan2(target[1], target[0]))
-    back = front - np.pi if front > 0 else front + np.pi
-    return front, float(back)
 
 
 def planar_ik(
@@ -119,6 +115,28 @@ def ik_set(arm: Arm, target: np.ndarray, start_base: float, resolution: int = 72
     return IKSet(
         np.concatenate(qs), np.concatenate(branches), np.concatenate(elbows), np.concatenate(phis), bases, plane
     )
+
+
+IK_DRAWS = 64  # a chain's numerical IK: random configurations it starts from, besides the start and the middle
+
+
+def ik_solutions(arm: AnyArm, target: np.ndarray, start: np.ndarray) -> IKSet:
+    """Configurations within the limits that put the effector at ``target`` (m): on the 4-DOF arm its
+    closed-form set (:func:`ik_set`); on a chain the distinct numerical solutions (1e-3 rad apart) from the
+    ``start``, the middle of the ranges and :data:`IK_DRAWS` seeded draws, nearest the start first (one
+    branch and elbow: a chain's redundancy has no closed-form labels)."""
+    start = np.asarray(start, dtype=float)
+    if arm.closed_form:
+        return ik_set(arm, target, float(start[0]))  # type: ignore[arg-type]
+    n = arm.joints
+    draws = np.random.default_rng(0).uniform(np.maximum(arm.lower, -np.pi), np.minimum(arm.upper, np.pi), (IK_DRAWS, n))
+    q, reached = arm.inverse(np.asarray(target, dtype=float), np.vstack([start, 0.5 * (arm.lower + arm.upper), draws]))  # type: ignore[union-attr]
+    found: list[np.ndarray] = []
+    for candidate in sorted(q[reached], key=lambda c: float(np.abs(c - start).sum())):
+        if all(np.abs(candidate - f).max() > 1e-3 for f in found):
+            found.append(candidate)
+    k = len(found)
+    return IKSet(np.array(found).reshape(k, n), np.zeros(k, int), np.ones(k), np.zeros(k))
 
 
 class ReachMap:

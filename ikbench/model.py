@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -13,6 +14,7 @@ if TYPE_CHECKING:
     import mujoco
 
 MODEL_NAME = "arm4dof.xml"
+MAX_JOINTS = 64  # an arm's joints (a chain's, :mod:`ikbench.chain`; the suite's family goes to 40)
 
 
 SHIPPED_ARMS = {"arm4dof": "effector", "panda": "attachment_site", "ur5e": "attachment_site"}  # name -> effector
@@ -68,6 +70,123 @@ def body_inertia(model: mujoco.MjModel, body: int) -> np.ndarray:
     """The 3 x 3 inertia tensor (kg m^2) of ``body`` about its centre of mass, in the body's frame."""
     rot = rotation_of(model.body_iquat[body])
     return rot @ np.diag(model.body_inertia[body]) @ rot.T
+
+
+EFFECTOR_SITES = ("effector", "attachment_site")  # an arm's effector: the first of these sites it has
+
+
+@dataclass(frozen=True)
+class BodyFrame:
+    """One body of a model as a frame of the drawn arm: where it hangs at q = 0 and what turns it."""
+
+    body: int  # MuJoCo's body id
+    name: str
+    parent: str  # its parent body's name ("world": on the world)
+    position: np.ndarray  # (3,) in the parent's frame, m
+    quaternion: np.ndarray  # (4,) w, x, y, z in the parent's frame
+    joint: int  # its hinge's id, -1: welded to its parent
+    axis: np.ndarray  # (3,) the hinge's axis in its own frame (zeros when welded)
+    anchor: np.ndarray  # (3,) the hinge's anchor in its own frame, m
+
+
+def body_frames(model: mujoco.MjModel) -> list[BodyFrame]:
+    """Every body but the world, in the model's order, as frames: a hinge turns its body about the anchor, a
+    body without a joint is welded to its parent. What the run log's frames and its URDF are made of."""
+    import mujoco
+
+    def name(b: int) -> str:
+        return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}"
+
+    out = []
+    for b in range(1, model.nbody):
+        welded = model.body_jntnum[b] == 0
+        j = -1 if welded else int(model.body_jntadr[b])
+        out.append(
+            BodyFrame(
+                b,
+                name(b),
+                name(int(model.body_parentid[b])) if model.body_parentid[b] else "world",
+                np.array(model.body_pos[b], dtype=float),
+                np.array(model.body_quat[b], dtype=float),
+                j,
+                np.zeros(3) if welded else np.array(model.jnt_axis[j], dtype=float),
+                np.zeros(3) if welded else np.array(model.jnt_pos[j], dtype=float),
+            )
+        )
+    return out
+
+
+STICK_RADIUS_M = 0.03  # a drawn link of a model without visual capsules, at most (and a tenth of its length)
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """A capsule that draws a link, in its body's frame (m): along the z of ``quaternion`` (w, x, y, z)."""
+
+    centre: np.ndarray
+    quaternion: np.ndarray
+    radius: float
+    half_length: float
+    name: str
+    rgba: tuple[float, float, float, float]
+
+
+STICK_RGBA = (0.6, 0.62, 0.66, 1.0)
+
+
+def link_capsules(model: mujoco.MjModel, body: int) -> list[Capsule]:
+    """What draws ``body``: its visual capsules (geom group 1); in a model with none (the Menagerie arms are
+    drawn from meshes it does not carry, a generated chain has collision capsules only), a stick from its
+    origin to each child's and to the effector site on it."""
+    import mujoco
+
+    capsule = mujoco.mjtGeom.mjGEOM_CAPSULE
+    visual = [g for g in range(model.ngeom) if model.geom_group[g] == 1 and model.geom_type[g] == capsule]
+    if visual:
+        return [
+            Capsule(
+                model.geom_pos[g].copy(),
+                model.geom_quat[g].copy(),
+                float(model.geom_size[g][0]),
+                float(model.geom_size[g][1]),
+                mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}",
+                tuple(float(c) for c in model.geom_rgba[g]),  # type: ignore[arg-type]
+            )
+            for g in visual
+            if model.geom_bodyid[g] == body
+        ]
+    body_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body) or f"body{body}"
+    ends = [model.body_pos[c] for c in range(1, model.nbody) if model.body_parentid[c] == body]
+    ends += [model.site_pos[s] for s in range(model.nsite) if model.site_bodyid[s] == body and s == _effector_or(model)]
+    out = []
+    for end in ends:
+        length = float(np.linalg.norm(end))
+        if length < 1e-9:
+            continue
+        quat = np.zeros(4)
+        mujoco.mju_quatZ2Vec(quat, np.asarray(end, dtype=float) / length)  # the capsule's z along the stick
+        radius = min(STICK_RADIUS_M, 0.1 * length)
+        name = f"{body_name}_stick{len(out)}"
+        out.append(Capsule(0.5 * np.asarray(end, dtype=float), quat, radius, 0.5 * length, name, STICK_RGBA))
+    return out
+
+
+def _effector_or(model: mujoco.MjModel) -> int:
+    try:
+        return effector_site(model)
+    except ValueError:
+        return -1
+
+
+def effector_site(model: mujoco.MjModel) -> int:
+    """The id of the model's effector site (:data:`EFFECTOR_SITES`); ValueError if it has none."""
+    import mujoco
+
+    for site in EFFECTOR_SITES:
+        k = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+        if k >= 0:
+            return k
+    raise ValueError(f"the model has no site named {' or '.join(EFFECTOR_SITES)} to be the effector")
 
 
 def inverse_dynamics(model: mujoco.MjModel, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:

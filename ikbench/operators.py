@@ -85,10 +85,11 @@ def cga_initialize(
     the limits; the others end at ``final``. A in [-3|D|, 3|D|], D = final - start.
     Returns ``(P, N, 4)`` rad, before :func:`repair`.
     """
-    end = np.where(free_final, rng.uniform(lower, upper, (population, 4)), final)
+    joints = len(start)
+    end = np.where(free_final, rng.uniform(lower, upper, (population, joints)), final)
     delta = end - start
-    amplitude = rng.uniform(-3.0, 3.0, (population, 4)) * np.abs(delta)
-    mu, sigma = _bump_parameters(rng, (population, 4), samples)
+    amplitude = rng.uniform(-3.0, 3.0, (population, joints)) * np.abs(delta)
+    mu, sigma = _bump_parameters(rng, (population, joints), samples)
     i = _index(samples)
     if shape == "gauss":
         ramp = start + delta[:, None, :] * (i - 1.0) / (samples - 1.0)

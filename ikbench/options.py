@@ -41,10 +41,13 @@ def setting_options(command: str = "evolve") -> dict[str, tuple[str, dict]]:
         kwargs: dict[str, Any] = {"help": schema["description"].replace("%", "%%")}
         if name in RULE_OR_NUMBER:
             kwargs.update(type=number_or_rule, metavar=f"S|{RULE_OR_NUMBER[name]}")
-        elif schema["type"] == "string":  # evolve runs the registered algorithms (optimize is its own command)
+        elif schema["type"] == "string" and "enum" in schema:  # evolve runs the algorithms (optimize its own)
             kwargs["choices"] = list(ALGORITHMS) if name == "algorithm" else list(schema["enum"])
+        elif schema["type"] == "string":
+            kwargs.update(metavar=name.upper())
         elif schema["type"] == "array":
-            kwargs.update(nargs=schema["minItems"], type=float, metavar=name.upper())
+            fixed = schema["minItems"] == schema["maxItems"]
+            kwargs.update(nargs=schema["minItems"] if fixed else "+", type=float, metavar=name.upper())
         else:
             kwargs["type"] = int if schema["type"] == "integer" else float
         options["--" + name.replace("_", "-")] = (name, kwargs)

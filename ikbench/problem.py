@@ -12,7 +12,6 @@ pullback, and the summary field that reports it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -22,7 +21,7 @@ from ikbench.arm import torque_rms_of
 from ikbench.errors import InputError
 
 if TYPE_CHECKING:
-    from ikbench.arm import Arm
+    from ikbench.robot import AnyArm
 
 REACHED_M = 1e-3  # a result this close to the target reaches it (grading's "comparable", NSGA-II's pick)
 FEASIBLE_M = 1e-6  # the reference optimiser's feasibility: the effector within 1 micrometre (e <= 1e-12 m^2)
@@ -67,29 +66,26 @@ class Problem:
         return Problem(**{**self.__dict__, "samples": samples})
 
 
-def check_problem(problem: Problem, arm: Arm, exact_reach: bool = False) -> None:
-    """InputError unless the start is within the joint limits and the target within reach (at most
-    L2 + L3 + L4 from the shoulder, not below the foot of the base); with ``exact_reach`` (the
-    optimiser, the exact-reach encoding) also unless a configuration within the limits puts the
-    effector on the target."""
+def check_problem(problem: Problem, arm: AnyArm, exact_reach: bool = False) -> None:
+    """InputError unless the start has one angle per joint, within the joint limits, and the target is
+    within reach (:meth:`~ikbench.arm.Arm.refuse_target`); with ``exact_reach`` (the optimiser, the
+    exact-reach encoding) also unless a configuration within the limits puts the effector on the
+    target (the 4-DOF arm's closed-form IK set, a chain's numerical IK)."""
+    if len(problem.start) != arm.joints:
+        raise InputError(
+            f"start has {len(problem.start)} angle(s); the arm {arm.name} has {arm.joints} joints (one angle each)"
+        )
     lo, hi = np.degrees(arm.lower), np.degrees(arm.upper)
     start = np.degrees(np.asarray(problem.start, dtype=float))
     for i, (v, a, b) in enumerate(zip(start, lo, hi, strict=True)):
         if not a - 1e-9 <= v <= b + 1e-9:
             raise InputError(f"start angle {i + 1} = {v:.12g} deg is outside the joint limits [{a:g}, {b:g}] deg")
     target = np.asarray(problem.target, dtype=float)
-    distance = math.hypot(*problem.target)  # no overflow warning for a huge target
-    if distance > arm.reach + 1e-12:
-        raise InputError(
-            f"target {list(problem.target)} is {distance:.4g} m from the shoulder; "
-            f"the arm reaches {arm.reach:g} m (L2+L3+L4)"
-        )
-    if target[2] < -arm.lengths[0]:
-        raise InputError(f"target z = {target[2]:g} m is below the foot of the base (z >= {-arm.lengths[0]:g} m)")
+    arm.refuse_target(target)
     if exact_reach:
-        from ikbench.inverse import ik_set
+        from ikbench.inverse import ik_solutions
 
-        if len(ik_set(arm, target, problem.start[0]).q) == 0:
+        if not len(ik_solutions(arm, target, np.asarray(problem.start)).q):
             raise InputError(
                 f"target {list(problem.target)} m cannot be reached exactly: no configuration within the joint "
                 "limits puts the effector there (reach penalty lets the GA approach it)"
@@ -109,18 +105,20 @@ class Energy:
     label: str  # for figure axes
     least_squares: bool  # the objective is a sum of squares (a Gauss-Newton preconditioner applies)
 
-    def value(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
+    def value(
+        self, arm: AnyArm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray | None
+    ) -> np.ndarray:
         """The energy of trajectories on a grid ``(..., M, 4)`` -> ``(...)``; ``weights`` ``(M,)`` the grid's
         (None: the plain mean over the points)."""
         raise NotImplementedError
 
     def objective(
-        self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
+        self, arm: AnyArm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
     ) -> tuple[float, Gradients]:
         """What the optimiser minimises for one trajectory on its grid ``(M, 4)``, and its gradients."""
         raise NotImplementedError
 
-    def widths(self, scale: float, arm: Arm) -> tuple[float | None, ...]:
+    def widths(self, scale: float, arm: AnyArm) -> tuple[float | None, ...]:
         """The continuation of the objective's smoothing (None: not smoothed), from the start's ``scale``."""
         return (None,)
 
@@ -130,11 +128,13 @@ class TorqueRMS(Energy):
 
     name, field, label, least_squares = "torque-rms", "torque_rms", "torque RMS [N m]", True
 
-    def value(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
+    def value(
+        self, arm: AnyArm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray | None
+    ) -> np.ndarray:
         return torque_rms_of(arm.torques_unchecked(q, qd, qdd), weights)
 
     def objective(
-        self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
+        self, arm: AnyArm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
     ) -> tuple[float, Gradients]:
         tau, pull = arm.torques_vjp(q, qd, qdd)
         gradients = pull(2.0 * weights[:, None] * tau)  # d f / d tau_k = 2 w_k tau_k
@@ -151,11 +151,13 @@ class SimpleEnergy(Energy):
 
     name, field, label, least_squares = "simple", "simple_energy", "simple energy", False
 
-    def value(self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
+    def value(
+        self, arm: AnyArm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray | None
+    ) -> np.ndarray:
         return arm.simple_energy_unchecked(q, qd)
 
     def objective(
-        self, arm: Arm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
+        self, arm: AnyArm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
     ) -> tuple[float, Gradients]:
         assert width is not None, "the simple energy's objective is smoothed"
         m = arm.masses[1:]
@@ -169,7 +171,7 @@ class SimpleEnergy(Energy):
         gq, gqd = pull(gv)
         return float((m * root).sum()), (gq, gqd, None)
 
-    def widths(self, scale: float, arm: Arm) -> tuple[float | None, ...]:
+    def widths(self, scale: float, arm: AnyArm) -> tuple[float | None, ...]:
         m_total = float(arm.masses[1:].sum())
         return tuple(e * scale / m_total for e in _SMOOTHING)
 

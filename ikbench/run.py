@@ -11,16 +11,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.config import RunConfig
 from ikbench.errors import InputError
 from ikbench.evaluation import EvaluatedProblem, Evaluations, Observer
 from ikbench.fitness import dense_torque_rms
 from ikbench.problem import FEASIBLE_M, check_problem, distance_mm
+from ikbench.robot import load_arm
 from ikbench.runlog import (
     TOPIC_START,
     foxglove_layout,
@@ -42,6 +42,9 @@ from ikbench.standby import Standby, plotting_beside
 from ikbench.summary import RunSummary
 from ikbench.trajectory import SplineTrajectory, spline_operators
 from ikbench.workers import worker_count
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 
 class Progress(Observer):
@@ -80,7 +83,7 @@ def _with_figures(
     return summary
 
 
-def _summary(cfg: RunConfig, arm: Arm, best: Best, status: str, log_path: Path) -> RunSummary:
+def _summary(cfg: RunConfig, arm: AnyArm, best: Best, status: str, log_path: Path) -> RunSummary:
     """What every run summary has (evolve and optimize): the settings and the best trajectory's figures."""
     p = cfg.problem
     return RunSummary(
@@ -123,7 +126,7 @@ def _algorithm_params(cfg: RunConfig) -> Params:
 
 
 def evaluated_problem(
-    cfg: RunConfig, arm: Arm, algorithm: Algorithm, evaluations: Evaluations | None = None
+    cfg: RunConfig, arm: AnyArm, algorithm: Algorithm, evaluations: Evaluations | None = None
 ) -> EvaluatedProblem:
     """What ``cfg``'s search evaluates: its problem on ``arm``, its objective over ``algorithm``'s encoding,
     counted in ``evaluations`` (default: a new counter holding the config's budget)."""
@@ -133,7 +136,7 @@ def evaluated_problem(
 
 def search(
     cfg: RunConfig,
-    arm: Arm,
+    arm: AnyArm,
     observers: Sequence[Observer] = (),
     should_stop: Callable[[], bool] | None = None,
     problem: Callable[[Algorithm], EvaluatedProblem] | None = None,
@@ -153,7 +156,7 @@ def search(
 def evolve(
     cfg: RunConfig,
     out_dir: str | Path | None = None,
-    arm: Arm | None = None,
+    arm: AnyArm | None = None,
     command_line: list[str] | None = None,
     progress: Callable[[Generation], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
@@ -174,7 +177,7 @@ def evolve(
     _algorithm_params(cfg)  # refused before the log is made
     budget = cfg.evaluation_budget
     with plotting_beside(figures) as painter:
-        arm = arm or Arm.load()
+        arm = arm or load_arm(cfg.model)
         check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach or reference)  # grading needs E*
         log_path = claim_log(cfg, out_dir)
         with open_run_log(log_path, arm, cfg, command_line) as log:
@@ -195,7 +198,7 @@ def evolve(
         return _with_figures(summary, log_path, painter, on_summary)
 
 
-def bests_of_samples(cfg: RunConfig, arm: Arm, samples: np.ndarray, fitness: Sequence[float]) -> list[Best]:
+def bests_of_samples(cfg: RunConfig, arm: AnyArm, samples: np.ndarray, fitness: Sequence[float]) -> list[Best]:
     """The :class:`Best` records of the splines through ``samples`` ``(K, N, 4)`` rad, with their
     ``fitness`` values ``(K,)``, scored on ``cfg``'s grid in one batch."""
     from ikbench.encoding import SplineEncoding
@@ -224,7 +227,7 @@ def bests_of_samples(cfg: RunConfig, arm: Arm, samples: np.ndarray, fitness: Seq
 
 def record_run(
     cfg: RunConfig,
-    arm: Arm,
+    arm: AnyArm,
     history: Sequence[tuple[Generation, Best]],
     best: Best,
     extra: dict,
@@ -247,7 +250,7 @@ def record_run(
 def optimize_run(
     cfg: RunConfig,
     out_dir: str | Path | None = None,
-    arm: Arm | None = None,
+    arm: AnyArm | None = None,
     command_line: list[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
@@ -276,7 +279,7 @@ def optimize_run(
 
     budget = cfg.evaluation_budget if budget is None else budget
     with plotting_beside(figures) as painter:
-        arm = arm or Arm.load()
+        arm = arm or load_arm(cfg.model)
         check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach)
         workers = worker_count(workers)
         log_path = claim_log(cfg, out_dir)

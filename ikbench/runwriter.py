@@ -13,11 +13,10 @@ from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager, suppress
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.config import CONFIG_SCHEMA, RunConfig
 from ikbench.errors import InputError
 from ikbench.evaluation import Observer
@@ -42,6 +41,9 @@ from ikbench.summary import RunSummary
 from ikbench.trajectory import Trajectory, time_grid
 from ikbench.urdf import urdf_of
 
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
+
 RUN_LOG_NAME = "run.mcap"
 PROGRESS_EVERY = 10  # generations between /log progress events
 
@@ -56,7 +58,7 @@ def default_out_dir(cfg: RunConfig, root: str | Path = "runs") -> Path:
     return out
 
 
-def trajectory_message(best: Best, cfg: RunConfig, arm: Arm, generation: int | None = None) -> dict:
+def trajectory_message(best: Best, cfg: RunConfig, arm: AnyArm, generation: int | None = None) -> dict:
     """``ikbench.Trajectory``: the representation and the figures; the result (no ``generation``) also
     carries t, q, qd, qdd and the analytic torques at the samples (SI, rad).
 
@@ -103,7 +105,7 @@ class RunLogObserver(Observer):
     stamped by its evaluations of the run's ``budget`` (:func:`search_time`), or, with no budget, by
     its index of the ``generations`` the run may take."""
 
-    def __init__(self, log: McapLog, cfg: RunConfig, arm: Arm, budget: int | None, generations: int = 1) -> None:
+    def __init__(self, log: McapLog, cfg: RunConfig, arm: AnyArm, budget: int | None, generations: int = 1) -> None:
         self.log, self.cfg, self.arm = log, cfg, arm
         self.budget = None if budget is None else max(int(budget), 1)
         self.generations = max(int(generations), 1)
@@ -168,7 +170,7 @@ def run_metadata(summary: Mapping[str, Any]) -> dict[str, object]:
     return out
 
 
-def playback(log: McapLog, arm: Arm, trajectory: Trajectory, target: np.ndarray, scene: ArmScene) -> None:
+def playback(log: McapLog, arm: AnyArm, trajectory: Trajectory, target: np.ndarray, scene: ArmScene) -> None:
     """The planned motion at :data:`PLAYBACK_RATE_HZ` of trajectory time, from :data:`MOTION_START_S`
     after the origin (where a validation plays MuJoCo's), after the search's messages."""
     start = max(log.at(MOTION_START_S), log.last_ns + 1)
@@ -180,7 +182,7 @@ def playback(log: McapLog, arm: Arm, trajectory: Trajectory, target: np.ndarray,
 def close_with_result(
     log: McapLog,
     cfg: RunConfig,
-    arm: Arm,
+    arm: AnyArm,
     best: Best,
     summary: RunSummary,
     reference: bool,
@@ -207,7 +209,7 @@ def close_with_result(
 
 
 @contextmanager
-def open_run_log(log_path: Path, arm: Arm, cfg: RunConfig, command_line: list[str] | None) -> Iterator[McapLog]:
+def open_run_log(log_path: Path, arm: AnyArm, cfg: RunConfig, command_line: list[str] | None) -> Iterator[McapLog]:
     """A new run log with its config and start event; an error is logged on ``/log``, and the log
     is closed (complete) whatever happens."""
     log = McapLog(log_path, arm.xml, command_line, schemas={"ikbench.RunConfig": CONFIG_SCHEMA})

@@ -40,7 +40,7 @@ from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.duration_pb2 import Duration
 from google.protobuf.timestamp_pb2 import Timestamp
 
-from ikbench.parameters import JOINTS, LINK_BODIES
+from ikbench.model import body_frames, effector_site, link_capsules, rotation_of
 
 WORLD_FRAME = "world"
 EFFECTOR_FRAME = "effector"
@@ -109,6 +109,12 @@ def _quat_product(a: Sequence[float], b: Sequence[float]) -> tuple[float, float,
     )
 
 
+def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """The rotation by ``angle`` (rad) about the unit ``axis``."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+
+
 def log_message(ns: int, level: str, text: str, name: str = "ikbench") -> Log:
     """A ``foxglove.Log`` event; ``level`` one of info, warning, error."""
     return Log(timestamp=stamp(ns), level=LOG_LEVELS[level], message=text, name=name)
@@ -123,25 +129,33 @@ class ArmScene:
     def __init__(self, model: mujoco.MjModel, prefix: str = "") -> None:
         self.model = model
         self.prefix = prefix
-        self.bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in LINK_BODIES]
         self.root = WORLD_FRAME  # every arm stands on the one base
-        self.frames = [f"{prefix}{b}" for b in LINK_BODIES]
-        self.parents = [self.root, *self.frames[:-1]]
+
+        def frame_name(body: str) -> str:
+            return self.root if body == WORLD_FRAME else f"{prefix}{body}"
+
+        bodies = body_frames(model)
+        self._moving = [b for b in bodies if b.joint >= 0]  # a frame a hinge turns (the 4-DOF arm's four links)
+        self._welded = [b for b in bodies if b.joint < 0]
+        self.bodies = [b.body for b in bodies]
+        self.frames = [frame_name(b.name) for b in self._moving]
+        self.parents = [frame_name(b.parent) for b in self._moving]
+        self._frame_of = {b.body: frame_name(b.name) for b in bodies}
         self.effector_frame = f"{prefix}{EFFECTOR_FRAME}"
-        self.joints = [int(model.body_jntadr[b]) for b in self.bodies]
+        self.joints = [b.joint for b in self._moving]
         self.joint_names = [
-            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or JOINTS[i] for i, j in enumerate(self.joints)
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{i + 1}" for i, j in enumerate(self.joints)
         ]
         # Each link's body rotation (w, x, y, z) and its joint's axis in the link's frame, as floats.
-        self._turning = [
-            (model.body_quat[b].tolist(), model.jnt_axis[j].tolist())
-            for b, j in zip(self.bodies, self.joints, strict=True)
-        ]
-        self.offsets = [_vec(model.body_pos[b]) for b in self.bodies]
-        site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, EFFECTOR_FRAME)
+        self._turning = [(b.quaternion.tolist(), b.axis.tolist()) for b in self._moving]
+        self._anchored = [(k, b) for k, b in enumerate(self._moving) if np.any(b.anchor != 0.0)]  # hinge off origin
+        self.offsets = [_vec(b.position) for b in self._moving]
+        site = effector_site(model)
+        self.effector_body = int(model.site_bodyid[site])
         self.effector_offset = model.site_pos[site].copy()
+        self.effector_quat = model.site_quat[site].copy()
         foot = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "foot")
-        self.floor_z = float(model.site_pos[foot][2])
+        self.floor_z = float(model.site_pos[foot][2]) if foot >= 0 else 0.0  # a Menagerie arm stands at z = 0
         self._fixed: tuple[bytes, list[SceneEntity]] | None = None  # (target, its fixed entities)
         # What every pose's messages share (names, the links' offsets, the path's style): copied, then
         # stamped and turned or filled.
@@ -173,19 +187,35 @@ class ArmScene:
                 w, x, y, z = _quat_product(body, (math.cos(h), s * ax, s * ay, s * az))
                 transform.timestamp.CopyFrom(when)
                 transform.rotation.x, transform.rotation.y, transform.rotation.z, transform.rotation.w = x, y, z, w
+            for k, frame in self._anchored:  # the hinge turns about its anchor: the origin moves
+                turned = rotation_of(np.array(_quat_product(frame.quaternion.tolist(), (1.0, 0.0, 0.0, 0.0))))
+                hinge = _axis_rotation(frame.axis, 2.0 * half[k])
+                shift = frame.position + turned @ (frame.anchor - hinge @ frame.anchor)
+                message.transforms[k].translation.CopyFrom(_vec(shift))
             out.append(message)
         return out
 
     def static_transforms(self, ns: int) -> FrameTransforms:
-        """``foxglove.FrameTransforms`` of the fixed frames (the effector on the last link), once at ``ns``."""
+        """``foxglove.FrameTransforms`` of the fixed frames (bodies without a joint, the effector on its link),
+        once at ``ns``."""
+        welded = [
+            FrameTransform(
+                timestamp=stamp(ns),
+                parent_frame_id=self._frame_of.get(int(self.model.body_parentid[b.body]), self.root),
+                child_frame_id=self._frame_of[b.body],
+                translation=_vec(b.position),
+                rotation=_quat(b.quaternion),
+            )
+            for b in self._welded
+        ]
         effector = FrameTransform(
             timestamp=stamp(ns),
-            parent_frame_id=self.frames[-1],
+            parent_frame_id=self._frame_of.get(self.effector_body, self.root),
             child_frame_id=self.effector_frame,
             translation=_vec(self.effector_offset),
-            rotation=_quat(np.array([1.0, 0, 0, 0])),
+            rotation=_quat(self.effector_quat),
         )
-        return FrameTransforms(transforms=[effector])
+        return FrameTransforms(transforms=[*welded, effector])
 
     def joint_states(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, ns: int) -> JointStates:
         """``foxglove.JointStates``: MuJoCo's joint names, position (rad), velocity (rad/s), effort (N m)."""
@@ -264,18 +294,15 @@ class ArmScene:
         """One entity per link, in its frame: each visual capsule as a cylinder :data:`GHOST_SCALE` times
         as thick."""
         e = []
-        for frame, name, body in zip(self.frames, LINK_BODIES, self.bodies, strict=True):
-            link = self._entity(ns, frame, name, "link")
-            for g in range(self.model.ngeom):
-                if self.model.geom_bodyid[g] != body or self.model.geom_type[g] != mujoco.mjtGeom.mjGEOM_CAPSULE:
-                    continue
-                radius, half = (float(v) for v in self.model.geom_size[g][:2])
-                d = 2.0 * radius * GHOST_SCALE
-                pos, quat = self.model.geom_pos[g], self.model.geom_quat[g]
+        for body in self.bodies:
+            frame = self._frame_of[body]
+            link = self._entity(ns, frame, frame.removeprefix(self.prefix), "link")
+            for capsule in link_capsules(self.model, body):
+                d = 2.0 * capsule.radius * GHOST_SCALE
                 link.cylinders.append(
                     CylinderPrimitive(
-                        pose=_pose(pos, quat),
-                        size=Vector3(x=d, y=d, z=2.0 * half),
+                        pose=_pose(capsule.centre, capsule.quaternion),
+                        size=Vector3(x=d, y=d, z=2.0 * capsule.half_length),
                         bottom_scale=1.0,
                         top_scale=1.0,
                         color=_color(rgba),

@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from ikbench.evaluation import STOP_REASONS
+from ikbench.model import MAX_JOINTS
 from ikbench.solvers import NAMES as ALGORITHMS
 
 Schema = dict[str, Any]
@@ -39,6 +40,17 @@ def vector(n: int, description: str) -> Schema:
     return {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n, "description": description}
 
 
+def joint_vector(description: str) -> Schema:
+    """One number per joint of the run's arm (4 on the report's; 1 to :data:`MAX_JOINTS`)."""
+    return {
+        "type": "array",
+        "items": {"type": "number"},
+        "minItems": 1,
+        "maxItems": MAX_JOINTS,
+        "description": description,
+    }
+
+
 def obj(description: str, properties: dict[str, Schema], optional: tuple[str, ...] = ()) -> Schema:
     return {
         "type": "object",
@@ -57,16 +69,16 @@ def array_of(items: Schema, description: str) -> Schema:
     return {"type": "array", "items": items, "description": description}
 
 
-JOINTS4 = "per joint 1..4"
+JOINTS4 = "one per joint of the arm (1..4 on the report's)"
 
 SAMPLE = obj(
     "One sample of the trajectory",
     {
         "t": num("time since the start of the motion, s"),
-        "q": vector(4, f"joint angles, rad, {JOINTS4}"),
-        "qd": vector(4, f"joint velocities, rad/s, {JOINTS4}"),
-        "qdd": vector(4, f"joint accelerations, rad/s^2, {JOINTS4}"),
-        "torque": vector(4, f"analytic joint torques (Lagrangian model), N m, {JOINTS4}"),
+        "q": joint_vector(f"joint angles, rad, {JOINTS4}"),
+        "qd": joint_vector(f"joint velocities, rad/s, {JOINTS4}"),
+        "qdd": joint_vector(f"joint accelerations, rad/s^2, {JOINTS4}"),
+        "torque": joint_vector(f"analytic joint torques (Lagrangian model), N m, {JOINTS4}"),
     },
 )
 
@@ -77,13 +89,13 @@ REPRESENTATION = obj(
         "boundary": text("end conditions: free (the report's) or rest (qd(0) = qd(T) = 0)", ("free", "rest")),
         "duration": num("T, s"),
         "knots": array_of(
-            obj("A knot of the spline", {"t": num("time, s"), "q": vector(4, f"joint angles, rad, {JOINTS4}")}),
+            obj("A knot of the spline", {"t": num("time, s"), "q": joint_vector(f"joint angles, rad, {JOINTS4}")}),
             "spline knots in time order (kind spline)",
         ),
         "coefficients": array_of(
             obj(
                 "The coefficients of t^power",
-                {"power": integer("m in a_m t^m"), "a": vector(4, f"a_m, rad/s^m, {JOINTS4}")},
+                {"power": integer("m in a_m t^m"), "a": joint_vector(f"a_m, rad/s^m, {JOINTS4}")},
             ),
             "polynomial coefficients, power 0 first (kind polynomial)",
         ),
@@ -270,7 +282,7 @@ _CHANNELS: dict[str, Schema] = {
             "torque_rms_mujoco": num("torque RMS from MuJoCo's inverse dynamics at the same points, N m"),
             "relative_difference": num("|mujoco - logged| / mujoco"),
             "max_abs_torque_difference": num("largest |tau_mujoco - tau_analytic| at the samples, N m"),
-            "max_abs_torque_difference_per_joint": vector(4, f"the same per joint, N m, {JOINTS4}"),
+            "max_abs_torque_difference_per_joint": joint_vector(f"the same per joint, N m, {JOINTS4}"),
             "samples_rebuilt_max_difference": num("largest |q(t_k) rebuilt - q_k logged|, rad"),
             "torque_rms_dense": num("torque RMS of q(t) at the model's timestep, N m"),
             "discretization_gap_percent": num("(sampled - dense) / dense, %"),
@@ -293,9 +305,9 @@ _CHANNELS: dict[str, Schema] = {
         "Analytic and MuJoCo torques at one sample",
         {
             "t": num("time, s"),
-            "analytic": vector(4, f"Lagrangian model, N m, {JOINTS4}"),
-            "mujoco": vector(4, f"mj_inverse, N m, {JOINTS4}"),
-            "difference": vector(4, f"mujoco - analytic, N m, {JOINTS4}"),
+            "analytic": joint_vector(f"Lagrangian model, N m, {JOINTS4}"),
+            "mujoco": joint_vector(f"mj_inverse, N m, {JOINTS4}"),
+            "difference": joint_vector(f"mujoco - analytic, N m, {JOINTS4}"),
         },
     ),
     "std_msgs/String": obj(

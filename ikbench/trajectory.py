@@ -139,11 +139,11 @@ class SplineTrajectory:
     kind = "spline"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "samples", as_array(self.samples, "samples", (None, 4)))
+        object.__setattr__(self, "samples", as_array(self.samples, "samples", (None, None)))
         _bc(self.boundary)
         time_grid(len(self.samples), self.duration)
         if self.samples.ndim != 2:
-            raise ValueError(f"samples: expected shape (N, 4), got {self.samples.shape}")
+            raise ValueError(f"samples: expected shape (N, joints), got {self.samples.shape}")
 
     def evaluate(self, t: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, qd, qdd at times ``t`` (s): each ``(len(t), 4)``."""
@@ -186,7 +186,7 @@ class PolynomialTrajectory:
     kind = "polynomial"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "coefficients", as_array(self.coefficients, "coefficients", (None, 4)))
+        object.__setattr__(self, "coefficients", as_array(self.coefficients, "coefficients", (None, None)))
         _bc(self.boundary)
         time_grid(2, self.duration)
 

@@ -20,16 +20,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
-from ikbench.arm import Arm, integral_rms, torque_rms_of
+from ikbench.arm import integral_rms, torque_rms_of
+from ikbench.chain import rigid_model
 from ikbench.errors import InputError
 from ikbench.figures import TorquesFigure, TrackingFigure
 from ikbench.files import prepare_out_dir
 from ikbench.inputs import checked_run
-from ikbench.model import inverse_dynamics
+from ikbench.model import effector_site, inverse_dynamics
 from ikbench.runlog import (
     MOTION_START_S,
     PLAYBACK_RATE_HZ,
@@ -43,6 +45,9 @@ from ikbench.runlog import (
 from ikbench.scene import ArmScene
 from ikbench.standby import Standby, plotting_beside
 from ikbench.trajectory import Trajectory, evaluation_nodes, trajectory_from_dict
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 VALIDATION_LOG_NAME = "validation.mcap"
 SIMULATED_PREFIX = "sim/"  # frame prefix of the simulated arm in validation.mcap
@@ -64,9 +69,13 @@ def _algorithm_name(run: RunLog) -> object:
     return f"{optimizer} (external)" if algorithm == "external" and isinstance(optimizer, str) else algorithm
 
 
-def rigid_body_model(xml: str) -> mujoco.MjModel:
-    """The attached model compiled with its constraint solver (joint limits) disabled."""
+def rigid_body_model(xml: str, closed_form: bool = True) -> mujoco.MjModel:
+    """The attached model compiled with its constraint solver (joint limits) disabled; for a chain, also its
+    armature, damping, springs, friction and actuators (:func:`ikbench.chain.rigid_model`: the dynamics the
+    chain computes; the replay applies its torques as generalised forces)."""
     model = mujoco.MjModel.from_xml_string(xml)
+    if not closed_form:
+        return rigid_model(model)
     model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
     return model
 
@@ -90,27 +99,31 @@ def simulate(
     q_ref: np.ndarray,
     qd_ref: np.ndarray,
     feedforward: np.ndarray,
-    kp: float,
-    kd: float,
+    kp: float | np.ndarray,
+    kd: float | np.ndarray,
 ) -> Simulation:
     """MuJoCo forward dynamics at the model's timestep from (q_ref[0], qd_ref[0]).
 
-    On the step from t_k the motors apply feedforward[k] + kp (q_ref - q) + kd (qd_ref - qd),
+    On the step from t_k the motors apply feedforward[k] + kp (q_ref - q) + kd (qd_ref - qd) (gains
+    numbers, or matrices ``(n, n)``),
     held over the step by the model's integrator. ``t`` ``(K,)`` must be the timestep grid;
-    ``feedforward`` is ``(K-1, 4)``, one torque per step.
+    ``feedforward`` is ``(K-1, n)``, one torque per step. The 4-DOF arm's torques drive its motors
+    (``ctrl``); a model whose actuation is off (a chain's rigid model) takes them as generalised forces.
     """
     data = mujoco.MjData(model)
     data.qpos[:], data.qvel[:] = q_ref[0], qd_ref[0]
     mujoco.mj_forward(model, data)
-    n = len(t)
-    q, qd = np.empty((n, 4)), np.empty((n, 4))
+    n, joints = len(t), model.nv
+    motors = not model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+    applied = data.ctrl if motors else data.qfrc_applied
+    q, qd = np.empty((n, joints)), np.empty((n, joints))
     q[0], qd[0] = data.qpos, data.qvel
-    fb = np.zeros((n - 1, 4))
+    fb = np.zeros((n - 1, joints))
     unstable_at = None
     diverged = int(mujoco.mjtWarning.mjWARN_BADQACC)
     for k in range(n - 1):
-        fb[k] = kp * (q_ref[k] - data.qpos) + kd * (qd_ref[k] - data.qvel)
-        data.ctrl[:] = np.nan_to_num(feedforward[k] + fb[k], posinf=1e300, neginf=-1e300)
+        fb[k] = _times(kp, q_ref[k] - data.qpos) + _times(kd, qd_ref[k] - data.qvel)
+        applied[:] = np.nan_to_num(feedforward[k] + fb[k], posinf=1e300, neginf=-1e300)
         mujoco.mj_step(model, data)
         state_finite = np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()
         if data.warning[diverged].number or not state_finite or np.abs(data.qvel).max() > MAX_SPEED:
@@ -121,8 +134,23 @@ def simulate(
             break
         q[k + 1], qd[k + 1] = data.qpos, data.qvel
     mujoco.mj_kinematics(model, data)
-    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "effector")
+    site = effector_site(model)
     return Simulation(t, q, qd, feedforward.copy(), fb, data.site_xpos[site].copy(), unstable_at)
+
+
+def joint_inertia(model: mujoco.MjModel, q: np.ndarray) -> np.ndarray:
+    """The joint-space inertia matrix M ``(n, n)`` (kg m^2) at ``q``: what a chain's replay multiplies its
+    feedback by, M (kp e + kd e'), so kp and kd set one stiffness (kp = omega^2, kd = 2 zeta omega) for light
+    and heavy joints alike (the Panda's wrist against its shoulder: 1e-3 against 1 kg m^2)."""
+    n = model.nv
+    states = np.repeat(np.asarray(q, dtype=float)[None], n + 1, axis=0)
+    accelerations = np.vstack([np.zeros(n), np.eye(n)])  # M e_j = tau(q, 0, e_j) - tau(q, 0, 0)
+    tau = inverse_dynamics(model, states, np.zeros_like(states), accelerations)
+    return (tau[1:] - tau[0]).T.copy()
+
+
+def _times(gain: float | np.ndarray, error: np.ndarray) -> np.ndarray:
+    return gain @ error if isinstance(gain, np.ndarray) else gain * error
 
 
 def validate(
@@ -172,7 +200,7 @@ def _replay(
         quadrature = cfg.problem.quadrature
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{run.path}: the logged trajectory is malformed ({exc})") from None
-    model = rigid_body_model(run.model_xml)
+    model = rigid_body_model(run.model_xml, arm.closed_form)
 
     # 1. inverse dynamics at the points the run evaluated: the samples (as logged), or the
     # quadrature nodes (the representation evaluated there), with the run's weights.
@@ -206,7 +234,9 @@ def _replay(
     # 3. forward simulation, closed and open loop. The torque is held over each step, so
     # the feedforward is the plan's torque at the step's midpoint (second-order accurate).
     feedforward = inverse_dynamics(model, *traj.evaluate(td[:-1] + 0.5 * dt))
-    closed = simulate(model, td, q_dense, qd_dense, feedforward, kp, kd)
+    # a chain's gains are per unit of inertia (its joints' inertias span three orders of magnitude)
+    gain: float | np.ndarray = 1.0 if arm.closed_form else joint_inertia(model, q_dense[0])
+    closed = simulate(model, td, q_dense, qd_dense, feedforward, kp * gain, kd * gain)
     opened = simulate(model, td, q_dense, qd_dense, feedforward, 0.0, 0.0)
     planned_end = arm.effector(q_dense[-1])
     applied = closed.feedforward + closed.feedback
@@ -270,7 +300,7 @@ def _replay(
 def _write_log(
     path: Path,
     run: RunLog,
-    arm: Arm,
+    arm: AnyArm,
     summary: dict,
     ts: np.ndarray,
     tau_an: np.ndarray,

@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.optimize.search import Optimum
 from ikbench.optimize.transcription import Transcription, refine
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 FRONT_EPSILONS = tuple(10.0 ** np.arange(-8.0, 0.5, 1.0))  # m^2: e bounds of the reference front
 
 
-def reference_front(arm: Arm, optimum: Optimum, epsilons: tuple[float, ...] = FRONT_EPSILONS) -> list[dict[str, float]]:
+def reference_front(
+    arm: AnyArm, optimum: Optimum, epsilons: tuple[float, ...] = FRONT_EPSILONS
+) -> list[dict[str, float]]:
     """Least energy subject to e <= epsilon, for each epsilon.
 
     Each epsilon, from the smallest, starts from the previous one's result (the first from

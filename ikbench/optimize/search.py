@@ -14,21 +14,24 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.evaluation import Evaluations
-from ikbench.inverse import ik_set
+from ikbench.inverse import ik_solutions
 from ikbench.optimize import DEFAULT_STARTS
-from ikbench.optimize.starts import KICKS, Baseline, baseline, ik_blends, limit_kicks, start_set
+from ikbench.optimize.starts import KICKS_PER_JOINT, Baseline, baseline, ik_blends, limit_kicks, start_set
 from ikbench.optimize.transcription import LocalResult, Transcription, refine
 from ikbench.problem import FEASIBLE_M, Problem
+from ikbench.robot import arm_from_xml
 from ikbench.trajectory import SplineTrajectory, time_grid
 from ikbench.workers import schedule
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 
 @dataclass
@@ -116,7 +119,11 @@ def search_plan(problem: Problem, starts: int) -> list[Phase]:
 
 def search_size(problem: Problem, starts: int) -> int:
     """The most refinements :func:`optimize` runs (coarse starts and full-resolution refinements)."""
-    return sum(p.count + p.top for p in search_plan(problem, starts)) + DIRECT_STARTS + KICKS
+    return (
+        sum(p.count + p.top for p in search_plan(problem, starts))
+        + DIRECT_STARTS
+        + KICKS_PER_JOINT * len(problem.start)
+    )
 
 
 class Job(NamedTuple):
@@ -141,7 +148,7 @@ class Job(NamedTuple):
 class _Transcriptions:
     """One transcription per problem, made on first use, on one arm."""
 
-    def __init__(self, arm: Arm) -> None:
+    def __init__(self, arm: AnyArm) -> None:
         self.arm, self.by_problem = arm, dict[Problem, Transcription]()
         self.allowance: int | None = None  # trajectories the next refinement may evaluate (None: any)
 
@@ -156,8 +163,8 @@ class _Transcriptions:
 _WORKER: list[_Transcriptions] = []  # a worker process's own
 
 
-def _worker_setup(xml: str) -> None:
-    _WORKER[:] = [_Transcriptions(Arm.from_xml(xml))]
+def _worker_setup(xml: str, model: str) -> None:
+    _WORKER[:] = [_Transcriptions(arm_from_xml(xml, model))]
 
 
 def _refine_task(job: Job) -> tuple[LocalResult, int]:
@@ -177,7 +184,7 @@ def _distinct_best(results: list[LocalResult], top: int) -> list[LocalResult]:
 
 
 def optimize(
-    arm: Arm,
+    arm: AnyArm,
     problem: Problem,
     starts: int = DEFAULT_STARTS,
     seed: int = 0,
@@ -202,7 +209,7 @@ def optimize(
     t0 = time.perf_counter()
     counter = evaluations if evaluations is not None else Evaluations(budget)
     tr = Transcription(arm, problem, counter)
-    ik = ik_set(arm, tr.target, tr.start[0])
+    ik = ik_solutions(arm, tr.target, tr.start)
     if len(ik.q) == 0:
         raise InputError(f"no configuration within the joint limits reaches the target {list(problem.target)}")
     base = baseline(tr, ik)
@@ -254,7 +261,7 @@ def optimize(
             kicked[0] = True
             best = min((r for r in full if r.violation <= FEASIBLE_M), key=lambda r: r.energy, default=None)
             if best is not None:
-                kicks = limit_kicks(best.samples, arm.lower, arm.upper, KICK_SPAN)
+                kicks = limit_kicks(best.samples, arm.lower, arm.upper, KICK_SPAN)  # 2 n of them
                 extra = [Job(problem, s0, FULL_ITERATIONS, 1e-12, None) for s0 in kicks]
                 scheduled[0] += len(extra)
         return extra
@@ -276,7 +283,7 @@ def optimize(
     # processes, or other runs, need.
     blas = threadpool_limits(1)
     try:
-        every, stopped = schedule(jobs, local, _refine_task, seen, stop, workers, _worker_setup, (arm.xml,))
+        every, stopped = schedule(jobs, local, _refine_task, seen, stop, workers, _worker_setup, (arm.xml, arm.name))
     finally:
         blas.restore_original_limits()
     interrupted = stopped and should_stop is not None and should_stop()

@@ -18,7 +18,7 @@ from ikbench.problem import distance_mm
 from ikbench.trajectory import blend, time_grid
 
 DETOUR_HARMONICS = 6
-KICKS = 8  # limit kicks of an optimum: 4 joints x 2 limits
+KICKS_PER_JOINT = 2  # limit kicks of an optimum: each joint to each of its limits
 
 
 def spread(ik: IKSet, count: int) -> np.ndarray:
@@ -50,7 +50,7 @@ def start_set(tr: Transcription, ik: IKSet, count: int, rng: np.random.Generator
     s = (t - t[0]) / (t[-1] - t[0])
     # smooth detours that vanish at both ends: sum_k A_k sin(k pi s), A_k ~ N(0, 1 rad) / k, k = 1..6
     k = np.arange(1, DETOUR_HARMONICS + 1)
-    amplitude = rng.normal(0.0, 1.0, (extra, len(k), 4)) / k[None, :, None]
+    amplitude = rng.normal(0.0, 1.0, (extra, len(k), tr.joints)) / k[None, :, None]
     detour = np.einsum("nk,ekj->enj", np.sin(np.pi * np.outer(s, k)), amplitude)
     starts = np.clip(base + detour, tr.arm.lower, tr.arm.upper)
     starts[:, 0] = tr.start
@@ -59,11 +59,11 @@ def start_set(tr: Transcription, ik: IKSet, count: int, rng: np.random.Generator
 
 
 def limit_kicks(samples: np.ndarray, lower: np.ndarray, upper: np.ndarray, span: int) -> np.ndarray:
-    """:data:`KICKS` starts ``(8, N, 4)`` near an optimum's samples ``(N, 4)`` rad: in each, one joint's
-    ``span`` samples after the first set to one of its limits (every joint and both limits), the rest
-    unchanged."""
-    kicks = np.repeat(samples[None], KICKS, axis=0)
-    for k, (joint, limit) in enumerate((j, lim) for j in range(4) for lim in (lower[j], upper[j])):
+    """2 n starts ``(2 n, N, n)`` near an optimum's samples ``(N, n)`` rad: in each, one joint's ``span``
+    samples after the first set to one of its limits (every joint and both limits), the rest unchanged."""
+    joints = samples.shape[-1]
+    kicks = np.repeat(samples[None], KICKS_PER_JOINT * joints, axis=0)
+    for k, (joint, limit) in enumerate((j, lim) for j in range(joints) for lim in (lower[j], upper[j])):
         kicks[k, 1 : 1 + span, joint] = limit
     return kicks
 

@@ -17,23 +17,32 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.optimize import LinearConstraint, NonlinearConstraint, minimize
 
-from ikbench.arm import Arm
+from ikbench.arm import torque_rms_of
+from ikbench.errors import InputError
 from ikbench.evaluation import BudgetExhausted, Evaluations
 from ikbench.problem import Problem
 from ikbench.trajectory import EvaluationGrid, evaluation_grid
 
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
+
 
 class Transcription:
-    """The transcribed problem: x = samples q_1..q_{N-1} flattened ``(4 (N - 1),)``."""
+    """The transcribed problem on any arm of n joints: x = samples q_1..q_{N-1} flattened ``(n (N - 1),)``."""
 
-    def __init__(self, arm: Arm, problem: Problem, counter: Evaluations | None = None) -> None:
-        self.arm, self.problem = arm, problem
+    def __init__(self, arm: AnyArm, problem: Problem, counter: Evaluations | None = None) -> None:
+        if not arm.closed_form and not problem.energy_kind.least_squares:
+            raise InputError(
+                f"the reference optimiser minimises the torque RMS on {arm.name} (energy = torque-rms): "
+                "the simple energy's exact gradient is the 4-DOF arm's"
+            )
+        self.arm, self.problem, self.joints = arm, problem, arm.joints
         self.counter = counter if counter is not None else Evaluations()  # every objective() is claimed from it
         self.energy_kind = problem.energy_kind
         self.start = np.asarray(problem.start, dtype=float)
@@ -44,6 +53,20 @@ class Transcription:
         self.lower = np.tile(arm.lower, problem.samples - 1)
         self.upper = np.tile(arm.upper, problem.samples - 1)
         self.last_x: np.ndarray | None = None  # the point objective() scored last
+        # the directions the effector moves in (a planar chain's is a plane): a reach row whose Jacobian is
+        # zero everywhere would make SLSQP's subproblem singular
+        self.rows = np.arange(3)
+        if not arm.closed_form:
+            probe = np.random.default_rng(0).uniform(
+                np.maximum(arm.lower, -np.pi), np.minimum(arm.upper, np.pi), (16, arm.joints)
+            )
+            self.rows = np.flatnonzero(np.abs(arm.effector_jacobian(probe)).max(axis=(0, 2)) > 1e-12)
+            fixed = np.setdiff1d(np.arange(3), self.rows)
+            off = np.abs(arm.effector(self.start)[fixed] - self.target[fixed])
+            if len(fixed) and off.max() > 1e-9:
+                raise InputError(
+                    f"target {list(problem.target)} m is off the plane the effector of {arm.name} moves in"
+                )
 
     @property
     def evaluations(self) -> int:
@@ -52,10 +75,10 @@ class Transcription:
 
     # -- layout -------------------------------------------------------------------
     def samples_of(self, x: np.ndarray) -> np.ndarray:
-        """The samples ``(..., N, 4)`` of decision vectors ``(..., 4 (N - 1))``."""
+        """The samples ``(..., N, n)`` of decision vectors ``(..., n (N - 1))``."""
         x = np.asarray(x, dtype=float)
-        body = x.reshape(*x.shape[:-1], self.problem.samples - 1, 4)
-        head = np.broadcast_to(self.start, (*x.shape[:-1], 1, 4))
+        body = x.reshape(*x.shape[:-1], self.problem.samples - 1, self.joints)
+        head = np.broadcast_to(self.start, (*x.shape[:-1], 1, self.joints))
         return np.concatenate([head, body], axis=-2)
 
     def x_of(self, samples: np.ndarray) -> np.ndarray:
@@ -70,7 +93,8 @@ class Transcription:
     def energies(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Simple energy and torque RMS (N m) on the grid of samples ``(..., N, 4)`` (batched)."""
         q, qd, qdd = self.on_grid(samples)
-        return self.arm.simple_energy(q, qd), self.arm.torque_rms(q, qd, qdd, self.grid.weights)
+        tau = self.arm.torques_unchecked(q, qd, qdd)
+        return self.arm.simple_energy_unchecked(q, qd), torque_rms_of(tau, self.grid.weights)
 
     def energy(self, samples: np.ndarray) -> np.ndarray:
         """The problem's energy of samples ``(..., N, 4)``."""
@@ -87,11 +111,12 @@ class Transcription:
         return gradient_in_x(self.grid, gq, gqd, gqdd)
 
     def torque_jacobian(self, samples: np.ndarray) -> np.ndarray:
-        """d r / d samples ``(4 M, 4 N)`` of the residuals r = sqrt(w_k) tau_k (tau_RMS^2 = r . r)."""
-        g = self.grid
-        _, pull = self.arm.torques_vjp(*self.on_grid(samples))
-        # the pullbacks of each output's unit vector, the four in one broadcast call: (M, 4 out, 4 in)
-        units = np.broadcast_to(np.eye(4)[:, None, :], (4, len(g.t), 4))
+        """d r / d samples ``(n M, n N)`` of the residuals r = sqrt(w_k) tau_k (tau_RMS^2 = r . r)."""
+        g, n = self.grid, self.joints
+        q, qd, qdd = (np.broadcast_to(a, (n, *a.shape)) for a in self.on_grid(samples))
+        _, pull = self.arm.torques_vjp(q, qd, qdd)
+        # the pullbacks of each output's unit vector, the n in one broadcast call: (M, n out, n in)
+        units = np.broadcast_to(np.eye(n)[:, None, :], (n, len(g.t), n))
         return residual_jacobian(g, *(np.moveaxis(j, 0, -2) for j in pull(units)))
 
     def objective(self, x: np.ndarray, width: float | None) -> tuple[float, np.ndarray]:
@@ -103,13 +128,16 @@ class Transcription:
         return value, self._chain(*gradients)
 
     def reach(self, x: np.ndarray) -> np.ndarray:
-        """Effector minus target (m) at the last sample (the last four entries of x), ``(3,)``."""
-        return self.arm.effector_unchecked(np.asarray(x, dtype=float)[-4:]) - self.target
+        """Effector minus target (m) at the last sample (the last n entries of x), ``(3,)``; ``(2,)`` on a
+        planar chain, the directions its effector moves in."""
+        miss = self.arm.effector_unchecked(np.asarray(x, dtype=float)[-self.joints :]) - self.target
+        return miss if len(self.rows) == 3 else miss[self.rows]
 
     def reach_jacobian(self, x: np.ndarray) -> np.ndarray:
-        """d reach / d x ``(3, 4 (N - 1))``: only the last sample's four angles enter."""
-        jac = np.zeros((3, len(self.lower)))
-        jac[:, -4:] = self.arm.effector_jacobian(np.asarray(x, dtype=float)[-4:])
+        """d reach / d x ``(3, n (N - 1))``: only the last sample's n angles enter."""
+        jac = np.zeros((len(self.rows), len(self.lower)))
+        last = np.asarray(x, dtype=float)[-self.joints :]
+        jac[:, -self.joints :] = self.arm.effector_jacobian(last)[self.rows]
         return jac
 
 
@@ -149,8 +177,7 @@ class LocalResult:
 
 
 class Transcribed(Protocol):
-    """What :func:`refine` needs of a transcription: the 4-DOF arm's (:class:`Transcription`) or a chain's
-    (:class:`ikbench.optimize.chain.ChainTranscription`)."""
+    """What :func:`refine` needs of a transcription (:class:`Transcription`)."""
 
     arm: Any  # its joint limits (len(arm.lower): the joints), the energy's smoothing scale
     problem: Any  # its quadrature

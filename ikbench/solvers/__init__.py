@@ -17,6 +17,7 @@ if TYPE_CHECKING:
     from ikbench.arm import Arm
     from ikbench.fitness import Objective
     from ikbench.problem import Problem
+    from ikbench.robot import AnyArm
     from ikbench.solvers.base import Algorithm, Entry, Params
 
 MODULES: dict[str, str] = {  # algorithm name -> its module, one line an algorithm
@@ -39,6 +40,8 @@ def registry() -> dict[str, Entry]:
     return entries
 
 
-def make_algorithm(name: str, params: Params, problem: Problem, arm: Arm, objective: Objective, seed: int) -> Algorithm:
+def make_algorithm(
+    name: str, params: Params, problem: Problem, arm: AnyArm, objective: Objective, seed: int
+) -> Algorithm:
     """The algorithm ``name`` with its parameters, on ``problem``, scoring with ``objective``."""
     return registry()[name].factory(params, problem, arm, objective, seed)

@@ -16,10 +16,10 @@ IK set (measured: the back branch of the low target).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.encoding import REACHES, SplineEncoding
 from ikbench.errors import InputError
 from ikbench.fitness import Objective
@@ -27,6 +27,9 @@ from ikbench.operators import cga_crossover, cga_initialize, cga_mutate, gaussia
 from ikbench.problem import Problem
 from ikbench.solvers.base import Entry, at_least, setting
 from ikbench.solvers.ga import GAParams, GenerationalGA
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 NAME = "cga"
 INITS = ("gauss", "tanh")
@@ -75,14 +78,14 @@ class CGAVariation:
             u = rng.uniform(0.0, 1.0, p.population)
             finals = e.reach_map.final(u)
             samples = cga_initialize(
-                rng, p.population, e.start, finals, np.zeros(4, bool), e.lower, e.upper, e.n, p.init
+                rng, p.population, e.start, finals, np.zeros(e.joints, bool), e.lower, e.upper, e.n, p.init
             )
             if self.seed_arcs:
                 blends, seeds = e.arc_blends(len(u))
                 u[: len(seeds)] = seeds
                 samples[: len(seeds)] = blends
             return e.reached(samples, u)
-        free_final = np.array([False, True, True, True])
+        free_final = ~e.fixed[-1]  # the 4-DOF arm's base ends pointing at the target
         genome = cga_initialize(rng, p.population, e.start, e.values[-1], free_final, e.lower, e.upper, e.n, p.init)
         return e.repair(genome)
 
@@ -104,7 +107,7 @@ class CGA(GenerationalGA):
 
     name = NAME
 
-    def __init__(self, params: CGAParams, problem: Problem, arm: Arm, objective: Objective, seed: int) -> None:
+    def __init__(self, params: CGAParams, problem: Problem, arm: AnyArm, objective: Objective, seed: int) -> None:
         encoding = SplineEncoding(problem, arm, params.reach)
         memetic_arcs = params.polish > 0 and encoding.exact
         super().__init__(encoding, CGAVariation(params, encoding, seed_arcs=memetic_arcs), objective, seed)

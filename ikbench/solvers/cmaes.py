@@ -16,16 +16,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.encoding import REACHES, SplineEncoding
 from ikbench.evaluation import REPORT_BUDGET
 from ikbench.fitness import Objective, Scores
 from ikbench.problem import Problem
 from ikbench.solvers.base import MAX_GENERATIONS, Entry, Params, Step, batch_step, setting
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 NAME = "cmaes"
 REFUSES = {"polish": "polish refines the CGA's spline samples; algorithm 'cmaes' has none to refine"}
@@ -72,7 +74,7 @@ class CMAES:
     name: ClassVar[str] = NAME
     elitist: ClassVar[bool] = False  # the driver keeps the best ever
 
-    def __init__(self, params: CMAESParams, problem: Problem, arm: Arm, objective: Objective, seed: int) -> None:
+    def __init__(self, params: CMAESParams, problem: Problem, arm: AnyArm, objective: Objective, seed: int) -> None:
         self.encoding = SplineEncoding(problem, arm, params.reach)
         lower, upper = self.encoding.box()
         self._x0 = np.clip(self.encoding.middle_vector(), lower, upper)

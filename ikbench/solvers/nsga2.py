@@ -16,17 +16,19 @@ trajectory is the front member of least energy among those that reach the target
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.encoding import SplineEncoding
 from ikbench.errors import InputError
 from ikbench.fitness import Objective, Scores
 from ikbench.problem import REACHED_M, Problem
 from ikbench.solvers.base import DeapRandom, Entry, Step
 from ikbench.solvers.cga import CGAVariation, VariationParams
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 NAME = "nsga2"
 REFUSES = {
@@ -175,13 +177,13 @@ class NSGA2:
     name: ClassVar[str] = NAME
     elitist: ClassVar[bool] = True  # the pick is a member of the survivors' first front
 
-    def __init__(self, params: NSGA2Params, problem: Problem, arm: Arm, objective: Objective, seed: int) -> None:
+    def __init__(self, params: NSGA2Params, problem: Problem, arm: AnyArm, objective: Objective, seed: int) -> None:
         self.encoding = SplineEncoding(problem, arm)
         self.variation = CGAVariation(params, self.encoding)
         self.objective = objective
         self._random = DeapRandom(seed)
         # the survivors: genomes, objective values (error, energy) and crowding distances, in DEAP's order
-        self._genomes = np.empty((0, self.encoding.n, 4))
+        self._genomes = np.empty((0, self.encoding.n, self.encoding.joints))
         self._values = np.empty((0, 2))
         self._crowding = np.empty(0)
         self._reference = (0.0, 0.0)

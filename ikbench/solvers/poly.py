@@ -9,10 +9,10 @@ not by a penalty. The report's generational loop (:class:`~ikbench.solvers.ga.Ge
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.encoding import PolynomialEncoding
 from ikbench.errors import InputError
 from ikbench.fitness import Objective
@@ -20,6 +20,9 @@ from ikbench.operators import gaussian_mutation, sbx_crossover
 from ikbench.problem import Problem
 from ikbench.solvers.base import Entry, at_least, at_most, setting
 from ikbench.solvers.ga import GAParams, GenerationalGA
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 NAME = "poly"
 MAX_COEFFICIENTS = 40  # N_T: T^40 is finite for any duration the settings allow (at most 60 s)
@@ -62,7 +65,7 @@ class PolyVariation:
 
     def initialize(self, rng: np.random.Generator) -> np.ndarray:
         """Coefficients uniform in [-1, 1], regularised (31)-(32)."""
-        genome = rng.uniform(-1.0, 1.0, (self.params.population, self.params.coefficients, 4))
+        genome = rng.uniform(-1.0, 1.0, (self.params.population, self.params.coefficients, len(self.encoding.start)))
         return self.encoding.regularize(genome)
 
     def vary(self, parents: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -79,7 +82,7 @@ class PolynomialGA(GenerationalGA):
 
     name = NAME
 
-    def __init__(self, params: PolyParams, problem: Problem, arm: Arm, objective: Objective, seed: int) -> None:
+    def __init__(self, params: PolyParams, problem: Problem, arm: AnyArm, objective: Objective, seed: int) -> None:
         encoding = PolynomialEncoding(problem, arm, params.coefficients)
         super().__init__(encoding, PolyVariation(params, encoding), objective, seed)
 

@@ -7,15 +7,17 @@ exact reach (its default) every candidate reaches the target, so it is graded on
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.encoding import REACHES, SplineEncoding
 from ikbench.fitness import Objective, Scores
 from ikbench.problem import Problem
 from ikbench.solvers.base import Entry, Params, Step, batch_step, setting
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 NAME = "random"
 
@@ -33,7 +35,7 @@ class RandomSearch:
     name: ClassVar[str] = NAME
     elitist: ClassVar[bool] = False  # the driver keeps the best ever
 
-    def __init__(self, params: RandomParams, problem: Problem, arm: Arm, objective: Objective, seed: int) -> None:
+    def __init__(self, params: RandomParams, problem: Problem, arm: AnyArm, objective: Objective, seed: int) -> None:
         self.encoding = SplineEncoding(problem, arm, params.reach)
         self.lower, self.upper = self.encoding.box()
         self.population, self.sign = params.population, objective.sign

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -53,6 +54,9 @@ from ikbench.suite.record import write_instance_log
 from ikbench.summary import RunSummary
 from ikbench.trajectory import blend, evaluation_nodes, time_grid
 
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
+
 FORMULATIONS = ("exact", "constrained", "report")
 CHUNK_ROWS = 4096  # rows evaluated at once: a large batch's memory stays bounded
 PAID_ROWS = 4096  # of the last batch, the points whose derivatives are then free
@@ -77,7 +81,7 @@ class Instance:
         key: str | int | InstanceSpec = 0,
         formulation: str = "exact",
         budget: int = REPORT_BUDGET,
-        arm: Arm | None = None,
+        arm: AnyArm | None = None,
     ) -> None:
         if formulation not in FORMULATIONS:
             raise InputError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {formulation!r}")

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.inverse import ik_set
 from ikbench.problem import Problem
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 SUITE = "ikb-phys-1"
 START_DEG = (90.0, -30.0, 30.0, -20.0)  # the report's start
@@ -69,7 +73,7 @@ def physical_problem(target: tuple[float, ...]) -> Problem:
     return Problem(start, tuple(float(v) for v in target), 20, 1.0, "rest", "torque-rms", 4)
 
 
-def _spiral(arm: Arm) -> list[tuple[float, float, float]]:
+def _spiral(arm: AnyArm) -> list[tuple[float, float, float]]:
     start_base = math.radians(START_DEG[0])
     floor = -arm.lengths[0] + FLOOR_CLEARANCE_M
     golden = math.pi * (3.0 - math.sqrt(5.0))

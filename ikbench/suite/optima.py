@@ -26,6 +26,7 @@ from ikbench.workers import worker_count
 
 if TYPE_CHECKING:
     from ikbench.optimize import Transcription
+    from ikbench.robot import AnyArm
 
 # The searches of a wide search: ("optimize", starts, seed) is ikbench optimize; ("memetic", population,
 # seed) the CGA with exact reach and the memetic polish every 10 generations on the report's budget
@@ -55,7 +56,7 @@ DEEP: tuple[Search, ...] = (
 VERIFY_RTOL = 1e-3  # a recomputed E* within 0.1% of the shipped one agrees
 
 
-def one_search(arm: Arm, spec: InstanceSpec, search: Search, workers: int = 1) -> tuple[dict, np.ndarray | None]:
+def one_search(arm: AnyArm, spec: InstanceSpec, search: Search, workers: int = 1) -> tuple[dict, np.ndarray | None]:
     """One search of an instance: its record (method, size, seed, energy, ...) and the samples of its optimum
     (None: it found no feasible one)."""
     method, size, seed = search
@@ -99,7 +100,7 @@ def kick_search(tr: Transcription, samples: np.ndarray, rounds: int) -> tuple[di
 
 
 def wide_search(
-    arm: Arm, spec: InstanceSpec, searches: Sequence[Search] = WIDE, workers: int = 1, record: dict | None = None
+    arm: AnyArm, spec: InstanceSpec, searches: Sequence[Search] = WIDE, workers: int = 1, record: dict | None = None
 ) -> dict:
     """E* of an instance by ``searches``, with its provenance (the samples too); with ``record`` (an earlier
     wide search's), only the searches it lacks are run and its best stands unless beaten."""
@@ -137,7 +138,7 @@ def wide_search(
     return out
 
 
-def provenance(arm: Arm, searches: Sequence[Search] = WIDE) -> dict:
+def provenance(arm: AnyArm, searches: Sequence[Search] = WIDE) -> dict:
     """How the shipped optima were found: the searches, the problem's settings, ikbench's version, the model."""
     return {
         "searches": [{"method": m, "size": n, "seed": k} for m, n, k in searches],
@@ -151,7 +152,7 @@ def provenance(arm: Arm, searches: Sequence[Search] = WIDE) -> dict:
 
 def compute_optima(
     path: str | Path,
-    arm: Arm | None = None,
+    arm: AnyArm | None = None,
     ids: Sequence[str] | None = None,
     workers: int = 1,
     progress: Callable[[dict], None] | None = None,
@@ -175,7 +176,7 @@ def compute_optima(
 
 
 def verify(
-    arm: Arm | None = None,
+    arm: AnyArm | None = None,
     ids: Sequence[str] | None = None,
     searches: Sequence[Search] | None = None,
     workers: int = 1,

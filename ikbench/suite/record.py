@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.config import EXTERNAL, RunConfig, make_config
 from ikbench.errors import InputError
 from ikbench.evaluation import Improvement
@@ -16,12 +15,15 @@ from ikbench.solvers.driver import Generation
 from ikbench.suite.instances import START_DEG, InstanceSpec
 from ikbench.summary import RunSummary
 
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
+
 
 class Searched(Protocol):
     """What a run log of a search on an instance is written from (a :class:`~ikbench.suite.instance.Instance`)."""
 
     spec: InstanceSpec
-    arm: Arm
+    arm: AnyArm
     formulation: str
     optimum: float | None
 

@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ikbench import __version__
 from ikbench.arm import Arm
@@ -30,6 +30,9 @@ from ikbench.sweep.grid import Grid, run_dir
 from ikbench.sweep.tables import ROW_FIELDS, cell_statistics, grade_rows, write_csv, write_table
 from ikbench.workers import DASK_LOG_NAME, check_scheduler, run_on_dask, schedule, worker_count
 
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
+
 FIGURE_NAME = "error_vs_energy.png"
 
 
@@ -37,7 +40,7 @@ def _row(result: Mapping[str, Any], log: Path, skipped: bool) -> dict:
     return {**{k: result[k] for k in ROW_FIELDS}, "log": str(log), "skipped": skipped}
 
 
-def reusable_result(log: Path, cfg: RunConfig, arm: Arm) -> dict | None:
+def reusable_result(log: Path, cfg: RunConfig, arm: AnyArm) -> dict | None:
     """The result of ``log`` if it is a complete run of exactly ``cfg`` (same ikbench version and model).
 
     None when there is nothing to reuse (no log, an unreadable, unfinished or interrupted
@@ -70,7 +73,7 @@ def reusable_result(log: Path, cfg: RunConfig, arm: Arm) -> dict | None:
 
 
 @cache
-def default_arm() -> Arm:
+def default_arm() -> AnyArm:
     """The bundled arm, loaded once per process: a sweep's runs all use it (a load is a model compile)."""
     return Arm.load()
 

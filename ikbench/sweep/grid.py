@@ -15,6 +15,7 @@ import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ikbench.arm import Arm
 from ikbench.config import SETTING_NAMES, make_config
@@ -22,6 +23,9 @@ from ikbench.errors import InputError
 from ikbench.files import parse_toml, read_text
 from ikbench.problem import Problem, check_problem
 from ikbench.report import report_tables
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 MAX_RUNS = 100_000  # a grid's runs: each is a run folder and a row; counted before any is built
 _NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")  # a variant's name: safe as part of a folder name
@@ -69,7 +73,7 @@ def _grid_text(name_or_path: str) -> tuple[str, str]:
     return path.stem, read_text(path, "grid")
 
 
-def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
+def load_grid(name_or_path: str, arm: AnyArm | None = None) -> Grid:
     """Read and check a grid; every run's settings are checked before anything runs."""
     name, text = _grid_text(name_or_path)
     data = parse_toml(text, f"grid {name_or_path}")
@@ -105,6 +109,11 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
             )
     if "seed" in base or "seed" in axes:
         raise InputError(f"grid {name_or_path}: give seeds as [run] seeds = [...], not as a setting")
+    if any("model" in table for table in (base, axes, *variants.values())):
+        raise InputError(
+            f"grid {name_or_path}: a sweep runs on the report's 4-DOF arm (its tables' cells); "
+            "run another arm with evolve --model or the suite's ikb-chain-1 family"
+        )
     for key, values in axes.items():
         if not isinstance(values, list) or not values:
             raise InputError(f"grid {name_or_path}: [axes] {key} must be a non-empty list, got {values!r}")
@@ -147,7 +156,7 @@ def load_grid(name_or_path: str, arm: Arm | None = None) -> Grid:
                 f"grid {name_or_path}: cells {other} and {cell} would share the run folder {cell_key(cell)!r}; "
                 "make the axis values differ in their first 6 significant digits"
             )
-    arm = arm or Arm.load()
+    arm = arm or Arm.load()  # a sweep's arm: the report's (a model setting is refused above)
     checked: set[Problem] = set()  # the problems found sound: a grid's runs share a few (each check solves the IK)
     for cell, seed in grid.runs:
         try:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,6 +18,9 @@ from ikbench.grading import grade, reference_optimum
 from ikbench.problem import ENERGIES, Problem
 from ikbench.report import report_tables
 from ikbench.sweep.grid import Grid, cell_key
+
+if TYPE_CHECKING:
+    from ikbench.robot import AnyArm
 
 ROW_FIELDS = (
     "error",
@@ -32,11 +36,11 @@ GRADE_FIELDS = ("energy_optimised", "reference_energy", "optimality_ratio", "com
 CELL_FIGURES = ("error", "distance_mm", "simple_energy", "torque_rms", "optimality_ratio")
 
 
-def _cell_config(grid: Grid, cell: dict, arm: Arm, seed: int = 0) -> RunConfig:
+def _cell_config(grid: Grid, cell: dict, arm: AnyArm, seed: int = 0) -> RunConfig:
     return make_config(grid.settings(cell, seed), arm)
 
 
-def grade_rows(grid: Grid, rows: list[dict], arm: Arm | None = None) -> dict[str, dict]:
+def grade_rows(grid: Grid, rows: list[dict], arm: AnyArm | None = None) -> dict[str, dict]:
     """Grade every row against the reference optimum of its problem, one optimise per distinct problem.
 
     Adds energy_optimised, reference_energy, optimality_ratio (E / E*) and comparable (within
