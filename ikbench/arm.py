@@ -237,7 +237,8 @@ class Arm:
         distance = math.hypot(*target)  # no overflow warning for a huge target
         if distance > self.reach + 1e-12:
             raise InputError(
-                f"target {target.tolist()} is {distance:.4g} m from the shoulder; the arm reaches {self.reach:g} m (L2+L3+L4)"
+                f"target {target.tolist()} is {distance:.4g} m from the shoulder; "
+                f"the arm reaches {self.reach:g} m (L2+L3+L4)"
             )
         if target[2] < -self.lengths[0]:
             raise InputError(f"target z = {target[2]:g} m is below the foot of the base (z >= {-self.lengths[0]:g} m)")

@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -25,9 +25,6 @@ from ikbench.run import search
 from ikbench.solvers.driver import Outcome
 from ikbench.workers import worker_count
 
-if TYPE_CHECKING:
-    from ikbench.robot import AnyArm
-
 
 def _best_time(fn: Callable[[], object], repeats: int) -> float:
     """Smallest wall time (s) of ``repeats`` calls of ``fn`` after one warm-up call."""
@@ -40,14 +37,14 @@ def _best_time(fn: Callable[[], object], repeats: int) -> float:
     return best
 
 
-def random_states(arm: AnyArm, shape: tuple[int, ...], seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def random_states(arm: Arm, shape: tuple[int, ...], seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Random (q, qd, qdd) within the joint limits, each ``shape + (4,)``."""
     rng = np.random.default_rng(seed)
     q = rng.uniform(arm.lower, arm.upper, (*shape, 4))
     return q, rng.normal(0.0, 2.0, (*shape, 4)), rng.normal(0.0, 10.0, (*shape, 4))
 
 
-def bench_dynamics(arm: AnyArm, population: int = 300, samples: int = 20, repeats: int = 20) -> dict:
+def bench_dynamics(arm: Arm, population: int = 300, samples: int = 20, repeats: int = 20) -> dict:
     """Torques and simple energy on a population x samples batch, next to a mj_inverse loop.
 
     Returns microseconds per sample for ``arm.torques`` and for a Python loop of
@@ -125,11 +122,11 @@ def _pinocchio_rnea(path: Path, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, 
     return _best_time(lambda: pinocchio.rneaInParallel(1, pool, *args, tau), repeats)
 
 
-def _run(arm: AnyArm, settings: dict) -> Outcome:
+def _run(arm: Arm, settings: dict) -> Outcome:
     return search(make_config(settings, arm), arm)
 
 
-def _variant_loop_s(arm: AnyArm, settings: dict) -> float:
+def _variant_loop_s(arm: Arm, settings: dict) -> float:
     """Solver wall time (s) of one run of any variant (NSGA-II, CMA-ES, polish), logging aside."""
     import tempfile
 
@@ -148,7 +145,7 @@ VARIANTS = {
 }
 
 
-def bench_ga_speed(arm: AnyArm) -> dict:
+def bench_ga_speed(arm: Arm) -> dict:
     """GA loop wall time (s) of default runs (CGA and polynomial GA with each energy), best of two;
     and one run of each variant of the ``beyond`` grid on the physical benchmark."""
     cases = {
@@ -170,7 +167,7 @@ QUALITY_CASES: dict[str, tuple[dict[str, Any], str]] = {
 }
 
 
-def bench_quality(arm: AnyArm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
+def bench_quality(arm: Arm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
     """Mean and std (ddof = 0) over ``seeds`` of the final error e (m^2) and simple energy, beside the report."""
     out = {}
     for name, (settings, table) in QUALITY_CASES.items():
@@ -201,7 +198,7 @@ OPTIMIZE_CASES = {
 }
 
 
-def bench_optimize(arm: AnyArm) -> dict:
+def bench_optimize(arm: Arm) -> dict:
     """Solver time (s), E* (N m), reach and search figures of ``ikbench optimize`` on the default
     problems, its refinements on as many processes as the machine has cores."""
     out = {}
@@ -222,7 +219,7 @@ def bench_optimize(arm: AnyArm) -> dict:
     return out
 
 
-def bench_graded(arm: AnyArm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
+def bench_graded(arm: Arm, seeds: tuple[int, ...] = (1, 2, 3, 4)) -> dict:
     """The report's GAs on the physical benchmark (rest, torque RMS, 4 nodes), graded: E / E* and distance."""
     out = {}
     for algorithm in ("cga", "poly"):
@@ -383,7 +380,7 @@ def bench_machine(repeats: int = 5) -> dict:
     return {"python_loop_s": _best_time(python_loop, repeats), "numpy_tan_s": _best_time(numpy_loop, repeats)}
 
 
-def bench_suite_api(arm: AnyArm, population: int = 100, repeats: int = 30) -> dict:
+def bench_suite_api(arm: Arm, population: int = 100, repeats: int = 30) -> dict:
     """The suite's instance API against the bare energy it wraps, on batches of ``population`` (exact
     formulation, the default instance): each per evaluation (us), the difference (within the machine's
     noise of a few us) and the API's own checks of a batch, timed alone."""

@@ -27,6 +27,8 @@ if TYPE_CHECKING:
     from ikbench.solvers.driver import Generation
     from ikbench.summary import RunSummary
 
+SUITE_NAMES = ("ikb-phys-1", "ikb-chain-1")  # ikbench.suite.SUITES, named here: parsing imports no suite
+
 
 def _interrupted_while_starting(signum: int, frame: object) -> None:
     # Ctrl-C before main() runs: leave quietly rather than with an import's traceback.
@@ -209,21 +211,25 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     from ikbench import suite
 
     if args.action == "list":
-        rows = suite.listing()
+        rows = suite.listing(args.suite)
         if args.json:
-            print(one_json({"suite": suite.SUITE, "instances": rows}))
+            print(one_json({"suite": args.suite, "instances": rows}))
             return 0
-        print(f"suite {suite.SUITE}: {len(rows)} instances (rest, 4 nodes, torque RMS, T = 1 s, 20 samples)")
+        if args.suite == suite.SUITE:
+            print(f"suite {args.suite}: {len(rows)} instances (rest, 4 nodes, torque RMS, T = 1 s, 20 samples)")
+        else:
+            print(f"suite {args.suite}: {len(rows)} instances (rest, 4 nodes, torque RMS, 10 samples, other arms)")
         for r in rows:
             e = "not shipped" if r["optimum"] is None else f"E* = {r['optimum']:.6g} N m"
             target = ", ".join(f"{v:g}" for v in r["target"])
-            print(f"{r['id']}  {r['name']:10s}  target ({target})  {r['distance_m']:.3g} m  {e}")
+            arm = f"  {r['model']} d = {r['dimension']}, T = {r['duration']:g} s" if "model" in r else ""
+            print(f"{r['id']}  {r['name']:10s}  target ({target})  {r['distance_m']:.3g} m{arm}  {e}")
         return 0
     if args.action == "run":
         from ikbench.suite.experiment import DEFAULT_SEEDS, suite_run
 
         seeds = args.seeds if args.seeds is not None else list(DEFAULT_SEEDS)
-        total = len(args.algorithms) * len(args.instances or suite.specs()) * len(seeds)
+        total = len(args.algorithms) * len(args.instances or suite.specs(args.suite)) * len(seeds)
         bar = Bar(total, "run")
         with Stop() as stop:
             try:
@@ -239,6 +245,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
                     lambda: stop.stop,
                     args.name,
                     args.formulation,
+                    args.suite,
                 )
             finally:
                 bar.close()
@@ -349,6 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
     suite = subcommand(sub, "suite", help="the benchmark suite: instances with known optima, peers, ECDFs")
     actions = suite.add_subparsers(dest="action", required=True)
     listing = subcommand(actions, "list", help="the suite's instances, targets and E*")
+    listing.add_argument("--suite", choices=SUITE_NAMES, default=SUITE_NAMES[0], help="which suite")
     listing.add_argument("--json", action="store_true", help="print one JSON object")
     run = subcommand(actions, "run", help="instances x algorithms x seeds, resumable; IOHprofiler data in OUT/ioh")
     run.add_argument(
@@ -362,7 +370,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--formulation", choices=("exact", "constrained", "report"), help="what your optimiser solves (default exact)"
     )
     run.add_argument("--out", type=path_arg, required=True, help="output folder; a re-run into it skips complete runs")
-    run.add_argument("--instances", nargs="+", metavar="ID", help="ids, numbers or names (default: all)")
+    run.add_argument("--instances", nargs="+", metavar="ID", help="ids, numbers or names (default: all of --suite)")
+    run.add_argument("--suite", choices=SUITE_NAMES, default=SUITE_NAMES[0], help="the suite whose instances run")
     run.add_argument("--seeds", nargs="+", type=int, help="seeds (default 0 1 2 3 4)")
     run.add_argument("--budget", type=int, help="evaluations per run (default the report's 15300)")
     run.add_argument("--workers", type=int, help="local worker processes (default: the machine's cores)")

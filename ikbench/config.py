@@ -276,7 +276,8 @@ def make_config(settings: Mapping[str, object], arm: AnyArm | None = None) -> Ru
     model = v.get("model", DEFAULT_MODEL)
     if arm is None and model != DEFAULT_MODEL:
         arm = load_arm(model)  # its home and its default target; the problem is checked against it
-    default_start, default_target = Arm.START_DEG, Arm.TARGET
+    default_start: tuple[float, ...] = Arm.START_DEG
+    default_target: tuple[float, ...] = Arm.TARGET
     if arm is not None and not arm.closed_form:
         default_start = tuple(float(a) for a in np.degrees(arm.home()))
         default_target = tuple(float(x) for x in arm.home_target())

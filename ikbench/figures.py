@@ -219,12 +219,14 @@ def arm_figure(run: RunLog, arm: AnyArm) -> ArmFigure:
     msg = run.latest_trajectory()
     q = sampled(msg, int(run.config["samples"]))[1]
     target = np.asarray(run.config["target"], dtype=float)
+    # the side view's plane: the 4-DOF arm's own (theta_1); a chain's, the vertical plane through the target
+    plane = q[:, 0] if arm.closed_form else np.full(len(q), np.arctan2(target[1], target[0]))
     return ArmFigure(
         distance_mm=distance_mm(msg["error"]),
-        start=_views(arm.joint_positions(q[0]), q[0, 0]),
-        end=_views(arm.joint_positions(q[-1]), q[-1, 0]),
-        path=_views(arm.effector(q), q[:, 0]),
-        target=_views(target, q[-1, 0]),
+        start=_views(arm.joint_positions(q[0]), plane[0]),
+        end=_views(arm.joint_positions(q[-1]), plane[-1]),
+        path=_views(arm.effector(q), plane),
+        target=_views(target, plane[-1]),
     )
 
 

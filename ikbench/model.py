@@ -158,7 +158,7 @@ def link_capsules(model: mujoco.MjModel, body: int) -> list[Capsule]:
     body_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body) or f"body{body}"
     ends = [model.body_pos[c] for c in range(1, model.nbody) if model.body_parentid[c] == body]
     ends += [model.site_pos[s] for s in range(model.nsite) if model.site_bodyid[s] == body and s == _effector_or(model)]
-    out = []
+    out: list[Capsule] = []
     for end in ends:
         length = float(np.linalg.norm(end))
         if length < 1e-9:

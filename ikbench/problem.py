@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ikbench.arm import torque_rms_of
+from ikbench.arm import Arm, torque_rms_of
 from ikbench.errors import InputError
 
 if TYPE_CHECKING:
@@ -160,6 +160,9 @@ class SimpleEnergy(Energy):
         self, arm: AnyArm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
     ) -> tuple[float, Gradients]:
         assert width is not None, "the simple energy's objective is smoothed"
+        assert isinstance(arm, Arm), (
+            "the simple energy's gradient is the 4-DOF arm's (a chain's transcription refuses it)"
+        )
         m = arm.masses[1:]
         v2, pull = arm.speeds_squared_vjp(q, qd)  # v2 (M, 3)
         d = np.diff(v2, axis=0)

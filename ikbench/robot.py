@@ -2,7 +2,8 @@
 
 ``arm4dof`` (the default) is the report's arm in closed form (:class:`~ikbench.arm.Arm`, the fast path);
 every other model is a :class:`~ikbench.chain.Chain` read from its MJCF, which offers the same methods.
-A chain's effector is its site ``effector``, else ``attachment_site`` (MuJoCo Menagerie's name); its name
+A chain's effector is its site ``effector``, else ``attachment_site`` (MuJoCo Menagerie's name:
+:data:`~ikbench.model.EFFECTOR_SITES`); its name
 is the shipped one or the file's base name.
 """
 
@@ -12,8 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ikbench.arm import Arm
-from ikbench.errors import InputError
-from ikbench.model import SHIPPED_ARMS, effector_site
+from ikbench.model import SHIPPED_ARMS
 
 if TYPE_CHECKING:
     from typing import TypeAlias
@@ -24,20 +24,6 @@ if TYPE_CHECKING:
 
 DEFAULT_MODEL = "arm4dof"
 MODEL_CHOICES = f"{', '.join(SHIPPED_ARMS)}, planar-N (N = 1 to 64) or an MJCF file (.xml)"
-
-
-def _effector_site(xml: str, where: str) -> str:
-    import mujoco  # when first needed: refusing bad settings needs no physics
-
-    try:
-        model = mujoco.MjModel.from_xml_string(xml)
-    except ValueError as exc:
-        raise InputError(f"MuJoCo refuses the model {where}: {str(exc)[:300]}") from None
-    try:
-        site = effector_site(model)
-    except ValueError as exc:
-        raise InputError(f"{where}: {exc}") from None
-    return str(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SITE, site))
 
 
 def load_arm(model: str = DEFAULT_MODEL) -> AnyArm:
@@ -51,7 +37,7 @@ def load_arm(model: str = DEFAULT_MODEL) -> AnyArm:
     if not model.endswith(".xml"):
         return Chain.shipped(model)  # InputError naming the shipped arms
     text = read_text(Path(model), "model file")
-    return Chain.from_xml(text, _effector_site(text, model), Path(model).name)
+    return Chain.from_xml(text, None, Path(model).name)
 
 
 def arm_from_xml(xml: str, model: str = DEFAULT_MODEL) -> AnyArm:
@@ -61,5 +47,4 @@ def arm_from_xml(xml: str, model: str = DEFAULT_MODEL) -> AnyArm:
 
     if model == DEFAULT_MODEL:
         return Arm.from_xml(xml)
-    name = Path(model).name
-    return Chain.from_xml(xml, _effector_site(xml, name), name)
+    return Chain.from_xml(xml, None, Path(model).name)

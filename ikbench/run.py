@@ -286,7 +286,7 @@ def optimize_run(
         problem = cfg.problem
         with open_run_log(log_path, arm, cfg, command_line) as log:
             best_energy = [np.inf]
-            total = search_size(problem, cfg.starts)
+            total = search_size(problem, cfg.starts, arm.closed_form)
 
             scene, target = ArmScene(arm.model), np.asarray(problem.target, dtype=float)
 

@@ -117,13 +117,11 @@ def search_plan(problem: Problem, starts: int) -> list[Phase]:
     return [Phase(min(n, problem.samples), max(1, round(fraction * starts)), top) for n, fraction, top in SEARCH_PLAN]
 
 
-def search_size(problem: Problem, starts: int) -> int:
-    """The most refinements :func:`optimize` runs (coarse starts and full-resolution refinements)."""
-    return (
-        sum(p.count + p.top for p in search_plan(problem, starts))
-        + DIRECT_STARTS
-        + KICKS_PER_JOINT * len(problem.start)
-    )
+def search_size(problem: Problem, starts: int, kicks: bool = True) -> int:
+    """The most refinements :func:`optimize` runs (coarse starts and full-resolution refinements; ``kicks``:
+    the 4-DOF arm's limit kicks, which a chain's search skips)."""
+    kicked = KICKS_PER_JOINT * len(problem.start) if kicks else 0
+    return sum(p.count + p.top for p in search_plan(problem, starts)) + DIRECT_STARTS + kicked
 
 
 class Job(NamedTuple):
@@ -260,8 +258,9 @@ def optimize(
         if done[0] == scheduled[0] and not kicked[0]:  # nothing else to run: the kicks
             kicked[0] = True
             best = min((r for r in full if r.violation <= FEASIBLE_M), key=lambda r: r.energy, default=None)
-            if best is not None:
-                kicks = limit_kicks(best.samples, arm.lower, arm.upper, KICK_SPAN)  # 2 n of them
+            # the kicks find the 4-DOF arm's whips to a limit; on a chain, 2 n more long refinements: skipped
+            if best is not None and arm.closed_form:
+                kicks = limit_kicks(best.samples, arm.lower, arm.upper, KICK_SPAN)
                 extra = [Job(problem, s0, FULL_ITERATIONS, 1e-12, None) for s0 in kicks]
                 scheduled[0] += len(extra)
         return extra

@@ -210,7 +210,38 @@ def _preconditioner(tr: Transcribed, x0: np.ndarray, scale: float) -> np.ndarray
     return solve_triangular(upper, np.eye(len(h)))
 
 
+# A chain's refinement runs in rounds of this many SLSQP iterations, each preconditioned afresh at the last
+# round's point, until one converges or max_iterations are spent: along a hyper-redundant chain's path the
+# curvature changes too much for one preconditioner (planar-10, N = 10: 500 iterations end 1.8e-5 m from
+# the target at 0.7660 N m; rounds of 150 converge in 470 to 0.7427). The 4-DOF arm's refinements are one
+# round (its shipped optima are those).
+CHAIN_ROUND = 150
+CHAIN_ITERATIONS = 3  # a chain's refinement may take this many times max_iterations, in rounds
+
+
 def refine(
+    tr: Transcribed,
+    samples0: np.ndarray,
+    max_iterations: int = 500,
+    tolerance: float = 1e-12,
+    epsilon: float | None = None,
+    precondition: bool | None = None,
+) -> LocalResult:
+    """:func:`refine_once`, in rounds on a chain (:data:`CHAIN_ROUND`); the arguments are its."""
+    if tr.arm.closed_form:
+        return refine_once(tr, samples0, max_iterations, tolerance, epsilon, precondition)
+    spent, total = 0, CHAIN_ITERATIONS * max_iterations
+    while True:
+        result = refine_once(tr, samples0, min(CHAIN_ROUND, total - spent), tolerance, epsilon, precondition)
+        stalled = result.iterations == 0 or result.message == "evaluation limit reached"
+        spent += result.iterations
+        result.iterations = spent
+        if result.success or stalled or spent >= total:
+            return result
+        samples0 = result.samples
+
+
+def refine_once(
     tr: Transcribed,
     samples0: np.ndarray,
     max_iterations: int = 500,

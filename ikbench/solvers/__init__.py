@@ -14,7 +14,6 @@ from importlib import import_module
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from ikbench.arm import Arm
     from ikbench.fitness import Objective
     from ikbench.problem import Problem
     from ikbench.robot import AnyArm

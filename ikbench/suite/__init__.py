@@ -16,6 +16,10 @@ A researcher's optimiser needs only this::
     problem = instance("report", formulation="exact")   # d = 73, box bounds, budget 15,300
     f = problem(X)                                       # X (P, 73) -> f (P,), torque RMS in N m
     problem.precision()                                  # best so far / E* - 1
+
+The second suite, ``ikb-chain-1``, scales in dimension over other arms (planar chains of 2-40 joints, the
+Franka Panda, the UR5e): ``instance("ikb-chain-1/12")`` (its formulations: report, the default there,
+and constrained).
 """
 
 from __future__ import annotations
@@ -24,27 +28,37 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ikbench.evaluation import REPORT_BUDGET, BudgetExhausted
-from ikbench.suite.instance import FORMULATIONS, Instance
-from ikbench.suite.instances import SUITE, optimum, spec, specs
+from ikbench.suite.instance import FORMULATIONS, Instance, formulation_on
+from ikbench.suite.instances import CHAIN_SUITE, SUITE, SUITES, optimum, spec, specs
 
 
-def instance(key: str | int = 0, formulation: str = "exact", budget: int = REPORT_BUDGET) -> Instance:
-    """Instance ``key`` (an id, a number or a name) of suite :data:`SUITE` in ``formulation``."""
-    return Instance(key, formulation, budget)
+def instance(key: str | int = 0, formulation: str | None = None, budget: int = REPORT_BUDGET) -> Instance:
+    """Instance ``key`` (an id, a number or a name; a number is of :data:`SUITE`) in ``formulation`` (default:
+    exact on ``ikb-phys-1``, report on ``ikb-chain-1``)."""
+    s = spec(key)
+    return Instance(s, formulation or formulation_on("exact", s), budget)
 
 
-def listing() -> list[dict]:
-    """Every instance: id, name, target (m), its distance from the shoulder (m) and E* (N m, None: not shipped)."""
-    return [
-        {
-            "id": s.id,
-            "name": s.name,
-            "target": list(s.target),
-            "distance_m": round(sum(v * v for v in s.target) ** 0.5, 4),
-            "optimum": optimum(s.id),
-        }
-        for s in specs()
-    ]
+def listing(suite: str = SUITE) -> list[dict]:
+    """Every instance of ``suite``: id, name, target (m), its distance from the shoulder (m; on a chain, from its
+    first joint), E* (N m, None: not shipped) and, on ``ikb-chain-1``, the arm, its joints, the duration (s) and
+    the dimension of the constrained formulation."""
+    rows = []
+    for s in specs(suite):
+        row: dict[str, object] = {"id": s.id, "name": s.name, "target": list(s.target)}
+        if s.suite == CHAIN_SUITE:
+            from ikbench.chain import Chain
+
+            arm = Chain.shipped(s.model)
+            base = sum((v - b) ** 2 for v, b in zip(s.target, arm.base, strict=True)) ** 0.5
+            joints = arm.joints
+            row.update(distance_m=round(float(base), 4), model=s.model, joints=joints, duration=s.duration)
+            row["dimension"] = joints * (s.problem().samples - 1)
+        else:
+            row["distance_m"] = round(sum(v * v for v in s.target) ** 0.5, 4)
+        row["optimum"] = optimum(s.id)
+        rows.append(row)
+    return rows
 
 
 def run(
@@ -57,6 +71,7 @@ def run(
     formulation: str | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
+    suite: str = SUITE,
 ) -> dict:
     """Your optimiser through the whole benchmark: ``optimise(instance, seed)`` (or ``optimise(instance)``),
     a callable or its import path ``module:callable``, on ``instances`` (default: all) x ``seeds`` into
@@ -68,13 +83,16 @@ def run(
 
     keys = None if instances is None else [str(i) for i in instances]
     chosen = DEFAULT_SEEDS if seeds is None else seeds
-    return suite_run([optimise], out, keys, chosen, budget, workers, scheduler, name=name, formulation=formulation)
+    return suite_run(
+        [optimise], out, keys, chosen, budget, workers, scheduler, name=name, formulation=formulation, suite=suite
+    )
 
 
 __all__ = [
     "FORMULATIONS",
     "REPORT_BUDGET",
     "SUITE",
+    "SUITES",
     "BudgetExhausted",
     "Instance",
     "instance",

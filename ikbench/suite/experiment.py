@@ -27,8 +27,8 @@ from ikbench.errors import InputError
 from ikbench.evaluation import MAX_BUDGET, REPORT_BUDGET, Interrupted, check_budget
 from ikbench.files import exclusive, inside, prepare_out_dir, read_regular, writable_file, write_atomic
 from ikbench.suite import external
-from ikbench.suite.instance import FORMULATIONS, Instance, beats_optimum
-from ikbench.suite.instances import SUITE, optimum, spec, specs
+from ikbench.suite.instance import FORMULATIONS, Instance, beats_optimum, formulation_on
+from ikbench.suite.instances import CHAIN_SUITE, SUITE, SUITES, optimum, spec, specs
 from ikbench.suite.iohdata import write_ioh
 from ikbench.suite.natives import NATIVES
 from ikbench.suite.peers import PEERS, Peer, missing_library
@@ -46,7 +46,7 @@ RECORD_SCHEMA = {
     "type": "object",
     "required": ["suite", "algorithm", "instance", "seed", "budget", "evaluations", "trace", "best_energy", "log"],
     "properties": {
-        "suite": {"const": SUITE},
+        "suite": {"enum": list(SUITES)},
         "algorithm": {"type": "string", "pattern": "^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$"},
         "formulation": {"enum": list(FORMULATIONS)},
         "library": {"type": "string", "maxLength": 100},
@@ -132,7 +132,8 @@ def run_cell(
     t0 = time.perf_counter()
     contender = contender_of(name)
     name = contender.name
-    instance = Instance(s, contender.formulation, budget)
+    formulation = formulation_on(contender.formulation, s)
+    instance = Instance(s, formulation, budget)
     instance.counter.interrupt = stop if stop is not None else halted
     with contextlib.suppress(Interrupted):  # a peer ends on it as on its budget; a native's driver raises it
         contender.run(instance, seed)
@@ -144,11 +145,11 @@ def run_cell(
     best = within[-1].energy if within else None
     known = optimum(s.id)
     record = {
-        "suite": SUITE,
+        "suite": s.suite,
         "algorithm": name,
         "instance": s.id,
         "seed": seed,
-        "formulation": contender.formulation,
+        "formulation": formulation,
         "library": contender.library,
         "dimension": instance.dimension,
         "budget": budget,
@@ -159,7 +160,7 @@ def run_cell(
         "best_x": within[-1].x.tolist() if within else None,
         "optimum": known,
         "precision": (best / known - 1.0) if best is not None and known else None,
-        "new_best_known": beats_optimum(best, known, contender.formulation),
+        "new_best_known": beats_optimum(best, known, formulation),
         "wall_s": time.perf_counter() - t0,
         "log": log,  # relative to the record's folder: a results folder can be moved, copied, archived
     }
@@ -173,8 +174,9 @@ def _cell_task(task: tuple[int, tuple]) -> dict | None:
 
 
 def cell_dir(out: Path, name: str, instance_id: str, seed: int) -> Path:
-    """``<out>/runs/<algorithm>/<instance number>-s<seed>``."""
-    return out / "runs" / name / f"{spec(instance_id).number:02d}-s{seed}"
+    """``<out>/runs/<algorithm>/<instance number>-s<seed>`` (``c<number>``: an ``ikb-chain-1`` instance's)."""
+    s = spec(instance_id)
+    return out / "runs" / name / f"{'c' if s.suite == CHAIN_SUITE else ''}{s.number:02d}-s{seed}"
 
 
 def read_record(path: Path) -> dict:
@@ -233,9 +235,12 @@ def suite_run(
     should_stop: Callable[[], bool] | None = None,
     name: str | None = None,
     formulation: str | None = None,
+    suite: str = SUITE,
 ) -> dict:
     """Run every (algorithm, instance, seed) not already complete in ``out_dir``, then write the IOHprofiler
     data of every complete run to ``out_dir/ioh``. Returns the counts, the paths and the wall time.
+    ``instances``: ids, numbers or names (default: every instance of ``suite``; a box-bounded contender
+    solves a chain instance's report formulation, :func:`~ikbench.suite.instance.formulation_on`).
 
     ``algorithms``: the suite's contenders by name, and outside optimisers (:func:`contenders`) by their
     import path (``module:callable``) or as callables, ``name`` and ``formulation`` naming the one given."""
@@ -260,7 +265,17 @@ def suite_run(
             raise InputError(
                 f"a seed must be a whole number in [0, {MAX_SEED}] (every peer's library takes it), got {seed!r}"
             )
-    chosen = [spec(i).id for i in instances] if instances else [s.id for s in specs()]
+    chosen = [spec(i).id for i in instances] if instances else [s.id for s in specs(suite)]
+    for peer in map(contender_of, algorithms):
+        on_chain = [i for i in chosen if spec(i).suite == CHAIN_SUITE]
+        if on_chain and peer.library == "ikbench" and peer.formulation == "exact":
+            raise InputError(
+                f"{peer.name} reaches exactly by the 4-DOF arm's closed-form IK set; it does not run on {on_chain[0]} "
+                "(ikbench-cga, ikbench-nsga2 and ikbench-optimize do)"
+            )
+    unknown = [i for i in chosen if not optimum(i)]
+    if unknown:
+        raise InputError(f"{unknown[0]} has no shipped optimum: its precision is not defined (nothing was run)")
     for what, values in (("algorithm", algorithms), ("instance", chosen), ("seed", seeds)):
         repeated = sorted(str(v) for v, n in Counter(values).items() if n > 1)
         if repeated:

@@ -33,7 +33,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ikbench.arm import Arm
 from ikbench.encoding import Encoding, SplineEncoding
 from ikbench.errors import InputError
 from ikbench.evaluation import (
@@ -48,8 +47,10 @@ from ikbench.evaluation import (
     check_budget,
 )
 from ikbench.fitness import Objective, Scores
+from ikbench.inverse import ik_solutions
 from ikbench.problem import FEASIBLE_M, REACHED_M
-from ikbench.suite.instances import InstanceSpec, optimum, spec
+from ikbench.robot import load_arm
+from ikbench.suite.instances import CHAIN_SUITE, InstanceSpec, optimum, spec
 from ikbench.suite.record import write_instance_log
 from ikbench.summary import RunSummary
 from ikbench.trajectory import blend, evaluation_nodes, time_grid
@@ -62,6 +63,12 @@ CHUNK_ROWS = 4096  # rows evaluated at once: a large batch's memory stays bounde
 PAID_ROWS = 4096  # of the last batch, the points whose derivatives are then free
 REPORT_LAMBDA = 0.001  # the report's default weight of the energy in (21)
 REACH_TOLERANCE_M = {"exact": FEASIBLE_M, "constrained": FEASIBLE_M, "report": REACHED_M}
+
+
+def formulation_on(formulation: str, spec: InstanceSpec) -> str:
+    """The formulation a contender of ``formulation`` solves on ``spec``: a box-bounded contender's exact
+    reach is the 4-DOF arm's closed form, so on a chain it solves the report's penalty formulation."""
+    return "report" if formulation == "exact" and spec.suite == CHAIN_SUITE else formulation
 
 
 def beats_optimum(energy: float | None, known: float | None, formulation: str) -> bool:
@@ -90,30 +97,47 @@ class Instance:
         self.anytime = Anytime()
         self.spec = key if isinstance(key, InstanceSpec) else spec(key)
         self.formulation = formulation
-        self.arm = arm or Arm.load()
+        self.arm = arm or load_arm(self.spec.model)
+        if formulation == "exact" and not self.arm.closed_form:
+            raise InputError(
+                f"instance {self.spec.id} is on {self.arm.name}: its formulations are constrained and report "
+                "(exact reach by one gene is the 4-DOF arm's closed-form IK set)"
+            )
         self.problem = self.spec.problem()
         self.optimum: float | None = optimum(self.spec.id)  # E*, N m (None: not shipped)
         self.target = np.asarray(self.problem.target, dtype=float)
         self.tolerance = REACH_TOLERANCE_M[formulation]
         p = self.problem
         self._weights = evaluation_nodes(p.samples, p.duration, p.quadrature)[1]
-        self.encoding = SplineEncoding(p, self.arm, "penalty" if formulation == "report" else "exact")  # x <-> genome
+        reach = "exact" if formulation != "report" and self.arm.closed_form else "penalty"
+        self.encoding = SplineEncoding(p, self.arm, reach)  # x <-> genome
         if formulation == "constrained":
             from ikbench.optimize import Transcription
 
             self._tr = Transcription(self.arm, p)
             self.lower, self.upper = self._tr.lower.copy(), self._tr.upper.copy()
-            assert self.encoding.reach_map is not None  # the exact encoding's: the start ends on the IK set
-            mid = self.encoding.reach_map.final(np.array([0.5]))
-            samples = blend(self._tr.start, mid, time_grid(p.samples, p.duration), p.boundary)[0]
-            self.x0 = self._tr.x_of(samples)
+            self.x0 = self._tr.x_of(self._reaching_samples())
         else:
             self.lower, self.upper = self.encoding.box()
             self.x0 = np.clip(self.encoding.middle_vector(), self.lower, self.upper)
         if formulation == "report":  # the exact formulation's middle, which reaches: x0 reaches in every formulation
-            exact = Instance(self.spec, "exact", 1, self.arm)
-            self.x0 = np.clip(self.x_of(exact.samples_of(exact.x0)[None])[0], self.lower, self.upper)
+            if self.arm.closed_form:
+                exact = Instance(self.spec, "exact", 1, self.arm)
+                self.x0 = np.clip(self.x_of(exact.samples_of(exact.x0)[None])[0], self.lower, self.upper)
+            else:
+                self.x0 = np.clip(self.x_of(self._reaching_samples()[None])[0], self.lower, self.upper)
         self.objective = Objective("mse", p.energy, REPORT_LAMBDA, self.target, grid_weights=self._weights)  # f
+
+    def _reaching_samples(self) -> np.ndarray:
+        """Samples ``(N, n)`` that reach: the start blended to the middle of the target's IK set (4-DOF arm) or
+        to its numerical IK solution nearest the start (a chain)."""
+        p = self.problem
+        if self.arm.closed_form:
+            assert self.encoding.reach_map is not None  # the exact encoding's: the start ends on the IK set
+            final = self.encoding.reach_map.final(np.array([0.5]))
+        else:
+            final = ik_solutions(self.arm, self.target, np.asarray(p.start)).q[:1]
+        return blend(np.asarray(p.start, dtype=float), final, time_grid(p.samples, p.duration), p.boundary)[0]
 
     # -- what an optimiser reads ---------------------------------------------------------
     @property
@@ -242,7 +266,7 @@ class Instance:
 
     def x_of(self, samples: np.ndarray) -> np.ndarray:
         """The points ``(K, d)`` of trajectories' samples ``(K, N, 4)`` rad (their first sample the start)."""
-        samples = np.asarray(samples, dtype=float).reshape(-1, self.problem.samples, 4)
+        samples = np.asarray(samples, dtype=float).reshape(-1, self.problem.samples, self.arm.joints)
         if self.formulation == "constrained":
             return self._tr.x_of(samples)
         return self.encoding.to_vectors(np.stack([self.encoding.genome_of(one) for one in samples]))

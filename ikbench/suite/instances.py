@@ -11,7 +11,15 @@ torque RMS on 4 Gauss-Legendre nodes per segment) at 28 targets:
   the points at least 10 cm above the floor that a configuration within the joint limits
   reaches exactly, until there are 24.
 
-E* of each instance ships as data (``ikbench/data/suite-ikb-phys-1.json``) with its provenance:
+Suite ``ikb-chain-1`` scales: the same kind of problem (rest to rest, least torque RMS on 4 nodes a
+segment, :data:`CHAIN_SAMPLES` samples) on other arms (:mod:`ikbench.chain`), each from its home
+keyframe: planar chains of 2, 3, 5, 10, 20 and 40 joints in the vertical plane (T = 1 s) and the
+Franka Panda and the UR5e (T = 1 s and 2 s), each at two targets by one rule: ``a``, the effector at
+the model's ``target`` keyframe (the planar chains' curl upwards; the real arms', the middle of their
+joint ranges), and ``b``, the effector where the second rule (:func:`second_configuration`) puts it.
+Its dimension in the constrained formulation is n (N - 1): 18 to 360.
+
+E* of each instance ships as data (``ikbench/data/suite-<suite>.json``) with its provenance:
 the search settings, ikbench's version, the local optima found. E* is the best optimum known, an
 upper bound on the true optimum: a run below it is reported as a new best known.
 """
@@ -33,7 +41,7 @@ from ikbench.inverse import ik_set
 from ikbench.problem import Problem
 
 if TYPE_CHECKING:
-    from ikbench.robot import AnyArm
+    from ikbench.chain import Chain
 
 SUITE = "ikb-phys-1"
 START_DEG = (90.0, -30.0, 30.0, -20.0)  # the report's start
@@ -49,22 +57,40 @@ FLOOR_CLEARANCE_M = 0.1
 RULED = 24
 
 
+CHAIN_SUITE = "ikb-chain-1"
+SUITES = (SUITE, CHAIN_SUITE)
+CHAIN_ARMS = ("planar-2", "planar-3", "planar-5", "planar-10", "planar-20", "planar-40", "panda", "ur5e")
+CHAIN_SAMPLES = 10
+REAL_DURATIONS = (1.0, 2.0)  # s: the real arms' two durations (the planar chains': 1 s)
+SECOND_OFFSET_RAD = 0.6  # the real arms' second target: home +- this on alternate joints
+
+
 @dataclass(frozen=True)
 class InstanceSpec:
-    """One instance of the suite: its id, name and target (m)."""
+    """One instance of a suite: its id, name, target (m) and, on ``ikb-chain-1``, its arm, start and duration."""
 
     id: str  # "ikb-phys-1/07"
-    name: str  # "report", "spiral-12"
+    name: str  # "report", "spiral-12", "panda-b-2s"
     target: tuple[float, float, float]
+    model: str = "arm4dof"
+    start: tuple[float, ...] | None = None  # rad (None: the report's)
+    duration: float = 1.0  # s
 
     @property
     def number(self) -> int:
         """The instance's number in its suite (``ikb-phys-1/07`` -> 7)."""
         return int(self.id.rsplit("/", 1)[1])
 
+    @property
+    def suite(self) -> str:
+        """The suite it belongs to."""
+        return self.id.rsplit("/", 1)[0]
+
     def problem(self) -> Problem:
-        """The physical benchmark's problem at this target."""
-        return physical_problem(self.target)
+        """The instance's problem: the physical benchmark's at its target, or its chain's."""
+        if self.start is None:
+            return physical_problem(self.target)
+        return Problem(self.start, self.target, CHAIN_SAMPLES, self.duration, "rest", "torque-rms", 4)
 
 
 def physical_problem(target: tuple[float, ...]) -> Problem:
@@ -73,7 +99,7 @@ def physical_problem(target: tuple[float, ...]) -> Problem:
     return Problem(start, tuple(float(v) for v in target), 20, 1.0, "rest", "torque-rms", 4)
 
 
-def _spiral(arm: AnyArm) -> list[tuple[float, float, float]]:
+def _spiral(arm: Arm) -> list[tuple[float, float, float]]:
     start_base = math.radians(START_DEG[0])
     floor = -arm.lengths[0] + FLOOR_CLEARANCE_M
     golden = math.pi * (3.0 - math.sqrt(5.0))
@@ -90,9 +116,47 @@ def _spiral(arm: AnyArm) -> list[tuple[float, float, float]]:
     return kept
 
 
+def second_configuration(arm: Chain) -> np.ndarray:
+    """Where rule ``b`` puts an arm (rad): a planar chain's first joint at +20 degrees and the others sharing a
+    150 degree curl downwards; a real arm's home +- :data:`SECOND_OFFSET_RAD` on alternate joints; within the
+    limits."""
+    n = arm.joints
+    if arm.name.startswith("planar-"):
+        q = np.radians([20.0, *([-150.0 / (n - 1)] * (n - 1))]) if n > 1 else np.radians([20.0])
+    else:
+        q = arm.home() + SECOND_OFFSET_RAD * np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    return np.clip(q, arm.lower, arm.upper)
+
+
+def _chain_specs() -> tuple[InstanceSpec, ...]:
+    from ikbench.chain import Chain
+
+    out: list[InstanceSpec] = []
+    for name in CHAIN_ARMS:
+        arm = Chain.shipped(name)
+        start = tuple(float(a) for a in arm.home())
+        targets = {"a": arm.home_target(), "b": arm.effector(second_configuration(arm))}
+        durations = (1.0,) if name.startswith("planar-") else REAL_DURATIONS
+        for label, point in targets.items():
+            x, y, z = (round(float(v), 6) for v in point)
+            for duration in durations:
+                suffix = "" if len(durations) == 1 else f"-{duration:g}s"
+                number = len(out)
+                out.append(
+                    InstanceSpec(
+                        f"{CHAIN_SUITE}/{number:02d}", f"{name}-{label}{suffix}", (x, y, z), name, start, duration
+                    )
+                )
+    return tuple(out)
+
+
 @cache
-def specs() -> tuple[InstanceSpec, ...]:
-    """Every instance of the suite, in id order (the named ones first)."""
+def specs(suite: str = SUITE) -> tuple[InstanceSpec, ...]:
+    """Every instance of ``suite`` (:data:`SUITES`), in id order (``ikb-phys-1``: the named ones first)."""
+    if suite == CHAIN_SUITE:
+        return _chain_specs()
+    if suite != SUITE:
+        raise InputError(f"no suite {suite[:40]!r}; the suites: {', '.join(SUITES)}")
     arm = Arm.load()
     targets = [*NAMED.items(), *((f"spiral-{k:02d}", t) for k, t in enumerate(_spiral(arm)))]
     return tuple(InstanceSpec(f"{SUITE}/{i:02d}", name, t) for i, (name, t) in enumerate(targets))
@@ -100,6 +164,14 @@ def specs() -> tuple[InstanceSpec, ...]:
 
 def spec(key: str | int) -> InstanceSpec:
     """An instance by id (``ikb-phys-1/07``), number (7 or "07") or name (``report``); InputError otherwise."""
+    if isinstance(key, str) and key.startswith(f"{CHAIN_SUITE}/"):  # the second family: by its ids
+        for s in specs(CHAIN_SUITE):
+            if key == s.id:
+                return s
+    if isinstance(key, str):
+        for s in specs(CHAIN_SUITE) if not key.isascii() or not key.isdigit() else ():
+            if key == s.name:
+                return s
     all_specs = specs()
     if isinstance(key, int) and not isinstance(key, bool):
         if 0 <= key < len(all_specs):
@@ -120,19 +192,25 @@ def spec(key: str | int) -> InstanceSpec:
     )
 
 
-OPTIMA_FILE = f"suite-{SUITE}.json"
+def optima_file(suite: str = SUITE) -> str:
+    """The name of a suite's shipped optima in ``ikbench/data``."""
+    return f"suite-{suite}.json"
+
+
+OPTIMA_FILE = optima_file()
 
 
 @cache
-def shipped_optima() -> dict:
-    """The shipped optima: ``{"suite", "provenance", "instances": {id: record}}`` (empty if not computed)."""
-    path = resources.files("ikbench") / "data" / OPTIMA_FILE
+def shipped_optima(suite: str = SUITE) -> dict:
+    """A suite's shipped optima: ``{"suite", "provenance", "instances": {id: record}}`` (empty if not computed)."""
+    path = resources.files("ikbench") / "data" / optima_file(suite)
     if not path.is_file():
-        return {"suite": SUITE, "provenance": {}, "instances": {}}
+        return {"suite": suite, "provenance": {}, "instances": {}}
     return json.loads(path.read_text())
 
 
 def optimum(instance_id: str) -> float | None:
-    """The shipped E* (N m) of an instance, None when it has none."""
-    record = shipped_optima()["instances"].get(instance_id)
+    """The shipped E* (N m) of an instance (of either suite), None when it has none."""
+    suite = instance_id.rsplit("/", 1)[0] if instance_id.startswith(f"{CHAIN_SUITE}/") else SUITE
+    record = shipped_optima(suite)["instances"].get(instance_id)
     return None if record is None else float(record["energy"])

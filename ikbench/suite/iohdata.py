@@ -22,15 +22,20 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ikbench.files import inside
-from ikbench.suite.instances import SUITE, optimum, spec
+from ikbench.suite.instances import CHAIN_SUITE, SUITE, optimum, spec
 
 # The IOHexperimenter version whose file layout this is (its readers key on the layout, not on the writer).
 IOH_FORMAT_VERSION = "0.3.14"
 
 
+CHAIN_FUNCTIONS = 100  # the function id of ikb-chain-1/00: the two suites' ids never meet
+
+
 def function_id(instance_id: str) -> int:
-    """The IOHprofiler function id of an instance: its number in the suite (``ikb-phys-1/07`` -> 7)."""
-    return spec(instance_id).number
+    """The IOHprofiler function id of an instance: its number in its suite (``ikb-phys-1/07`` -> 7),
+    ``ikb-chain-1``'s from :data:`CHAIN_FUNCTIONS` (``ikb-chain-1/07`` -> 107)."""
+    s = spec(instance_id)
+    return s.number + (CHAIN_FUNCTIONS if s.suite == CHAIN_SUITE else 0)
 
 
 def function_name(instance_id: str) -> str:
@@ -59,7 +64,8 @@ def _write_algorithm(folder: Path, name: str, records: Sequence[dict]) -> None:
     """``folder`` (new) with one JSON file and one .dat file per instance of ``name``'s records."""
     folder.mkdir(parents=True)
     first = records[0]
-    info = f"ikbench suite {SUITE}, formulation {first.get('formulation', '?')}, budget {first['budget']}"
+    suite = first.get("suite", SUITE)
+    info = f"ikbench suite {suite}, formulation {first.get('formulation', '?')}, budget {first['budget']}"
     for instance_id in sorted({r["instance"] for r in records}):
         runs = sorted((r for r in records if r["instance"] == instance_id), key=lambda r: r["seed"])
         fid, fname, known = function_id(instance_id), function_name(instance_id), optimum(instance_id)
@@ -76,7 +82,7 @@ def _write_algorithm(folder: Path, name: str, records: Sequence[dict]) -> None:
             scenarios.append({"dimension": dimension, "path": str(data), "runs": [_run(r, known) for r in group]})
         meta = {
             "version": IOH_FORMAT_VERSION,
-            "suite": SUITE,
+            "suite": spec(instance_id).suite,
             "function_id": fid,
             "function_name": fname,
             "maximization": False,

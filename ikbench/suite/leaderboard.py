@@ -18,22 +18,24 @@ f / E* - 1 against the shipped optima.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ikbench.files import write_atomic
-from ikbench.suite.instances import optimum, spec
+from ikbench.suite.instances import CHAIN_SUITE, SUITE, InstanceSpec, optimum, spec
 
 FIXED_BUDGETS = (1_000, 5_000, 15_300)
 WITHIN = 0.01  # "within 1% of E*"
 TARGET_RANGE = (1e4, 1e-8)  # the fitted precision targets stay within these
 TARGETS_A_DECADE = 5
 ALPHA = 0.05  # the rank-sum tests' level, after Holm's correction
-GROUPS = {
-    "named targets": lambda name: not name.startswith("spiral"),
-    "spiral targets": lambda n: n.startswith("spiral"),
+GROUPS: dict[str, Callable[[InstanceSpec], bool]] = {
+    "named targets": lambda s: s.suite == SUITE and not s.name.startswith("spiral"),
+    "spiral targets": lambda s: s.suite == SUITE and s.name.startswith("spiral"),
+    "planar chains": lambda s: s.suite == CHAIN_SUITE and s.model.startswith("planar-"),
+    "real arms": lambda s: s.suite == CHAIN_SUITE and not s.model.startswith("planar-"),
 }
 
 
@@ -185,7 +187,7 @@ def ecdf_panels(records: Sequence[dict]) -> list[tuple[str, list[dict]]]:
     """The ECDF's panels: every instance, then each group of instances that has runs."""
     panels = [(f"all {len({r['instance'] for r in records})} instances", list(records))]
     for label, member in GROUPS.items():
-        mine = [r for r in records if member(spec(r["instance"]).name)]
+        mine = [r for r in records if member(spec(r["instance"]))]
         if mine and len(mine) < len(records):
             panels.append((f"{label} ({len({r['instance'] for r in mine})})", mine))
     return panels
@@ -295,7 +297,80 @@ def plot_map(path: Path, records: Sequence[dict], peers: Sequence[str], report: 
     return save_figure(fig, path, dpi=100)
 
 
-REPORT_FILES = ("fixed_budget.md", "fixed_budget.json", "ecdf.png", "workspace_map.png", "report.html")
+def evaluations_to(record: dict, precision: float = WITHIN) -> int | None:
+    """The evaluations a run took to reach ``precision`` (f / E* - 1, reaching the target), None: never."""
+    known = optimum(record["instance"])
+    for e, v in record["trace"]:
+        if known and v / known - 1.0 <= precision:
+            return int(e)
+    return None
+
+
+def scaling_rows(records: Sequence[dict], precision: float = WITHIN) -> list[dict]:
+    """COCO's scaling data of the ``ikb-chain-1`` runs: per algorithm and arm, the dimension d of the
+    constrained formulation, the runs, those reaching ``precision`` and the expected running time (ERT: the
+    evaluations of all runs, each counted to its success or its budget, over the successes; None: none)."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in records:
+        s = spec(r["instance"])
+        if s.suite == CHAIN_SUITE:
+            groups.setdefault((r["algorithm"], s.model), []).append(r)
+    rows = []
+    for (name, model), runs in sorted(groups.items()):
+        hits = [evaluations_to(r, precision) for r in runs]
+        spent = sum(h if h is not None else min(r["evaluations"], r["budget"]) for h, r in zip(hits, runs, strict=True))
+        successes = sum(h is not None for h in hits)
+        joints = len(spec(runs[0]["instance"]).start or ())
+        rows.append(
+            {
+                "algorithm": name,
+                "model": model,
+                "dimension": joints * (spec(runs[0]["instance"]).problem().samples - 1),
+                "runs": len(runs),
+                "successes": successes,
+                "ert": spent / successes if successes else None,
+            }
+        )
+    return rows
+
+
+def plot_scaling(path: Path, rows: Sequence[dict], precision: float = WITHIN) -> Path:
+    """COCO's scaling plot: ERT to ``precision`` against the dimension d, log-log, one line an algorithm
+    over the planar chains (the real arms as unjoined markers); an algorithm that never reaches it at some
+    d has no point there."""
+    from matplotlib.figure import Figure
+
+    from ikbench.plot import save_figure
+
+    fig = Figure(figsize=(7.5, 4.6))
+    ax = fig.add_subplot(1, 1, 1)
+    for k, name in enumerate(sorted({r["algorithm"] for r in rows})):
+        mine = [r for r in rows if r["algorithm"] == name and r["ert"] is not None]
+        planar = sorted((r for r in mine if r["model"].startswith("planar-")), key=lambda r: r["dimension"])
+        real = [r for r in mine if not r["model"].startswith("planar-")]
+        ax.plot([r["dimension"] for r in planar], [r["ert"] for r in planar], "o-", color=f"C{k % 10}", label=name)
+        ax.plot([r["dimension"] for r in real], [r["ert"] for r in real], "s", color=f"C{k % 10}", mfc="none")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("dimension d (constrained formulation: joints x 9)")
+    ax.set_ylabel(f"ERT to precision {precision:g} (evaluations)")
+    ax.set_title("scaling on ikb-chain-1: planar chains joined, Panda and UR5e as squares", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=110)
+
+
+REPORT_FILES = (
+    "fixed_budget.md",
+    "fixed_budget.json",
+    "ecdf.png",
+    "workspace_map.png",
+    "scaling.png",
+    "scaling.json",
+    "report.html",
+)
 
 
 def report(out: str | Path, peers: Sequence[str], against: str | None = None) -> dict:
@@ -327,16 +402,23 @@ def report(out: str | Path, peers: Sequence[str], against: str | None = None) ->
     write_atomic(out / "fixed_budget.json", json.dumps({"rows": rows, "tests": tests}, indent=1) + "\n")
     targets = fitted_targets(records)
     ecdf_png = plot_ecdf(out / "ecdf.png", records, targets)
-    map_png = plot_map(out / "workspace_map.png", records, peers)
-    best = best_peers(records, peers)
-    html = report_page(out, records, rows, tests, targets, best, [ecdf_png, map_png], ALPHA, against)
+    physical = [r for r in records if spec(r["instance"]).suite == SUITE]  # targets in the 4-DOF arm's frame
+    map_png = plot_map(out / "workspace_map.png", physical, peers) if physical else None
+    scaling = scaling_rows(records)
+    scaling_png = plot_scaling(out / "scaling.png", scaling) if scaling else None
+    if scaling:
+        write_atomic(out / "scaling.json", json.dumps({"precision": WITHIN, "rows": scaling}, indent=1) + "\n")
+    best = best_peers(physical, peers)
+    html = report_page(out, records, rows, tests, targets, best, [ecdf_png, map_png, scaling_png], ALPHA, against)
     write_atomic(out / "report.html", html)
     return {
         "runs": len(records),
         "algorithms": len(rows),
         "instances": len({r["instance"] for r in records}),
         "ecdf": str(ecdf_png),
-        "map": str(map_png),
+        "map": None if map_png is None else str(map_png),
+        "scaling": None if scaling_png is None else str(scaling_png),
+        "scaling_rows": scaling,
         "table_md": str(out / "fixed_budget.md"),
         "html": str(out / "report.html"),
         "table": table,

@@ -21,7 +21,7 @@ from ikbench import __version__
 from ikbench.arm import Arm
 from ikbench.files import write_atomic
 from ikbench.problem import FEASIBLE_M
-from ikbench.suite.instances import SUITE, InstanceSpec, shipped_optima, specs
+from ikbench.suite.instances import CHAIN_SUITE, SUITE, InstanceSpec, shipped_optima, specs
 from ikbench.workers import worker_count
 
 if TYPE_CHECKING:
@@ -53,7 +53,23 @@ DEEP: tuple[Search, ...] = (
     ("memetic", 300, 4),
     ("memetic", 300, 5),
 )
+NOTE = "E* is the best optimum known, an upper bound on the true optimum; each instance lists its searches"
 VERIFY_RTOL = 1e-3  # a recomputed E* within 0.1% of the shipped one agrees
+
+
+def chain_searches(joints: int) -> tuple[Search, ...]:
+    """The searches of an ``ikb-chain-1`` instance on an arm of ``joints`` joints: one optimize search whose
+    starts shrink as a refinement's cost grows (a planar-40 refinement takes minutes on one core)."""
+    return (("optimize", 8 if joints <= 10 else 2 if joints <= 20 else 1, 0),)
+
+
+def searches_of(spec: InstanceSpec) -> tuple[Search, ...]:
+    """The default searches of an instance: :data:`WIDE` on ``ikb-phys-1``, :func:`chain_searches` on the chains."""
+    if spec.suite == CHAIN_SUITE:
+        from ikbench.robot import load_arm
+
+        return chain_searches(load_arm(spec.model).joints)
+    return WIDE
 
 
 def one_search(arm: AnyArm, spec: InstanceSpec, search: Search, workers: int = 1) -> tuple[dict, np.ndarray | None]:
@@ -108,7 +124,10 @@ def wide_search(
 
     tr = Transcription(arm, spec.problem())
     out: dict[str, Any] = (
-        dict(record) if record else {"id": spec.id, "name": spec.name, "target": list(spec.target), "searches": []}
+        dict(record)
+        if record
+        else {"id": spec.id, "name": spec.name, "target": list(spec.target), "searches": []}
+        | ({"model": spec.model, "duration": spec.duration} if spec.suite == CHAIN_SUITE else {})
     )
     done = {(r["method"], r["size"], r["seed"]) for r in out["searches"]}
     t0 = time.perf_counter()
@@ -138,15 +157,30 @@ def wide_search(
     return out
 
 
-def provenance(arm: AnyArm, searches: Sequence[Search] = WIDE) -> dict:
-    """How the shipped optima were found: the searches, the problem's settings, ikbench's version, the model."""
+def provenance(arm: AnyArm, searches: Sequence[Search] = WIDE, suite: str = SUITE) -> dict:
+    """How the shipped optima were found: the searches, the problem's settings, ikbench's version, the model
+    (on ``ikb-chain-1``: each arm's model, and the searches each instance lists)."""
+    if suite == CHAIN_SUITE:
+        from ikbench.robot import load_arm
+
+        first = specs(suite)[0].problem().to_dict()
+        return {
+            "searches": "each instance lists its own (chain_searches: by the arm's joints)",
+            "problem": {k: v for k, v in first.items() if k not in ("target", "start_deg", "duration")},
+            "ikbench": __version__,
+            "models_sha256": {
+                name: hashlib.sha256(load_arm(name).xml.encode()).hexdigest()
+                for name in dict.fromkeys(s.model for s in specs(suite))
+            },
+            "note": NOTE,
+        }
     return {
         "searches": [{"method": m, "size": n, "seed": k} for m, n, k in searches],
         "more_searches": [{"method": m, "size": n, "seed": k} for m, n, k in DEEP],  # where few reach E*
         "problem": {k: v for k, v in specs()[0].problem().to_dict().items() if k != "target"},
         "ikbench": __version__,
         "model_sha256": hashlib.sha256(arm.xml.encode()).hexdigest(),
-        "note": "E* is the best optimum known, an upper bound on the true optimum; each instance lists its searches",
+        "note": NOTE,
     }
 
 
@@ -156,18 +190,23 @@ def compute_optima(
     ids: Sequence[str] | None = None,
     workers: int = 1,
     progress: Callable[[dict], None] | None = None,
-    searches: Sequence[Search] = WIDE,
+    searches: Sequence[Search] | None = None,
+    suite: str = SUITE,
 ) -> dict:
     """Wide searches of the suite's instances (``ids``: all), written to ``path`` as they finish
-    (a file already there is resumed: each instance's searches done are kept, the others run)."""
+    (a file already there is resumed: each instance's searches done are kept, the others run).
+    ``searches``: None, each instance's own (:func:`searches_of`)."""
+    from ikbench.robot import load_arm
+
     arm = arm or Arm.load()
     path = Path(path)
-    data: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {"suite": SUITE, "instances": {}}
-    data["provenance"] = provenance(arm)
-    for spec in specs():
+    data: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {"suite": suite, "instances": {}}
+    data["provenance"] = provenance(arm, searches or WIDE, suite)
+    for spec in specs(suite):
         if ids is not None and spec.id not in ids:
             continue
-        record = wide_search(arm, spec, searches, workers, record=data["instances"].get(spec.id))
+        own = arm if spec.model == "arm4dof" else load_arm(spec.model)
+        record = wide_search(own, spec, searches or searches_of(spec), workers, record=data["instances"].get(spec.id))
         data["instances"][spec.id] = record
         write_atomic(path, json.dumps(data, indent=1) + "\n")
         if progress is not None:

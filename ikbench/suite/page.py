@@ -94,12 +94,13 @@ def report_page(
     tests: dict[int, dict],
     targets: np.ndarray,
     best: dict[str, tuple[str, float]],
-    figures: Sequence[Path],
+    figures: Sequence[Path | None],
     alpha: float = 0.05,
     against: str | None = None,
 ) -> str:
     """The page: what was run, the ECDF, the fixed-budget table with its tests, the map with the best
-    peer of each instance, and the new bests known; ``figures`` the ECDF's and the map's PNGs."""
+    peer of each instance, the scaling in dimension (``ikb-chain-1``), and the new bests known; ``figures`` the
+    ECDF's, the map's and the scaling plot's PNGs (None: no run of that suite)."""
     from ikbench import __version__
     from ikbench.suite.experiment import new_bests, record_formulation
 
@@ -126,12 +127,31 @@ def report_page(
         if news
         else "<p>None: no run is below a shipped E*.</p>"
     )
-    ecdf_png, map_png = figures
+    ecdf_png, map_png, scaling_png = figures
+    assert ecdf_png is not None
+    suites = ", ".join(sorted({str(r.get("suite", SUITE)) for r in records}))
+    workspace = (
+        f"""<h2>Workspace map</h2>
+<figure>{_image(map_png, "workspace map")}<figcaption>Each instance's target from above and from the side,
+coloured by the median final E / E*; each panel names the algorithms it shows.</figcaption></figure>
+{_best_peer_table(best) if best else "<p>No peer was run.</p>"}"""
+        if map_png is not None
+        else ""
+    )
+    scaling = (
+        f"""<h2>Scaling in dimension</h2>
+<figure>{_image(scaling_png, "scaling")}<figcaption>COCO's scaling plot on ikb-chain-1: the expected running
+time to a precision of 0.01 (the evaluations of every run, each to its success or its budget, over the
+successes) against the dimension of the arm's constrained formulation; an algorithm with no success at a
+dimension has no point there.</figcaption></figure>"""
+        if scaling_png is not None
+        else ""
+    )
     return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>ikbench suite {SUITE}: {escape(out.name)}</title>
+<html lang="en"><head><meta charset="utf-8"><title>ikbench suite {suites}: {escape(out.name)}</title>
 <style>{_STYLE}</style></head>
 <body>
-<h1>ikbench suite {SUITE}: {len(records)} runs</h1>
+<h1>ikbench suite {suites}: {len(records)} runs</h1>
 <p>{len(algorithms)} algorithms (formulation in brackets): {ran}.
 {len({r["instance"] for r in records})} instances, seeds {", ".join(map(str, seeds))},
 budget {", ".join(f"{b:,}" for b in budgets)} evaluations a run. Precision is f / E* &minus; 1, E* each
@@ -148,10 +168,8 @@ Mann&ndash;Whitney U test at {alpha:g}, Holm-corrected over the comparisons at t
 its p-value). A run that has not reached the target by then ranks last.</p>
 <h3>Holm-adjusted p-values against the best at each budget</h3>
 {_tests_table(tests) if tests else "<p>One algorithm: nothing to compare.</p>"}
-<h2>Workspace map</h2>
-<figure>{_image(map_png, "workspace map")}<figcaption>Each instance's target from above and from the side,
-coloured by the median final E / E*; each panel names the algorithms it shows.</figcaption></figure>
-{_best_peer_table(best) if best else "<p>No peer was run.</p>"}
+{workspace}
+{scaling}
 <h2>New bests known</h2>
 {new_list}
 <p class="note">Written by ikbench {escape(__version__)} (<code>ikbench suite report</code>) from the trace records

@@ -40,8 +40,9 @@ def instance_settings(spec: InstanceSpec, seed: int = 0) -> dict:
     """The run settings of a suite instance's problem (the report's fitness settings)."""
     p = spec.problem()
     return {
+        "model": spec.model,
         "target": list(p.target),
-        "start": list(START_DEG),
+        "start": list(START_DEG) if spec.start is None else [float(a) for a in np.degrees(spec.start)],
         "samples": p.samples,
         "duration": p.duration,
         "boundary": p.boundary,
