@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,6 +24,9 @@ from ikbench.report import report_row
 from ikbench.run import search
 from ikbench.solvers.driver import Outcome
 from ikbench.workers import worker_count
+
+if TYPE_CHECKING:
+    from ikbench.chain import Chain
 
 
 def _best_time(fn: Callable[[], object], repeats: int) -> float:
@@ -107,8 +110,24 @@ def bench_chain(samples: int = 60_000, chunk: int = 4096, repeats: int = 3) -> d
         if pinocchio is not None:
             row["pinocchio_us_per_sample"] = pinocchio / samples * 1e6
             row["chain_over_pinocchio"] = row["chain_us_per_sample"] / row["pinocchio_us_per_sample"]
+        if name != "arm4dof":
+            row["torque_rms_value_gradient_ms"] = _value_gradient_ms(chain, repeats)
         out[name] = row
     return out
+
+
+def _value_gradient_ms(chain: Chain, repeats: int, samples: int = 20) -> float:
+    """ms of one value and exact gradient of the torque RMS's square (the optimiser's objective) on ``samples``
+    samples, rest to rest, 4 Gauss nodes a segment (76 points), for the chain from its home keyframe."""
+    from ikbench.optimize import Transcription
+    from ikbench.problem import Problem
+
+    home = chain.home()
+    problem = Problem(tuple(home), tuple(chain.home_target()), samples, 1.0, "rest", "torque-rms", 4)
+    tr = Transcription(chain, problem)
+    x = tr.x_of(np.linspace(home, home + 0.3, samples))
+    calls = 50
+    return _best_time(lambda: [tr.objective(x, None) for _ in range(calls)], repeats) / calls * 1e3
 
 
 def _pinocchio_rnea(path: Path, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, repeats: int) -> float | None:

@@ -26,7 +26,7 @@ from ikbench.errors import InputError
 from ikbench.evaluation import check_budget
 from ikbench.fitness import FITNESSES
 from ikbench.optimize import DEFAULT_STARTS
-from ikbench.problem import ENERGIES, Problem, check_problem
+from ikbench.problem import ENERGIES, Problem, check_optimisable, check_problem
 from ikbench.robot import DEFAULT_MODEL, MODEL_CHOICES, load_arm
 from ikbench.schemas import Schema, integer, joint_vector, num, run_config_schema, text, vector
 from ikbench.solvers import DEFAULT_ALGORITHM, NAMES, registry
@@ -238,7 +238,7 @@ def _value(name: str, value: object) -> Any:
     if schema["type"] == "string":
         if "enum" not in schema:
             if not isinstance(value, str) or not value or len(value) > 4096:
-                raise InputError(f"{name} must be a name or a file path, got {str(value)[:200]!r}")
+                raise InputError(f"{name} must be a name or a file path, got {repr(value)[:200]}")
             return value
         return _choice(name, value, tuple(schema["enum"]))
     if schema["type"] == "array":
@@ -318,6 +318,12 @@ def make_config(settings: Mapping[str, object], arm: AnyArm | None = None) -> Ru
             f"start has {len(start)} angle(s); the arm {DEFAULT_MODEL} has {Arm.joints} joints (one angle each)"
         )
     if arm is not None:
+        if cfg.reach == "exact" and not arm.closed_form:
+            raise InputError(
+                f"reach = exact needs the 4-DOF arm's closed-form IK set; on {arm.name} use reach = penalty"
+            )
+        if cfg.algorithm == OPTIMIZE:
+            check_optimisable(problem, arm)
         check_problem(problem, arm, exact_reach=cfg.exact_reach)
     return cfg
 

@@ -92,6 +92,16 @@ def check_problem(problem: Problem, arm: AnyArm, exact_reach: bool = False) -> N
             )
 
 
+def check_optimisable(problem: Problem, arm: AnyArm) -> None:
+    """InputError unless the reference optimiser can solve ``problem`` on ``arm`` (its E*, for optimize and
+    for grading): on a chain, the torque RMS only (the simple energy's exact gradient is the 4-DOF arm's)."""
+    if not arm.closed_form and not problem.energy_kind.least_squares:
+        raise InputError(
+            f"the reference optimiser minimises the torque RMS on {arm.name} (energy = torque-rms): "
+            "the simple energy's exact gradient is the 4-DOF arm's"
+        )
+
+
 # The gradient of an energy's objective in q, qd and qdd at the grid points (qdd None: it does not enter).
 Gradients = tuple[np.ndarray, np.ndarray, np.ndarray | None]
 

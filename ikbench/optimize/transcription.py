@@ -26,7 +26,7 @@ from scipy.optimize import LinearConstraint, NonlinearConstraint, minimize
 from ikbench.arm import torque_rms_of
 from ikbench.errors import InputError
 from ikbench.evaluation import BudgetExhausted, Evaluations
-from ikbench.problem import Problem
+from ikbench.problem import Problem, check_optimisable
 from ikbench.trajectory import EvaluationGrid, evaluation_grid
 
 if TYPE_CHECKING:
@@ -37,11 +37,7 @@ class Transcription:
     """The transcribed problem on any arm of n joints: x = samples q_1..q_{N-1} flattened ``(n (N - 1),)``."""
 
     def __init__(self, arm: AnyArm, problem: Problem, counter: Evaluations | None = None) -> None:
-        if not arm.closed_form and not problem.energy_kind.least_squares:
-            raise InputError(
-                f"the reference optimiser minimises the torque RMS on {arm.name} (energy = torque-rms): "
-                "the simple energy's exact gradient is the 4-DOF arm's"
-            )
+        check_optimisable(problem, arm)
         self.arm, self.problem, self.joints = arm, problem, arm.joints
         self.counter = counter if counter is not None else Evaluations()  # every objective() is claimed from it
         self.energy_kind = problem.energy_kind

@@ -350,8 +350,11 @@ def plot_scaling(path: Path, rows: Sequence[dict], precision: float = WITHIN) ->
         real = [r for r in mine if not r["model"].startswith("planar-")]
         ax.plot([r["dimension"] for r in planar], [r["ert"] for r in planar], "o-", color=f"C{k % 10}", label=name)
         ax.plot([r["dimension"] for r in real], [r["ert"] for r in real], "s", color=f"C{k % 10}", mfc="none")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+    if any(r["ert"] is not None for r in rows):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    else:
+        ax.text(0.5, 0.5, f"no run reached precision {precision:g}", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel("dimension d (constrained formulation: joints x 9)")
     ax.set_ylabel(f"ERT to precision {precision:g} (evaluations)")
     ax.set_title("scaling on ikb-chain-1: planar chains joined, Panda and UR5e as squares", fontsize=9)
