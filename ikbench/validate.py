@@ -26,11 +26,11 @@ import mujoco
 import numpy as np
 
 from ikbench.arm import integral_rms, torque_rms_of
-from ikbench.chain import rigid_model
 from ikbench.errors import InputError
 from ikbench.figures import TorquesFigure, TrackingFigure
 from ikbench.files import prepare_out_dir
 from ikbench.inputs import checked_run
+from ikbench.mjcf import rigid_model
 from ikbench.model import effector_site, inverse_dynamics
 from ikbench.runlog import (
     MOTION_START_S,
@@ -71,7 +71,7 @@ def _algorithm_name(run: RunLog) -> object:
 
 def rigid_body_model(xml: str, closed_form: bool = True) -> mujoco.MjModel:
     """The attached model compiled with its constraint solver (joint limits) disabled; for a chain, also its
-    armature, damping, springs, friction and actuators (:func:`ikbench.chain.rigid_model`: the dynamics the
+    armature, damping, springs, friction and actuators (:func:`ikbench.mjcf.rigid_model`: the dynamics the
     chain computes; the replay applies its torques as generalised forces)."""
     model = mujoco.MjModel.from_xml_string(xml)
     if not closed_form:

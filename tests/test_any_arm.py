@@ -4,16 +4,17 @@ its URDF and its frames drawn from that model."""
 
 import json
 import subprocess
-import sys
 
 import numpy as np
 import pytest
+from commands import COMMAND
 
 from ikbench.arm import Arm
-from ikbench.chain import Chain, planar_chain_xml
+from ikbench.chain import Chain
 from ikbench.config import make_config
 from ikbench.errors import InputError
 from ikbench.inputs import attached_arm
+from ikbench.mjcf import planar_chain_xml
 from ikbench.run import evolve, optimize_run
 from ikbench.runlog import read_run
 from ikbench.scene import ArmScene
@@ -58,7 +59,7 @@ def test_a_model_the_chain_cannot_hold_is_refused_in_one_line_with_exit_code_2(t
     free = tmp_path / "free.xml"
     free.write_text('<mujoco><worldbody><body><freejoint/><geom size="0.1"/></body></worldbody></mujoco>')
     out = subprocess.run(
-        [sys.executable, "-m", "ikbench.cli", "evolve", "--model", str(free), "--out", str(tmp_path / "r")],
+        [*COMMAND, "evolve", "--model", str(free), "--out", str(tmp_path / "r")],
         capture_output=True,
         text=True,
     )
@@ -137,8 +138,7 @@ def test_optimize_on_a_planar_chain_reaches_and_validates(tmp_path):
 
 def test_the_command_line_runs_a_shipped_arm_on_its_defaults(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "ikbench.cli", "evolve", "--model", "ur5e", "--generations", "3", "--out", str(tmp_path)]
-        + ["--json"],
+        [*COMMAND, "evolve", "--model", "ur5e", "--generations", "3", "--out", str(tmp_path), "--json"],
         capture_output=True,
         text=True,
     )

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from ikbench.arm import Arm
-from ikbench.chain import Chain, planar_chain_xml, rigid_model
+from ikbench.chain import Chain
 from ikbench.errors import InputError
+from ikbench.mjcf import planar_chain_xml, rigid_model
 from ikbench.model import inverse_dynamics
 
 MODELS = Path(__file__).resolve().parents[1] / "models"  # the Panda and the UR5e (MuJoCo Menagerie, Apache 2.0)

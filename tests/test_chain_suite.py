@@ -53,7 +53,7 @@ def test_a_chain_instance_offers_the_report_and_constrained_formulations_and_ref
     report_form = instance("ikb-chain-1/12")  # the default on a chain
     assert report_form.formulation == "report" and report_form.dimension == 8 * 7 + 7  # N - 2 rows and the whole end
     for problem in (report_form, instance("ikb-chain-1/12", "constrained")):
-        f, distance = problem.evaluate(problem.x0)
+        _, distance = problem.evaluate(problem.x0)
         assert distance[0] <= problem.tolerance  # x0 reaches
         X = problem.x0 + 0.01 * np.random.default_rng(0).normal(size=(4, problem.dimension))
         batch = problem(X)

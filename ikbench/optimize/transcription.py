@@ -223,12 +223,20 @@ def refine(
     epsilon: float | None = None,
     precondition: bool | None = None,
 ) -> LocalResult:
-    """:func:`refine_once`, in rounds on a chain (:data:`CHAIN_ROUND`); the arguments are its."""
+    """SLSQP from samples ``(N, n)``: least energy subject to exact reach (or to e <= ``epsilon`` m^2,
+    the epsilon-constraint of a front), within the limits; on a chain in rounds (:data:`CHAIN_ROUND`).
+
+    A least-squares energy (the torque RMS) is solved in preconditioned variables if
+    ``precondition`` (default: on a quadrature grid; :func:`_preconditioner`, the joint limits
+    then are linear inequalities); a smoothed one (the simple energy) in the samples themselves,
+    once per smoothing width (continuation), each stage from the previous result.
+    """
+    settings = (tolerance, epsilon, precondition)
     if tr.arm.closed_form:
-        return refine_once(tr, samples0, max_iterations, tolerance, epsilon, precondition)
+        return _one_round(tr, samples0, max_iterations, settings)
     spent, total = 0, CHAIN_ITERATIONS * max_iterations
     while True:
-        result = refine_once(tr, samples0, min(CHAIN_ROUND, total - spent), tolerance, epsilon, precondition)
+        result = _one_round(tr, samples0, min(CHAIN_ROUND, total - spent), settings)
         stalled = result.iterations == 0 or result.message == "evaluation limit reached"
         spent += result.iterations
         result.iterations = spent
@@ -237,22 +245,11 @@ def refine(
         samples0 = result.samples
 
 
-def refine_once(
-    tr: Transcribed,
-    samples0: np.ndarray,
-    max_iterations: int = 500,
-    tolerance: float = 1e-12,
-    epsilon: float | None = None,
-    precondition: bool | None = None,
+def _one_round(
+    tr: Transcribed, samples0: np.ndarray, max_iterations: int, settings: tuple[float, float | None, bool | None]
 ) -> LocalResult:
-    """SLSQP from samples ``(N, 4)``: least energy subject to exact reach (or to e <= ``epsilon`` m^2,
-    the epsilon-constraint of a front), within the limits.
-
-    A least-squares energy (the torque RMS) is solved in preconditioned variables if
-    ``precondition`` (default: on a quadrature grid; :func:`_preconditioner`, the joint limits
-    then are linear inequalities); a smoothed one (the simple energy) in the samples themselves,
-    once per smoothing width (continuation), each stage from the previous result.
-    """
+    """One SLSQP solve of :func:`refine` (its tolerance, epsilon and precondition in ``settings``)."""
+    tolerance, epsilon, precondition = settings
     kind = tr.energy_kind
     if precondition is None:
         # Measured: half the iterations on a quadrature grid; at the samples the aliased optima's
