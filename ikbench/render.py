@@ -13,13 +13,18 @@ import subprocess
 import tempfile
 from collections.abc import Generator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
-from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.files import current_umask, writable_file
+from ikbench.model import effector_site
+
+if TYPE_CHECKING:
+    from ikbench.chain import Chain
+    from ikbench.robot import AnyArm
 
 FPS = 25
 MAX_FRAMES = 300  # a longer motion plays real time at fewer frames (a file of a reasonable size)
@@ -43,14 +48,14 @@ def check_render_path(path: str | Path) -> Path:
     return path
 
 
-def _camera(points: np.ndarray, q: np.ndarray) -> mujoco.MjvCamera:
+def _camera(points: np.ndarray, heading: float) -> mujoco.MjvCamera:
     """A camera that frames ``points`` ``(K, 3)`` m (the arm over the whole motion, its base and the
-    target), looking across the plane the arm moves in."""
+    target), looking across the vertical plane at ``heading`` (rad from x) the arm moves in."""
     camera = mujoco.MjvCamera()
     low, high = points.min(axis=0), points.max(axis=0)
     camera.lookat[:] = 0.5 * (low + high)
     camera.distance = 1.5 * float(np.max(high - low))  # MuJoCo's 45 degree field of view
-    camera.azimuth = float(np.degrees(np.mean(q[:, 0]))) + 90.0  # side-on to the mean plane of the motion
+    camera.azimuth = float(np.degrees(heading)) + 90.0  # side-on to the mean plane of the motion
     camera.elevation = -20.0
     return camera
 
@@ -68,16 +73,42 @@ def _marker(scene: mujoco.MjvScene, position: np.ndarray, radius: float, rgba: t
         scene.ngeom += 1
 
 
+STICK = np.array([0.55, 0.57, 0.62, 1.0], dtype=np.float32)
+
+
+def _sticks(scene: mujoco.MjvScene, joints: np.ndarray, segments: list[tuple[int, int]]) -> None:
+    """Grey capsules between the points ``joints`` ``(J, 3)`` m that ``segments`` pair: a model with no geom
+    MuJoCo draws (the Menagerie arms here carry no meshes) drawn as sticks."""
+    for a, b in segments:
+        if scene.ngeom >= scene.maxgeom or np.allclose(joints[a], joints[b]):
+            continue
+        geom = scene.geoms[scene.ngeom]
+        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), STICK)
+        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.03, joints[a], joints[b])
+        scene.ngeom += 1
+
+
+def _segments(chain: Chain) -> list[tuple[int, int]]:
+    """The pairs of :meth:`~ikbench.chain.Chain.joint_positions` a link joins: each hinge's anchor to its
+    parent's, the effector to its link's anchor."""
+    pairs = [(k, link.parent) for k, link in enumerate(chain.links) if link.parent >= 0]
+    return [*pairs, (chain.joints, chain.effector_link)]
+
+
 def _frames(
-    xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, times: np.ndarray
+    arm: AnyArm, t: np.ndarray, q: np.ndarray, target: np.ndarray, times: np.ndarray
 ) -> Generator[np.ndarray, None, None]:
     """Each frame ``(H, W, 3)`` uint8 of the motion at ``times``, rendered one at a time (none is kept)."""
-    model = mujoco.MjModel.from_xml_string(xml)
+    model = mujoco.MjModel.from_xml_string(arm.xml)
     data = mujoco.MjData(model)
-    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "effector")
-    arm = Arm.from_xml(xml)
-    points = np.concatenate([arm.joint_positions(q).reshape(-1, 3), np.asarray(target, dtype=float)[None]])
-    camera = _camera(points, q)
+    site = effector_site(model)
+    joints = arm.joint_positions(q)
+    points = np.concatenate([joints.reshape(-1, 3), np.asarray(target, dtype=float)[None]])
+    heading = float(np.mean(q[:, 0])) if arm.closed_form else float(np.arctan2(target[1], target[0]))
+    camera = _camera(points, heading)
+    plane = mujoco.mjtGeom.mjGEOM_PLANE
+    drawn = any(model.geom_group[g] <= 2 and model.geom_type[g] != plane for g in range(model.ngeom))
+    segments = [] if drawn or arm.closed_form else _segments(arm)  # type: ignore[arg-type]
     trail: list[np.ndarray] = []
     with mujoco.Renderer(model, *SIZE) as renderer:
         for tk in times:
@@ -86,6 +117,7 @@ def _frames(
             mujoco.mj_kinematics(model, data)
             trail.append(data.site_xpos[site].copy())
             renderer.update_scene(data, camera)
+            _sticks(renderer.scene, joints[k], segments)
             _marker(renderer.scene, target, 0.08, (0.9, 0.2, 0.2, 0.8))
             for p in trail[:: max(1, len(trail) // TRAIL_POINTS)]:
                 _marker(renderer.scene, p, 0.025, (0.2, 0.5, 0.95, 0.9))
@@ -102,12 +134,13 @@ def _palette(frame: np.ndarray, path: Path) -> None:
     Image.fromarray(colours.reshape(16, 16, 3)).save(path)
 
 
-def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, path: str | Path) -> Path:
-    """Render configurations ``q`` ``(K, 4)`` at times ``t`` (s) to ``path`` (.gif or .mp4).
+def render_motion(arm: AnyArm, t: np.ndarray, q: np.ndarray, target: np.ndarray, path: str | Path) -> Path:
+    """Render ``arm``'s configurations ``q`` ``(K, n)`` at times ``t`` (s) to ``path`` (.gif or .mp4).
 
-    The links are drawn by the model's visual capsules; the target is a red sphere and the
-    effector's path so far a trail of small blue spheres. Frames are streamed to ffmpeg as they are
-    rendered (the memory does not grow with the motion), into a temporary file renamed over ``path``.
+    The links are drawn by the model's geoms (a model with none: grey sticks between its joints); the
+    target is a red sphere and the effector's path so far a trail of small blue spheres. Frames are
+    streamed to ffmpeg as they are rendered (the memory does not grow with the motion), into a temporary
+    file renamed over ``path``.
     """
     path = writable_file(check_render_path(path))
     try:
@@ -122,7 +155,7 @@ def render_motion(xml: str, t: np.ndarray, q: np.ndarray, target: np.ndarray, pa
     os.close(handle)
     temporary = Path(name)
     palette = temporary.with_suffix(".palette.png")
-    frames = _frames(xml, t, q, target, times)
+    frames = _frames(arm, t, q, target, times)
     try:
         first = next(frames)
         height, width = first.shape[:2]

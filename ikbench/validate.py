@@ -293,7 +293,7 @@ def _replay(
     if render is not None:
         from ikbench.render import render_motion
 
-        summary["render"] = str(render_motion(run.model_xml, closed.t, closed.q, target, render))
+        summary["render"] = str(render_motion(arm, closed.t, closed.q, target, render))
     return summary
 
 

@@ -107,10 +107,15 @@ def test_evolve_on_the_panda_logs_its_model_urdf_and_frames_and_mujoco_validates
     scene = ArmScene(arm.model)
     assert scene.frames == [f"link{k}" for k in range(1, 8)] and scene.parents[0] == "link0"
     assert [t.child_frame_id for t in scene.static_transforms(0).transforms] == ["link0", "effector"]
-    checked = validate(tmp_path / "run.mcap", figures=False)
+    checked = validate(tmp_path / "run.mcap", figures=False, render=tmp_path / "motion.gif")
     assert checked["passed"], checked.get("failure")
     assert checked["relative_difference"] <= 1e-12  # the chain's torques are MuJoCo's
     assert checked["tracking_rms_deg"] < 1.0  # the replay follows the plan (gains per unit inertia)
+    from PIL import Image
+
+    with Image.open(tmp_path / "motion.gif") as gif:  # the model has no geom: its sticks are what is drawn
+        frame, frames = np.asarray(gif.convert("RGB")), gif.n_frames
+    assert frames > 10 and (np.abs(frame.astype(int) - frame[0, 0]).sum(axis=-1) > 60).mean() > 0.02
 
 
 def test_a_chain_from_a_user_file_runs_by_its_path_and_its_log_replays_without_the_file(tmp_path):

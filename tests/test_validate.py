@@ -222,7 +222,7 @@ def test_a_render_streams_its_frames_so_memory_does_not_grow_with_the_motion(arm
     from ikbench.render import render_motion
 
     try:
-        render_motion(arm.xml, np.array([0.0, 0.1]), np.zeros((2, 4)), np.array([0.3, 0.0, 0.3]), tmp_path / "a.gif")
+        render_motion(arm, np.array([0.0, 0.1]), np.zeros((2, 4)), np.array([0.3, 0.0, 0.3]), tmp_path / "a.gif")
     except Exception as exc:  # no headless OpenGL on this machine
         pytest.skip(f"no headless OpenGL here: {exc}")
     peaks = {}
@@ -230,7 +230,7 @@ def test_a_render_streams_its_frames_so_memory_does_not_grow_with_the_motion(arm
         t = np.linspace(0.0, seconds, 50)
         q = np.linspace(np.zeros(4), np.array([1.0, 0.5, -0.5, 0.3]), 50)
         tracemalloc.start()
-        path = render_motion(arm.xml, t, q, np.array([0.3, 0.0, 0.3]), tmp_path / f"m{seconds}.gif")
+        path = render_motion(arm, t, q, np.array([0.3, 0.0, 0.3]), tmp_path / f"m{seconds}.gif")
         peaks[seconds] = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
         import imageio.v3 as iio
