@@ -23,13 +23,13 @@ from ikbench.problem import FEASIBLE_M, check_optimisable, check_problem, distan
 from ikbench.robot import load_arm
 from ikbench.runlog import (
     TOPIC_START,
-    foxglove_layout,
     read_run,
 )
 from ikbench.runwriter import (
     RunLogObserver,
     claim_log,
     close_with_result,
+    layout_of,
     open_run_log,
     search_time,
     show_pose,
@@ -103,7 +103,7 @@ def _summary(cfg: RunConfig, arm: AnyArm, best: Best, status: str, log_path: Pat
         torque_rms_dense=dense_torque_rms(arm, best.trajectory),
         fitness_value=best.fitness,
         log=str(log_path),
-        foxglove_layout=str(foxglove_layout()),
+        foxglove_layout=str(layout_of(arm, log_path, np.asarray(p.target))),
     )
 
 

@@ -9,6 +9,7 @@ file's metadata, the end event and the planned motion's playback.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager, suppress
 from datetime import UTC, datetime
@@ -20,7 +21,7 @@ import numpy as np
 from ikbench.config import CONFIG_SCHEMA, RunConfig
 from ikbench.errors import InputError
 from ikbench.evaluation import Observer
-from ikbench.files import prepare_out_dir
+from ikbench.files import prepare_out_dir, write_atomic
 from ikbench.grading import grade, reference_optimum
 from ikbench.runlog import (
     MOTION_START_S,
@@ -33,6 +34,8 @@ from ikbench.runlog import (
     TOPIC_GENERATION,
     TOPIC_RESULT,
     McapLog,
+    foxglove_layout,
+    layout_for,
     to_json,
 )
 from ikbench.scene import ArmScene
@@ -206,6 +209,20 @@ def close_with_result(
     )
     playback(log, arm, best.trajectory, np.asarray(cfg.problem.target), ArmScene(arm.model))
     return summary
+
+
+LAYOUT_NAME = "foxglove-layout.json"  # a chain's layout, beside its run.mcap
+
+
+def layout_of(arm: AnyArm, log_path: Path, target: np.ndarray) -> Path:
+    """The Foxglove layout of a run on ``arm``: the shipped one (the 4-DOF arm's), or one made for the chain
+    (its joints' plots, its reach) written beside the log."""
+    if arm.closed_form:
+        return foxglove_layout()
+    scene = ArmScene(arm.model)
+    centre = 0.5 * (arm.base + np.asarray(target, dtype=float))  # type: ignore[union-attr]
+    layout = layout_for(arm.joints, arm.reach, centre, scene.floor_z)
+    return write_atomic(log_path.parent / LAYOUT_NAME, json.dumps(layout, indent=1) + "\n")
 
 
 @contextmanager

@@ -4,6 +4,7 @@ its URDF and its frames drawn from that model."""
 
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -97,6 +98,11 @@ def test_evolve_on_the_panda_logs_its_model_urdf_and_frames_and_mujoco_validates
     cfg = make_config({"model": "panda", "generations": 10, "seed": 1})
     summary = evolve(cfg, tmp_path, figures=False)
     assert summary.status == "completed" and len(summary.effector) == 3
+    layout = json.loads(Path(summary.foxglove_layout).read_text())  # made for the Panda, beside its log
+    angles = [p["value"] for p in layout["configById"]["Plot!angles"]["paths"]]
+    assert Path(summary.foxglove_layout).parent == tmp_path
+    assert angles == [f"/plan/joint_states.joints[{k}].position" for k in range(7)]
+    assert layout["configById"]["3D!ikbench"]["cameraState"]["distance"] < 8  # framed to its reach, not 3 m
     run = read_run(tmp_path / "run.mcap")
     assert run.config["model"] == "panda" and len(run.config["start"]) == 7
     arm = attached_arm(run)

@@ -40,6 +40,7 @@ from ikbench.runlog.write import (
     ArmTopics,
     McapLog,
     foxglove_layout,
+    layout_for,
     to_json,
     versions,
 )
@@ -68,6 +69,7 @@ __all__ = [
     "McapLog",
     "RunLog",
     "foxglove_layout",
+    "layout_for",
     "read_log",
     "read_run",
     "recover",

@@ -91,6 +91,39 @@ def foxglove_layout() -> Path:
     return Path(str(resources.files("ikbench") / "layouts" / "foxglove-layout.json"))
 
 
+SHIPPED_REACH_M = 3.0  # the shipped layout's view and floor are the 4-DOF arm's (L2 + L3 + L4)
+PALETTE = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22")
+
+
+def layout_for(joints: int, reach: float, centre: np.ndarray, floor_z: float) -> dict:
+    """The shipped layout made for another arm: each per-joint plot's series (its paths indexed ``[0]``..``[3]``)
+    for ``joints`` joints, and the 3D view and the floor grid scaled to ``reach`` (m) about ``centre`` (m),
+    the grid at ``floor_z`` (m)."""
+    layout = json.loads(foxglove_layout().read_text())
+    for config in layout["configById"].values():
+        paths = config.get("paths")
+        if not paths or not any("[0]" in p["value"] for p in paths):
+            continue
+        first = [p for p in paths if "[0]" in p["value"]]  # one joint's series (the plan; analytic and MuJoCo)
+        config["paths"] = [
+            {
+                **p,
+                "value": p["value"].replace("[0]", f"[{k}]"),
+                "label": p["label"].replace("1", str(k + 1), 1),
+                "color": PALETTE[k % len(PALETTE)],
+            }
+            for k in range(joints)
+            for p in first
+        ]
+    view = layout["configById"]["3D!ikbench"]
+    scale = reach / SHIPPED_REACH_M
+    view["cameraState"]["distance"] = round(view["cameraState"]["distance"] * scale, 3)
+    view["cameraState"]["target"] = [round(float(v), 3) for v in centre]
+    grid = view["layers"]["grid-foot"]
+    grid.update(position=[0, 0, floor_z], size=round(2.0 * reach, 2), label=f"floor (z = {floor_z:g} m)")
+    return layout
+
+
 @lru_cache(maxsize=1)
 def versions() -> dict[str, str]:
     """Versions of ikbench, its main dependencies and Python (read once: the package metadata is slow)."""
