@@ -261,7 +261,8 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     if args.action == "verify":
         from ikbench.suite.optima import verify
 
-        rows = verify(ids=[suite.spec(i).id for i in args.instances] if args.instances else None, workers=args.workers)
+        ids = [suite.spec(i).id for i in args.instances] if args.instances else None
+        rows = verify(ids=ids, workers=args.workers, suite=args.suite)
         if args.json:
             print(one_json({"rows": rows}))
         else:
@@ -378,7 +379,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
     run.add_argument("--json", action="store_true", help="print one JSON object")
     verify = subcommand(actions, "verify", help="recompute the shipped E* by the same wide searches and compare")
-    verify.add_argument("--instances", nargs="+", metavar="ID", help="ids, numbers or names (default: all)")
+    verify.add_argument("--instances", nargs="+", metavar="ID", help="ids, numbers or names (default: all of --suite)")
+    verify.add_argument("--suite", choices=SUITE_NAMES, default=SUITE_NAMES[0], help="the suite whose E* to verify")
     verify.add_argument("--workers", type=int, default=1, help="processes per search")
     verify.add_argument("--json", action="store_true", help="print one JSON object")
     rep = subcommand(actions, "report", help="the ECDF, the fixed-budget table and the workspace map of a suite run")

@@ -96,3 +96,10 @@ def test_every_chain_instance_ships_an_optimum_whose_samples_reproduce_it():
         assert np.sqrt(tr.error(samples)) <= FEASIBLE_M  # it reaches the target
         assert float(tr.energy(samples)) == pytest.approx(record["energy"], rel=1e-9)
         assert record["searches"] and all(r["method"] == "optimize" for r in record["searches"])
+
+
+def test_verify_recomputes_a_chain_instances_shipped_optimum_by_the_searches_it_lists():
+    from ikbench.suite.optima import verify
+
+    (row,) = verify(ids=["ikb-chain-1/01"], suite=CHAIN_SUITE)
+    assert row["agrees"] and not row["new_best"]

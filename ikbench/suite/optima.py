@@ -220,19 +220,23 @@ def verify(
     searches: Sequence[Search] | None = None,
     workers: int = 1,
     progress: Callable[[dict], None] | None = None,
+    suite: str = SUITE,
 ) -> list[dict]:
-    """Each shipped E* against the same searches run again (``searches``; None: those its record lists):
-    ``{id, shipped, recomputed, ratio, agrees}``."""
+    """Each shipped E* of ``suite`` against the same searches run again (``searches``; None: those its record
+    lists): ``{id, shipped, recomputed, ratio, agrees}``."""
+    from ikbench.robot import load_arm
+
     worker_count(workers)  # refused before any work
     arm = arm or Arm.load()
-    shipped = shipped_optima()["instances"]
+    shipped = shipped_optima(suite)["instances"]
     rows = []
-    for spec in specs():
+    for spec in specs(suite):
         if ids is not None and spec.id not in ids:
             continue
         mine = shipped.get(spec.id, {})
         listed = [(r["method"], r["size"], r["seed"]) for r in mine.get("searches", [])]
-        record = wide_search(arm, spec, searches if searches is not None else listed or WIDE, workers)
+        own = arm if spec.model == "arm4dof" else load_arm(spec.model)
+        record = wide_search(own, spec, searches if searches is not None else listed or searches_of(spec), workers)
         known = mine.get("energy")
         ratio = record["energy"] / known if known else None
         row = {
