@@ -12,7 +12,6 @@ IOHprofiler data (:mod:`ikbench.suite.iohdata`), one folder per algorithm.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import shutil
@@ -24,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ikbench.errors import InputError
-from ikbench.evaluation import MAX_BUDGET, REPORT_BUDGET, Interrupted, check_budget
+from ikbench.evaluation import MAX_BUDGET, REPORT_BUDGET, BudgetExhausted, Interrupted, check_budget
 from ikbench.files import exclusive, inside, prepare_out_dir, read_regular, writable_file, write_atomic
 from ikbench.suite import external
 from ikbench.suite.instance import FORMULATIONS, Instance, beats_optimum, formulation_on
@@ -135,8 +134,15 @@ def run_cell(
     formulation = formulation_on(contender.formulation, s)
     instance = Instance(s, formulation, budget)
     instance.counter.interrupt = stop if stop is not None else halted
-    with contextlib.suppress(Interrupted):  # a peer ends on it as on its budget; a native's driver raises it
+    try:
         contender.run(instance, seed)
+    except (Interrupted, BudgetExhausted):  # a peer ends on them as on its budget; a native's driver raises one
+        pass
+    except Exception as exc:  # a library's own failure: named in one line, the runs done so far kept
+        raise InputError(
+            f"{name} raised {type(exc).__name__} on {s.id} (seed {seed}): {str(exc)[:200]}; "
+            "the runs already complete are kept (a re-run resumes)"
+        ) from None
     if instance.counter.interrupted:
         return None
     log = Path(instance.write_log(out, name, seed)["log"]).name if instance.improvements else None

@@ -9,6 +9,7 @@ not exist, an optimiser that raises or that evaluates nothing, are each refused 
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import re
 import sys
@@ -18,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ikbench.errors import InputError
-from ikbench.evaluation import BudgetExhausted, Interrupted
+from ikbench.evaluation import BudgetExhausted
 from ikbench.suite.instance import FORMULATIONS, Instance
 from ikbench.suite.natives import NATIVES
 from ikbench.suite.peers import PEERS, Peer
@@ -94,16 +95,8 @@ def contender(optimise: Callable[..., Any] | str, name: str | None = None, formu
     seeded = _takes_seed(function)
 
     def run(instance: Instance, seed: int) -> None:
-        try:
+        with contextlib.suppress(BudgetExhausted):  # the usual end (one that raises: named by the suite run)
             function(instance, seed) if seeded else function(instance)
-        except Interrupted:
-            raise
-        except BudgetExhausted:
-            pass  # the usual end of a run
-        except Exception as exc:
-            raise InputError(
-                f"{name} raised {type(exc).__name__} on {instance.id} (seed {seed}): {str(exc)[:200]}"
-            ) from None
         if instance.evaluations == 0:
             raise InputError(
                 f"{name} evaluated nothing on {instance.id} (seed {seed}): an optimiser calls instance(X) "
