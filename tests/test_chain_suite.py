@@ -76,7 +76,7 @@ def test_peers_and_ikbench_on_chain_instances_end_to_end_with_ioh_data_and_the_s
     assert {(r["algorithm"], r["model"], r["dimension"]) for r in shown["scaling_rows"]} >= {("random", "panda", 63)}
     page = (tmp_path / "report.html").read_text()
     assert "Scaling in dimension" in page and "Workspace map" not in page
-    assert scaling_rows(records) == shown["scaling_rows"]
+    assert [r for r in shown["scaling_rows"] if r["precision"] == 0.01] == scaling_rows(records)
 
 
 def test_an_exact_reach_ga_is_refused_on_a_chain_instance_before_any_work(tmp_path):

@@ -306,10 +306,13 @@ def evaluations_to(record: dict, precision: float = WITHIN) -> int | None:
     return None
 
 
+SCALING_PRECISIONS = (1.0, 0.1, WITHIN)  # f / E* - 1 of the scaling plot's panels: within 2x, 10% and 1% of E*
+
+
 def scaling_rows(records: Sequence[dict], precision: float = WITHIN) -> list[dict]:
-    """COCO's scaling data of the ``ikb-chain-1`` runs: per algorithm and arm, the dimension d of the
-    constrained formulation, the runs, those reaching ``precision`` and the expected running time (ERT: the
-    evaluations of all runs, each counted to its success or its budget, over the successes; None: none)."""
+    """COCO's scaling data of the ``ikb-chain-1`` runs: per algorithm and arm, the dimension d (of every
+    formulation there: joints x 9), the runs, those reaching ``precision`` and the expected running time (ERT:
+    the evaluations of all runs, each counted to its success or its budget, over the successes; None: none)."""
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in records:
         s = spec(r["instance"])
@@ -326,6 +329,7 @@ def scaling_rows(records: Sequence[dict], precision: float = WITHIN) -> list[dic
                 "algorithm": name,
                 "model": model,
                 "dimension": joints * (spec(runs[0]["instance"]).problem().samples - 1),
+                "precision": precision,
                 "runs": len(runs),
                 "successes": successes,
                 "ert": spent / successes if successes else None,
@@ -334,33 +338,45 @@ def scaling_rows(records: Sequence[dict], precision: float = WITHIN) -> list[dic
     return rows
 
 
-def plot_scaling(path: Path, rows: Sequence[dict], precision: float = WITHIN) -> Path:
-    """COCO's scaling plot: ERT to ``precision`` against the dimension d, log-log, one line an algorithm
-    over the planar chains (the real arms as unjoined markers); an algorithm that never reaches it at some
-    d has no point there."""
+def plot_scaling(path: Path, rows: Sequence[dict]) -> Path:
+    """COCO's scaling plot: ERT against the dimension d, log-log, one panel a precision of ``rows`` (each
+    :func:`scaling_rows`' at its own), one line an algorithm over the planar chains (the real arms as open
+    squares); an algorithm with no success at some d has no point there."""
     from matplotlib.figure import Figure
 
     from ikbench.plot import save_figure
 
-    fig = Figure(figsize=(7.5, 4.6))
-    ax = fig.add_subplot(1, 1, 1)
-    for k, name in enumerate(sorted({r["algorithm"] for r in rows})):
-        mine = [r for r in rows if r["algorithm"] == name and r["ert"] is not None]
-        planar = sorted((r for r in mine if r["model"].startswith("planar-")), key=lambda r: r["dimension"])
-        real = [r for r in mine if not r["model"].startswith("planar-")]
-        ax.plot([r["dimension"] for r in planar], [r["ert"] for r in planar], "o-", color=f"C{k % 10}", label=name)
-        ax.plot([r["dimension"] for r in real], [r["ert"] for r in real], "s", color=f"C{k % 10}", mfc="none")
-    if any(r["ert"] is not None for r in rows):
+    precisions = sorted({r["precision"] for r in rows}, reverse=True)
+    names = sorted({r["algorithm"] for r in rows})
+    dimensions = [r["dimension"] for r in rows]
+    fig = Figure(figsize=(7.5, 3.6 * len(precisions)))
+    for row, precision in enumerate(precisions):
+        ax = fig.add_subplot(len(precisions), 1, row + 1)
+        at = [r for r in rows if r["precision"] == precision]
+        for k, name in enumerate(names):
+            mine = [r for r in at if r["algorithm"] == name and r["ert"] is not None]
+            planar = sorted((r for r in mine if r["model"].startswith("planar-")), key=lambda r: r["dimension"])
+            real = [r for r in mine if not r["model"].startswith("planar-")]
+            colour = f"C{k % 10}"
+            ax.plot([r["dimension"] for r in planar], [r["ert"] for r in planar], "o-", color=colour, label=name)
+            ax.plot([r["dimension"] for r in real], [r["ert"] for r in real], "s", color=colour, mfc="none")
         ax.set_xscale("log")
-        ax.set_yscale("log")
-    else:
-        ax.text(0.5, 0.5, f"no run reached precision {precision:g}", ha="center", va="center", transform=ax.transAxes)
-    ax.set_xlabel("dimension d (constrained formulation: joints x 9)")
-    ax.set_ylabel(f"ERT to precision {precision:g} (evaluations)")
-    ax.set_title("scaling on ikb-chain-1: planar chains joined, Panda and UR5e as squares", fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7, loc="upper left")
+        ax.set_xlim(0.8 * min(dimensions), 1.25 * max(dimensions))
+        if any(r["ert"] is not None for r in at):
+            ax.set_yscale("log")
+        else:
+            ax.text(
+                0.5, 0.5, f"no run reached precision {precision:g}", ha="center", va="center", transform=ax.transAxes
+            )
+        ax.set_xlabel("dimension d (joints x 9)")
+        ax.set_ylabel("ERT (evaluations)")
+        ax.set_title(
+            f"ikb-chain-1, ERT to f / E* - 1 <= {precision:g}: planar chains joined, Panda and UR5e as squares",
+            fontsize=9,
+        )
+        ax.grid(True, which="both", alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     return save_figure(fig, path, dpi=110)
 
@@ -407,10 +423,10 @@ def report(out: str | Path, peers: Sequence[str], against: str | None = None) ->
     ecdf_png = plot_ecdf(out / "ecdf.png", records, targets)
     physical = [r for r in records if spec(r["instance"]).suite == SUITE]  # targets in the 4-DOF arm's frame
     map_png = plot_map(out / "workspace_map.png", physical, peers) if physical else None
-    scaling = scaling_rows(records)
+    scaling = [row for precision in SCALING_PRECISIONS for row in scaling_rows(records, precision)]
     scaling_png = plot_scaling(out / "scaling.png", scaling) if scaling else None
     if scaling:
-        write_atomic(out / "scaling.json", json.dumps({"precision": WITHIN, "rows": scaling}, indent=1) + "\n")
+        write_atomic(out / "scaling.json", json.dumps({"rows": scaling}, indent=1) + "\n")
     best = best_peers(physical, peers)
     html = report_page(out, records, rows, tests, targets, best, [ecdf_png, map_png, scaling_png], ALPHA, against)
     write_atomic(out / "report.html", html)

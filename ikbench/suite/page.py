@@ -141,9 +141,9 @@ coloured by the median final E / E*; each panel names the algorithms it shows.</
     scaling = (
         f"""<h2>Scaling in dimension</h2>
 <figure>{_image(scaling_png, "scaling")}<figcaption>COCO's scaling plot on ikb-chain-1: the expected running
-time to a precision of 0.01 (the evaluations of every run, each to its success or its budget, over the
-successes) against the dimension of the arm's constrained formulation; an algorithm with no success at a
-dimension has no point there.</figcaption></figure>"""
+time to a precision of 1, 0.1 and 0.01 (the evaluations of every run, each to its success or its budget, over
+the successes) against the dimension of the arm's formulations (joints x 9); an algorithm with no success at
+a dimension has no point there.</figcaption></figure>"""
         if scaling_png is not None
         else ""
     )
