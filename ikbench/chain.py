@@ -121,6 +121,11 @@ class Chain:
         # each hinge's rotation in its parent's frame is fixed + S sin q + C (1 - cos q): S and C; and as the
         # anchor stays where it is, the link's origin moves in the parent's frame by -(S a) sin q - (C a) (1 - cos q)
         crosses = [_cross_matrix(link.axis) for link in links]
+        # a cross product by a link's constant (its lever, its centre of mass, its axis) as one 3 x 3 product:
+        # c x v = C v and v x c = C^T v (a few times fewer numpy calls than a general cross product)
+        self._lever_x = [_cross_matrix(lever[:, 0]) for lever in self._lever]
+        self._rho_x = [_cross_matrix(rho[:, 0]) for rho in self._rho]
+        self._axis_x = crosses
         self._turns = [(link.rotation @ k, link.rotation @ k @ k) for link, k in zip(links, crosses, strict=True)]
         self._shifts = [
             (-(s @ link.anchor)[:, None], -(c @ link.anchor)[:, None])
@@ -387,24 +392,24 @@ class Chain:
         up = np.broadcast_to(-self.gravity[:, None], (3, batch))  # gravity as an upward acceleration of the world
         zero = np.zeros((3, batch))
         for k, link in enumerate(self.links):
-            lever, rho, axis = self._lever[k], self._rho[k], link.axis[:, None]
+            lx, rx, ax, axis = self._lever_x[k], self._rho_x[k], self._axis_x[k], link.axis[:, None]
             r = local[k]
             if link.parent < 0:
                 w_k, wd_k, m_k = axis * qd2[k], axis * qdd2[k], up
             else:
                 w_p, wd_p = w[link.parent], wd[link.parent]
                 w_k = _apply_t(r, w_p) + axis * qd2[k]
-                wd_k = _apply_t(r, wd_p) + axis * qdd2[k] + _cross(w_k, axis * qd2[k])
-                m_k = acc[link.parent] + _cross(wd_p, lever) + _cross(w_p, _cross(w_p, lever))
+                wd_k = _apply_t(r, wd_p) + axis * qdd2[k] + (ax.T @ w_k) * qd2[k]  # + w x (axis qd)
+                m_k = acc[link.parent] + lx.T @ wd_p + _cross(w_p, lx.T @ w_p)  # + wd x lever + w x (w x lever)
             acc_k = _apply_t(r, m_k)
-            a_com = acc_k + _cross(wd_k, rho) + _cross(w_k, _cross(w_k, rho))
+            a_com = acc_k + rx.T @ wd_k + _cross(w_k, rx.T @ w_k)
             f = link.mass * a_com
             w.append(w_k)
             wd.append(wd_k)
             acc.append(acc_k)
             moved.append(m_k)
             force.append(f)
-            moment.append(link.inertia @ wd_k + _cross(w_k, link.inertia @ w_k) + _cross(rho, f))
+            moment.append(link.inertia @ wd_k + _cross(w_k, link.inertia @ w_k) + rx @ f)
         total_f, total_n = list(force), list(moment)
         tau = np.empty((n, batch), dtype=dtype)
         for k in range(n - 1, -1, -1):
@@ -413,7 +418,7 @@ class Chain:
             if p >= 0:
                 f_up = _apply(local[k], total_f[k])  # in the parent's frame
                 total_f[p] = total_f[p] + f_up
-                total_n[p] = total_n[p] + _apply(local[k], total_n[k]) + _cross(self._lever[k], f_up)
+                total_n[p] = total_n[p] + _apply(local[k], total_n[k]) + self._lever_x[k] @ f_up
         value = tau.T.reshape(shape)
         if not pullback:
             return value, _no_pullback
@@ -427,7 +432,7 @@ class Chain:
                 p = link.parent
                 bar_nt[k] = link.axis[:, None] * g2[k]
                 if p >= 0:
-                    bar_y = bar_ft[p] + _cross(bar_nt[p], self._lever[k])  # of f_up = local[k] total_f[k]
+                    bar_y = bar_ft[p] + self._lever_x[k].T @ bar_nt[p]  # of f_up = local[k] total_f[k]
                     bar_nt[k] = bar_nt[k] + _apply_t(local[k], bar_nt[p])
                     bar_ft[k] = _apply_t(local[k], bar_y)
                     bar_l[k] += bar_nt[p][:, None] * total_n[k][None] + bar_y[:, None] * total_f[k][None]
@@ -438,30 +443,35 @@ class Chain:
             # the forward recursion's adjoint, leaves first
             for k in range(n - 1, -1, -1):
                 link = self.links[k]
-                lever, rho, axis, inertia = self._lever[k], self._rho[k], link.axis[:, None], link.inertia
+                lx, rx, ax, axis, inertia = (
+                    self._lever_x[k],
+                    self._rho_x[k],
+                    self._axis_x[k],
+                    link.axis[:, None],
+                    link.inertia,
+                )
                 w_k, r = w[k], local[k]
-                bar_n, bar_f = bar_nt[k], bar_ft[k] + _cross(bar_nt[k], rho)  # n = ... + rho x f
+                bar_n, bar_f = bar_nt[k], bar_ft[k] + rx.T @ bar_nt[k]  # n = ... + rho x f
                 iw = inertia @ w_k
                 bar_wd[k] += inertia @ bar_n
                 bar_w[k] += _cross(iw, bar_n) + inertia @ _cross(bar_n, w_k)
                 bar_ac = link.mass * bar_f
                 bar_acc[k] += bar_ac
-                bar_wd[k] += _cross(rho, bar_ac)
-                t = _cross(w_k, rho)
-                bar_w[k] += _cross(t, bar_ac) + _cross(rho, _cross(bar_ac, w_k))
+                bar_wd[k] += rx @ bar_ac
+                t = rx.T @ w_k  # w x rho
+                bar_w[k] += _cross(t, bar_ac) + rx @ _cross(bar_ac, w_k)
                 bar_m = _apply(r, bar_acc[k])  # acc = local^T m
                 bar_l[k] += moved[k][:, None] * bar_acc[k][None]
-                spin = axis * qd2[k]
                 bar_qdd[k] += (axis * bar_wd[k]).sum(axis=0)
-                bar_w[k] += _cross(spin, bar_wd[k])
-                bar_qd[k] += (axis * _cross(bar_wd[k], w_k)).sum(axis=0) + (axis * bar_w[k]).sum(axis=0)
+                bar_w[k] += (ax @ bar_wd[k]) * qd2[k]  # of w x (axis qd), in w
+                bar_qd[k] += (bar_wd[k] * (ax.T @ w_k)).sum(axis=0) + (axis * bar_w[k]).sum(axis=0)
                 p = link.parent
                 if p >= 0:
                     w_p, wd_p = w[p], wd[p]
                     bar_acc[p] += bar_m
-                    bar_wd[p] += _cross(lever, bar_m) + _apply(r, bar_wd[k])
-                    t = _cross(w_p, lever)
-                    bar_w[p] += _cross(t, bar_m) + _cross(lever, _cross(bar_m, w_p)) + _apply(r, bar_w[k])
+                    bar_wd[p] += lx @ bar_m + _apply(r, bar_wd[k])
+                    t = lx.T @ w_p  # w x lever
+                    bar_w[p] += _cross(t, bar_m) + lx @ _cross(bar_m, w_p) + _apply(r, bar_w[k])
                     bar_l[k] += wd_p[:, None] * bar_wd[k][None] + w_p[:, None] * bar_w[k][None]
                 s_mat, c_mat = self._turns[k]
                 dl = s_mat[:, :, None] * (1.0 - versines[k]) + c_mat[:, :, None] * sines[k]  # d local / dq
