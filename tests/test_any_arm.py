@@ -94,6 +94,7 @@ def test_the_planar_generator_gives_a_home_at_rest_and_a_target_it_reaches_for_e
     assert chain.effector(home)[2] == pytest.approx(-1.0)
 
 
+@pytest.mark.slow  # a few seconds
 def test_evolve_on_the_panda_logs_its_model_urdf_and_frames_and_mujoco_validates_it(tmp_path):
     cfg = make_config({"model": "panda", "generations": 10, "seed": 1})
     summary = evolve(cfg, tmp_path, figures=False)
@@ -135,6 +136,7 @@ def test_a_chain_from_a_user_file_runs_by_its_path_and_its_log_replays_without_t
     assert validate(tmp_path / "run" / "run.mcap", figures=False)["passed"]
 
 
+@pytest.mark.slow  # a few seconds
 def test_optimize_on_a_planar_chain_reaches_and_validates(tmp_path):
     cfg = make_config(
         {"model": "planar-3", "algorithm": "optimize", "energy": "torque-rms", "boundary": "rest", "quadrature": 4}
@@ -147,6 +149,7 @@ def test_optimize_on_a_planar_chain_reaches_and_validates(tmp_path):
     assert checked["passed"] and checked["relative_difference"] <= 1e-12
 
 
+@pytest.mark.slow  # a few seconds
 def test_the_command_line_runs_a_shipped_arm_on_its_defaults(tmp_path):
     out = subprocess.run(
         [*COMMAND, "evolve", "--model", "ur5e", "--generations", "3", "--out", str(tmp_path), "--json"],

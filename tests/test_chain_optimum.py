@@ -54,6 +54,7 @@ def test_a_planar_chain_keeps_the_two_reach_rows_its_effector_moves_in_and_refus
         Transcription(chain, Problem((0.2, 0.3, 0.1), (0.3, 0.0, 0.6), 10, 1.0, "rest", "simple", 4))
 
 
+@pytest.mark.slow  # a few seconds
 def test_a_planar_chain_optimum_reaches_and_beats_its_baseline():
     chain = Chain.shipped("planar-3")
     problem = Problem((0.2, 0.3, 0.1), (0.3, 0.0, 0.6), 10, 1.0, "rest", "torque-rms", 4)

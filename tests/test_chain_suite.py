@@ -34,6 +34,7 @@ def test_the_chain_suite_scales_from_2_to_40_joints_and_takes_the_real_arms_at_t
 
 
 @pytest.mark.parametrize("model", CHAIN_ARMS)
+@pytest.mark.slow  # a few seconds
 def test_every_chain_instance_starts_at_home_and_its_target_is_reached_within_the_limits(model):
     arm = Chain.shipped(model)
     for s in specs(CHAIN_SUITE):
@@ -61,6 +62,7 @@ def test_a_chain_instance_offers_the_report_and_constrained_formulations_and_ref
         assert problem.best_energy < np.inf
 
 
+@pytest.mark.slow  # a few seconds
 def test_peers_and_ikbench_on_chain_instances_end_to_end_with_ioh_data_and_the_scaling_plot(tmp_path):
     chosen = ["ikb-chain-1/00", "ikb-chain-1/02", "ikb-chain-1/12"]
     result = suite_run(["random", "ikbench-cga"], tmp_path, chosen, [0], 900, workers=1)
@@ -98,6 +100,7 @@ def test_every_chain_instance_ships_an_optimum_whose_samples_reproduce_it():
         assert record["searches"] and all(r["method"] == "optimize" for r in record["searches"])
 
 
+@pytest.mark.slow  # a few seconds
 def test_verify_recomputes_a_chain_instances_shipped_optimum_by_the_searches_it_lists():
     from ikbench.suite.optima import verify
 
