@@ -103,7 +103,8 @@ def test_evolve_on_the_panda_logs_its_model_urdf_and_frames_and_mujoco_validates
     angles = [p["value"] for p in layout["configById"]["Plot!angles"]["paths"]]
     assert Path(summary.foxglove_layout).parent == tmp_path
     assert angles == [f"/plan/joint_states.joints[{k}].position" for k in range(7)]
-    assert layout["configById"]["3D!ikbench"]["cameraState"]["distance"] < 8  # framed to its reach, not 3 m
+    view = layout["configById"]["3D!ikbench"]
+    assert view["cameraState"]["distance"] < 8 and view["scene"]["transforms"]["axisScale"] < 1  # its size, not 3 m
     run = read_run(tmp_path / "run.mcap")
     assert run.config["model"] == "panda" and len(run.config["start"]) == 7
     arm = attached_arm(run)

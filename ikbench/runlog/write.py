@@ -98,7 +98,7 @@ PALETTE = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#ff7f0e", "#8c564b", "#e
 def layout_for(joints: int, reach: float, centre: np.ndarray, floor_z: float) -> dict:
     """The shipped layout made for another arm: each per-joint plot's series (its paths indexed ``[0]``..``[3]``)
     for ``joints`` joints, and the 3D view and the floor grid scaled to ``reach`` (m) about ``centre`` (m),
-    the grid at ``floor_z`` (m)."""
+    the grid at ``floor_z`` (m), and each frame's axes to its links (a 40-joint chain's are 5 cm long)."""
     layout = json.loads(foxglove_layout().read_text())
     for config in layout["configById"].values():
         paths = config.get("paths")
@@ -119,6 +119,7 @@ def layout_for(joints: int, reach: float, centre: np.ndarray, floor_z: float) ->
     scale = reach / SHIPPED_REACH_M
     view["cameraState"]["distance"] = round(view["cameraState"]["distance"] * scale, 3)
     view["cameraState"]["target"] = [round(float(v), 3) for v in centre]
+    view["scene"]["transforms"]["axisScale"] = round(min(1.0, 2.0 * reach / joints), 3)  # 1: the player's own
     grid = view["layers"]["grid-foot"]
     grid.update(position=[0, 0, floor_z], size=round(2.0 * reach, 2), label=f"floor (z = {floor_z:g} m)")
     return layout
