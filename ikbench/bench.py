@@ -98,9 +98,9 @@ def bench_chain(samples: int = 60_000, chunk: int = 4096, repeats: int = 3) -> d
 
     out: dict = {}
     rng = np.random.default_rng(0)
-    for name, site in SHIPPED_ARMS.items():
+    for name in SHIPPED_ARMS:
         xml = (path := default_model_path(f"{name}.xml")).read_text()
-        chain = Chain.from_xml(xml, site)
+        chain = Chain.from_xml(xml, None)
         states = tuple(rng.normal(size=(samples, chain.joints)) for _ in range(3))
         row = {"joints": chain.joints, "chain_us_per_sample": _us_per_sample(chain.torques, states, chunk, repeats)}
         if name == "arm4dof":

@@ -140,7 +140,6 @@ class Chain:
         site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, effector)
         if site < 0:
             raise InputError(f"the model has no site {effector!r} to be the effector")
-        self.effector_site = effector
         body = int(model.site_bodyid[site])
         self.effector_link = mover[body]
         off, rot = pose[body]
@@ -175,7 +174,7 @@ class Chain:
         from ikbench.model import SHIPPED_ARMS, default_model_path
 
         if name in SHIPPED_ARMS:
-            return cls.from_xml(default_model_path(f"{name}.xml").read_text(), SHIPPED_ARMS[name], name)
+            return cls.from_xml(default_model_path(f"{name}.xml").read_text(), None, name)
         joints = name.removeprefix("planar-")
         if name.startswith("planar-") and joints.isascii() and joints.isdigit() and len(joints) <= 2:
             return cls.from_xml(planar_chain_xml(int(joints)), name=name)

@@ -22,11 +22,12 @@ from typing import TYPE_CHECKING, Any, get_type_hints
 import numpy as np
 
 from ikbench.arm import Arm
+from ikbench.encoding import check_reach
 from ikbench.errors import InputError
 from ikbench.evaluation import check_budget
 from ikbench.fitness import FITNESSES
 from ikbench.optimize import DEFAULT_STARTS
-from ikbench.problem import ENERGIES, Problem, check_optimisable, check_problem
+from ikbench.problem import ENERGIES, Problem, check_joint_count, check_optimisable, check_problem
 from ikbench.robot import DEFAULT_MODEL, MODEL_CHOICES, load_arm
 from ikbench.schemas import Schema, integer, joint_vector, num, run_config_schema, text, vector
 from ikbench.solvers import DEFAULT_ALGORITHM, NAMES, registry
@@ -313,15 +314,10 @@ def make_config(settings: Mapping[str, object], arm: AnyArm | None = None) -> Ru
         model,
     )
     _check(cfg)
-    if arm is None and len(start) != Arm.joints:
-        raise InputError(
-            f"start has {len(start)} angle(s); the arm {DEFAULT_MODEL} has {Arm.joints} joints (one angle each)"
-        )
+    if arm is None:  # the 4-DOF arm, checked whole when a run loads it
+        check_joint_count(start, Arm.joints, DEFAULT_MODEL)
     if arm is not None:
-        if cfg.reach == "exact" and not arm.closed_form:
-            raise InputError(
-                f"reach = exact needs the 4-DOF arm's closed-form IK set; on {arm.name} use reach = penalty"
-            )
+        check_reach(cfg.reach, arm)
         if cfg.algorithm == OPTIMIZE:
             check_optimisable(problem, arm)
         check_problem(problem, arm, exact_reach=cfg.exact_reach)

@@ -57,6 +57,12 @@ class Encoding(Protocol):
     def representation(self, individual: np.ndarray) -> Trajectory: ...
 
 
+def check_reach(reach: str, arm: AnyArm) -> None:
+    """InputError if ``reach`` is exact on an arm without the 4-DOF arm's closed-form IK set (a chain)."""
+    if reach == "exact" and not arm.closed_form:
+        raise InputError(f"reach = exact needs the 4-DOF arm's closed-form IK set; on {arm.name} use reach = penalty")
+
+
 class SplineEncoding:
     """Genome ``(P, N, 4)`` rad (``(P, N + 1, 4)`` with exact reach); q(t) a cubic spline through the samples."""
 
@@ -77,10 +83,7 @@ class SplineEncoding:
         for j, angle in arm.final_fixed(self.target, self.start).items():  # the 4-DOF arm's base: atan2(y, x)
             self.fixed[-1, j], self.values[-1, j] = True, angle
         self._free_end = ~self.fixed[-1]  # the final sample's entries a search vector holds
-        if reach == "exact" and not arm.closed_form:
-            raise InputError(
-                f"reach = exact needs the 4-DOF arm's closed-form IK set; on {arm.name} use reach = penalty"
-            )
+        check_reach(reach, arm)
         self.reach_map = ReachMap(arm, self.target, self.start[0]) if reach == "exact" else None  # type: ignore[arg-type]
 
     @property

@@ -17,7 +17,7 @@ MODEL_NAME = "arm4dof.xml"
 MAX_JOINTS = 64  # an arm's joints (a chain's, :mod:`ikbench.chain`; the suite's family goes to 40)
 
 
-SHIPPED_ARMS = {"arm4dof": "effector", "panda": "attachment_site", "ur5e": "attachment_site"}  # name -> effector
+SHIPPED_ARMS = ("arm4dof", "panda", "ur5e")  # models/<name>.xml; each effector by EFFECTOR_SITES
 
 
 def default_model_path(name: str = MODEL_NAME) -> Path:

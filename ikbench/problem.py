@@ -12,6 +12,7 @@ pullback, and the summary field that reports it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -66,15 +67,18 @@ class Problem:
         return Problem(**{**self.__dict__, "samples": samples})
 
 
+def check_joint_count(start: Sequence[float], joints: int, name: str) -> None:
+    """InputError unless ``start`` has one angle for each of the ``joints`` joints of the arm ``name``."""
+    if len(start) != joints:
+        raise InputError(f"start has {len(start)} angle(s); the arm {name} has {joints} joints (one angle each)")
+
+
 def check_problem(problem: Problem, arm: AnyArm, exact_reach: bool = False) -> None:
     """InputError unless the start has one angle per joint, within the joint limits, and the target is
     within reach (:meth:`~ikbench.arm.Arm.refuse_target`); with ``exact_reach`` (the optimiser, the
     exact-reach encoding) also unless a configuration within the limits puts the effector on the
     target (the 4-DOF arm's closed-form IK set, a chain's numerical IK)."""
-    if len(problem.start) != arm.joints:
-        raise InputError(
-            f"start has {len(problem.start)} angle(s); the arm {arm.name} has {arm.joints} joints (one angle each)"
-        )
+    check_joint_count(problem.start, arm.joints, arm.name)
     lo, hi = np.degrees(arm.lower), np.degrees(arm.upper)
     start = np.degrees(np.asarray(problem.start, dtype=float))
     for i, (v, a, b) in enumerate(zip(start, lo, hi, strict=True)):
