@@ -178,6 +178,15 @@ def _effector_or(model: mujoco.MjModel) -> int:
         return -1
 
 
+def floor_height(model: mujoco.MjModel) -> float:
+    """The floor's height (m) under the arm: its ``foot`` site's (the 4-DOF arm's, a planar chain's), else 0
+    (a Menagerie arm stands at z = 0)."""
+    import mujoco
+
+    foot = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "foot")
+    return float(model.site_pos[foot][2]) if foot >= 0 else 0.0
+
+
 def effector_site(model: mujoco.MjModel) -> int:
     """The id of the model's effector site (:data:`EFFECTOR_SITES`); ValueError if it has none."""
     import mujoco

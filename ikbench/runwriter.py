@@ -23,6 +23,7 @@ from ikbench.errors import InputError
 from ikbench.evaluation import Observer
 from ikbench.files import prepare_out_dir, write_atomic
 from ikbench.grading import grade, reference_optimum
+from ikbench.model import floor_height
 from ikbench.runlog import (
     MOTION_START_S,
     PLAN,
@@ -219,9 +220,8 @@ def layout_of(arm: AnyArm, log_path: Path, target: np.ndarray) -> Path:
     (its joints' plots, its reach) written beside the log."""
     if arm.closed_form:
         return foxglove_layout()
-    scene = ArmScene(arm.model)
     centre = 0.5 * (arm.base + np.asarray(target, dtype=float))  # type: ignore[union-attr]
-    layout = layout_for(arm.joints, arm.reach, centre, scene.floor_z)
+    layout = layout_for(arm.joints, arm.reach, centre, floor_height(arm.model))
     return write_atomic(log_path.parent / LAYOUT_NAME, json.dumps(layout, indent=1) + "\n")
 
 

@@ -40,7 +40,7 @@ from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.duration_pb2 import Duration
 from google.protobuf.timestamp_pb2 import Timestamp
 
-from ikbench.model import body_frames, effector_site, link_capsules, rotation_of
+from ikbench.model import body_frames, effector_site, floor_height, link_capsules, rotation_of
 
 WORLD_FRAME = "world"
 EFFECTOR_FRAME = "effector"
@@ -154,8 +154,7 @@ class ArmScene:
         self.effector_body = int(model.site_bodyid[site])
         self.effector_offset = model.site_pos[site].copy()
         self.effector_quat = model.site_quat[site].copy()
-        foot = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "foot")
-        self.floor_z = float(model.site_pos[foot][2]) if foot >= 0 else 0.0  # a Menagerie arm stands at z = 0
+        self.floor_z = floor_height(model)
         self._fixed: tuple[bytes, list[SceneEntity]] | None = None  # (target, its fixed entities)
         # What every pose's messages share (names, the links' offsets, the path's style): copied, then
         # stamped and turned or filled.
