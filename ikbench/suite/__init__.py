@@ -43,17 +43,18 @@ def listing(suite: str = SUITE) -> list[dict]:
     """Every instance of ``suite``: id, name, target (m), its distance from the shoulder (m; on a chain, from its
     first joint), E* (N m, None: not shipped) and, on ``ikb-chain-1``, the arm, its joints, the duration (s) and
     the dimension of the constrained formulation."""
-    rows = []
+    rows, arms = [], {}
     for s in specs(suite):
         row: dict[str, object] = {"id": s.id, "name": s.name, "target": list(s.target)}
         if s.suite == CHAIN_SUITE:
             from ikbench.chain import Chain
 
-            arm = Chain.shipped(s.model)
+            if s.model not in arms:  # each arm loaded once (two or four instances an arm)
+                arms[s.model] = Chain.shipped(s.model)
+            arm = arms[s.model]
             base = sum((v - b) ** 2 for v, b in zip(s.target, arm.base, strict=True)) ** 0.5
-            joints = arm.joints
-            row.update(distance_m=round(float(base), 4), model=s.model, joints=joints, duration=s.duration)
-            row["dimension"] = joints * (s.problem().samples - 1)
+            row.update(distance_m=round(float(base), 4), model=s.model, joints=arm.joints, duration=s.duration)
+            row["dimension"] = s.dimension
         else:
             row["distance_m"] = round(sum(v * v for v in s.target) ** 0.5, 4)
         row["optimum"] = optimum(s.id)

@@ -82,6 +82,12 @@ class InstanceSpec:
         return int(self.id.rsplit("/", 1)[1])
 
     @property
+    def dimension(self) -> int:
+        """d of its constrained formulation: joints x (samples - 1) (on a chain, of its report one too)."""
+        p = self.problem()
+        return len(p.start) * (p.samples - 1)
+
+    @property
     def suite(self) -> str:
         """The suite it belongs to."""
         return self.id.rsplit("/", 1)[0]
@@ -164,13 +170,9 @@ def specs(suite: str = SUITE) -> tuple[InstanceSpec, ...]:
 
 def spec(key: str | int) -> InstanceSpec:
     """An instance by id (``ikb-phys-1/07``), number (7 or "07") or name (``report``); InputError otherwise."""
-    if isinstance(key, str) and key.startswith(f"{CHAIN_SUITE}/"):  # the second family: by its ids
+    if isinstance(key, str):  # the second suite by id or name (a number is the first's)
         for s in specs(CHAIN_SUITE):
-            if key == s.id:
-                return s
-    if isinstance(key, str):
-        for s in specs(CHAIN_SUITE) if not key.isascii() or not key.isdigit() else ():
-            if key == s.name:
+            if key in (s.id, s.name):
                 return s
     all_specs = specs()
     if isinstance(key, int) and not isinstance(key, bool):

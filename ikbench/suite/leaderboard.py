@@ -323,12 +323,11 @@ def scaling_rows(records: Sequence[dict], precision: float = WITHIN) -> list[dic
         hits = [evaluations_to(r, precision) for r in runs]
         spent = sum(h if h is not None else min(r["evaluations"], r["budget"]) for h, r in zip(hits, runs, strict=True))
         successes = sum(h is not None for h in hits)
-        joints = len(spec(runs[0]["instance"]).start or ())
         rows.append(
             {
                 "algorithm": name,
                 "model": model,
-                "dimension": joints * (spec(runs[0]["instance"]).problem().samples - 1),
+                "dimension": spec(runs[0]["instance"]).dimension,
                 "precision": precision,
                 "runs": len(runs),
                 "successes": successes,
