@@ -109,12 +109,6 @@ def _quat_product(a: Sequence[float], b: Sequence[float]) -> tuple[float, float,
     )
 
 
-def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """The rotation by ``angle`` (rad) about the unit ``axis``."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
-
-
 def log_message(ns: int, level: str, text: str, name: str = "ikbench") -> Log:
     """A ``foxglove.Log`` event; ``level`` one of info, warning, error."""
     return Log(timestamp=stamp(ns), level=LOG_LEVELS[level], message=text, name=name)
@@ -187,9 +181,8 @@ class ArmScene:
                 transform.timestamp.CopyFrom(when)
                 transform.rotation.x, transform.rotation.y, transform.rotation.z, transform.rotation.w = x, y, z, w
             for k, frame in self._anchored:  # the hinge turns about its anchor: the origin moves
-                turned = rotation_of(np.array(_quat_product(frame.quaternion.tolist(), (1.0, 0.0, 0.0, 0.0))))
-                hinge = _axis_rotation(frame.axis, 2.0 * half[k])
-                shift = frame.position + turned @ (frame.anchor - hinge @ frame.anchor)
+                hinge = rotation_of(np.array([math.cos(half[k]), *(math.sin(half[k]) * frame.axis)]))
+                shift = frame.position + rotation_of(frame.quaternion) @ (frame.anchor - hinge @ frame.anchor)
                 message.transforms[k].translation.CopyFrom(_vec(shift))
             out.append(message)
         return out

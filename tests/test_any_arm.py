@@ -16,6 +16,7 @@ from ikbench.config import make_config
 from ikbench.errors import InputError
 from ikbench.inputs import attached_arm
 from ikbench.mjcf import planar_chain_xml
+from ikbench.model import rotation_of
 from ikbench.run import evolve, optimize_run
 from ikbench.runlog import read_run
 from ikbench.scene import ArmScene
@@ -160,3 +161,29 @@ def test_the_command_line_runs_a_shipped_arm_on_its_defaults(tmp_path):
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
     assert summary["status"] == "completed" and (tmp_path / "run.mcap").is_file()
+
+
+def test_the_logged_frames_of_a_hinge_off_its_body_origin_are_where_mujoco_puts_the_bodies():
+    import mujoco
+
+    xml = (
+        '<mujoco><worldbody><body name="a" pos="0 0 0.5" quat="0.9 0.1 0.3 0.2">'
+        '<joint name="j1" axis="0 1 0" pos="0.1 0.2 0"/><geom size="0.05" mass="1"/>'
+        '<body name="b" pos="0.4 0 0"><joint name="j2" axis="1 0 1" pos="0 0 0.3"/><geom size="0.05" mass="1"/>'
+        '<site name="effector" pos="0.2 0 0"/></body></body></worldbody></mujoco>'
+    )
+    model = mujoco.MjModel.from_xml_string(xml)
+    scene, q = ArmScene(model), np.array([0.7, -1.1])
+    poses = {"world": (np.eye(3), np.zeros(3))}
+    for t in scene.transforms(q, 0).transforms:  # parents first
+        r, o = poses[t.parent_frame_id]
+        quat = np.array([t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z])
+        offset = np.array([t.translation.x, t.translation.y, t.translation.z])
+        poses[t.child_frame_id] = (r @ rotation_of(quat), o + r @ offset)
+    data = mujoco.MjData(model)
+    data.qpos[:] = q
+    mujoco.mj_kinematics(model, data)
+    for name in ("a", "b"):
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+        assert np.allclose(poses[name][1], data.xpos[body], atol=1e-12)
+        assert np.allclose(poses[name][0], data.xmat[body].reshape(3, 3), atol=1e-12)

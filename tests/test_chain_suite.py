@@ -106,3 +106,10 @@ def test_verify_recomputes_a_chain_instances_shipped_optimum_by_the_searches_it_
 
     (row,) = verify(ids=["ikb-chain-1/01"], suite=CHAIN_SUITE)
     assert row["agrees"] and not row["new_best"]
+
+
+def test_the_command_lines_suite_choices_are_the_suites():
+    from ikbench.cli import SUITE_NAMES
+    from ikbench.suite import SUITES
+
+    assert SUITE_NAMES == SUITES  # named in cli.py so that parsing imports no suite
