@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import mujoco
 import numpy as np
@@ -309,6 +310,15 @@ class Chain:
         key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "target")
         q = self.model.key_qpos[key] if key >= 0 else 0.5 * (self.lower + self.upper)
         return self.effector(np.clip(np.asarray(q, dtype=float), self.lower, self.upper))
+
+    @cached_property
+    def moving_directions(self) -> np.ndarray:
+        """The world axes (0: x, 1: y, 2: z) the effector moves along: all three, or a planar chain's two (the
+        Jacobian's rows not zero at some of 16 seeded configurations within the limits)."""
+        probe = np.random.default_rng(0).uniform(
+            np.maximum(self.lower, -np.pi), np.minimum(self.upper, np.pi), (16, self.joints)
+        )
+        return np.flatnonzero(np.abs(self.jacobian(probe)).max(axis=(0, 2)) > 1e-12)
 
     def final_fixed(self, target: np.ndarray, start: np.ndarray) -> dict[int, float]:
         """Joints whose final angle a target fixes (the 4-DOF arm's base points at it): none on a chain."""

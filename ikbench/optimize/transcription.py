@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.linalg import solve_triangular
@@ -49,17 +49,13 @@ class Transcription:
         self.lower = np.tile(arm.lower, problem.samples - 1)
         self.upper = np.tile(arm.upper, problem.samples - 1)
         self.last_x: np.ndarray | None = None  # the point objective() scored last
-        # the directions the effector moves in (a planar chain's is a plane): a reach row whose Jacobian is
-        # zero everywhere would make SLSQP's subproblem singular
-        self.rows = np.arange(3)
-        if not arm.closed_form:
-            probe = np.random.default_rng(0).uniform(
-                np.maximum(arm.lower, -np.pi), np.minimum(arm.upper, np.pi), (16, arm.joints)
-            )
-            self.rows = np.flatnonzero(np.abs(arm.effector_jacobian(probe)).max(axis=(0, 2)) > 1e-12)
+        # the reach constraint in the directions the effector moves in (a planar chain's plane): a row whose
+        # Jacobian is zero everywhere would make SLSQP's subproblem singular
+        self.rows = np.arange(3) if arm.closed_form else arm.moving_directions  # type: ignore[union-attr]
+        if len(self.rows) < 3:
             fixed = np.setdiff1d(np.arange(3), self.rows)
             off = np.abs(arm.effector(self.start)[fixed] - self.target[fixed])
-            if len(fixed) and off.max() > 1e-9:
+            if off.max() > 1e-9:
                 raise InputError(
                     f"target {list(problem.target)} m is off the plane the effector of {arm.name} moves in"
                 )
@@ -172,26 +168,7 @@ class LocalResult:
     evaluations: int = 0  # trajectories it evaluated (a value with its gradient counts as one)
 
 
-class Transcribed(Protocol):
-    """What :func:`refine` needs of a transcription (:class:`Transcription`)."""
-
-    arm: Any  # its joint limits (len(arm.lower): the joints), the energy's smoothing scale
-    problem: Any  # its quadrature
-    energy_kind: Any
-    lower: np.ndarray
-    upper: np.ndarray
-    last_x: np.ndarray | None
-
-    def x_of(self, samples: np.ndarray) -> np.ndarray: ...
-    def samples_of(self, x: np.ndarray) -> np.ndarray: ...
-    def energy(self, samples: np.ndarray) -> np.ndarray: ...
-    def objective(self, x: np.ndarray, width: float | None) -> tuple[float, np.ndarray]: ...
-    def torque_jacobian(self, samples: np.ndarray) -> np.ndarray: ...
-    def reach(self, x: np.ndarray) -> np.ndarray: ...
-    def reach_jacobian(self, x: np.ndarray) -> np.ndarray: ...
-
-
-def _preconditioner(tr: Transcribed, x0: np.ndarray, scale: float) -> np.ndarray:
+def _preconditioner(tr: Transcription, x0: np.ndarray, scale: float) -> np.ndarray:
     """P ``(n, n)`` such that in y, x = x0 + P y, the Gauss-Newton Hessian of tau_RMS^2 / ``scale``
     at x0 is the identity (up to a relative 1e-6 floor for directions of no curvature).
 
@@ -199,7 +176,7 @@ def _preconditioner(tr: Transcribed, x0: np.ndarray, scale: float) -> np.ndarray
     the accelerations (the spline's second derivative, ~1 / h^2), so in x it needs ~2x more
     iterations to learn the curvature (measured: 200 -> 90 on the default problem).
     """
-    jac = tr.torque_jacobian(tr.samples_of(x0))[:, len(tr.arm.lower) :]  # the start is fixed
+    jac = tr.torque_jacobian(tr.samples_of(x0))[:, tr.joints :]  # the start is fixed
     h = 2.0 * (jac.T @ jac) / scale
     h += 1e-6 * float(np.trace(h)) / len(h) * np.eye(len(h))
     upper = np.linalg.cholesky(h).T  # h = upper^T upper
@@ -216,7 +193,7 @@ CHAIN_ITERATIONS = 3  # a chain's refinement may take this many times max_iterat
 
 
 def refine(
-    tr: Transcribed,
+    tr: Transcription,
     samples0: np.ndarray,
     max_iterations: int = 500,
     tolerance: float = 1e-12,
@@ -246,7 +223,7 @@ def refine(
 
 
 def _one_round(
-    tr: Transcribed, samples0: np.ndarray, max_iterations: int, settings: tuple[float, float | None, bool | None]
+    tr: Transcription, samples0: np.ndarray, max_iterations: int, settings: tuple[float, float | None, bool | None]
 ) -> LocalResult:
     """One SLSQP solve of :func:`refine` (its tolerance, epsilon and precondition in ``settings``)."""
     tolerance, epsilon, precondition = settings
