@@ -272,8 +272,8 @@ def suite_run(
                 f"a seed must be a whole number in [0, {MAX_SEED}] (every peer's library takes it), got {seed!r}"
             )
     chosen = [spec(i).id for i in instances] if instances else [s.id for s in specs(suite)]
+    on_chain = [i for i in chosen if spec(i).suite == CHAIN_SUITE]
     for peer in map(contender_of, algorithms):
-        on_chain = [i for i in chosen if spec(i).suite == CHAIN_SUITE]
         if on_chain and peer.library == "ikbench" and peer.formulation == "exact":
             raise InputError(
                 f"{peer.name} reaches exactly by the 4-DOF arm's closed-form IK set; it does not run on {on_chain[0]} "
