@@ -20,7 +20,7 @@ import numpy as np
 
 from ikbench.errors import InputError
 from ikbench.files import current_umask, writable_file
-from ikbench.model import effector_site
+from ikbench.model import STICK_RADIUS_M, STICK_RGBA, effector_site
 
 if TYPE_CHECKING:
     from ikbench.chain import Chain
@@ -73,9 +73,6 @@ def _marker(scene: mujoco.MjvScene, position: np.ndarray, radius: float, rgba: t
         scene.ngeom += 1
 
 
-STICK = np.array([0.55, 0.57, 0.62, 1.0], dtype=np.float32)
-
-
 def _sticks(scene: mujoco.MjvScene, joints: np.ndarray, segments: list[tuple[int, int]]) -> None:
     """Grey capsules between the points ``joints`` ``(J, 3)`` m that ``segments`` pair: a model with no geom
     MuJoCo draws (the Menagerie arms here carry no meshes) drawn as sticks."""
@@ -83,8 +80,9 @@ def _sticks(scene: mujoco.MjvScene, joints: np.ndarray, segments: list[tuple[int
         if scene.ngeom >= scene.maxgeom or np.allclose(joints[a], joints[b]):
             continue
         geom = scene.geoms[scene.ngeom]
-        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), STICK)
-        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.03, joints[a], joints[b])
+        rgba = np.array(STICK_RGBA, dtype=np.float32)
+        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
+        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, STICK_RADIUS_M, joints[a], joints[b])
         scene.ngeom += 1
 
 
