@@ -44,7 +44,7 @@ if TYPE_CHECKING:
     from ikbench.chain import Chain
 
 SUITE = "ikb-phys-1"
-START_DEG = (90.0, -30.0, 30.0, -20.0)  # the report's start
+START_DEG = Arm.START_DEG  # the report's start
 NAMED = {
     "report": (1.0, 1.0, 2.0),
     "behind": (0.0, -2.4, 0.6),
