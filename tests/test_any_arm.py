@@ -57,6 +57,7 @@ def test_bad_models_and_settings_against_a_model_are_refused_naming_the_value(se
         make_config(settings)
 
 
+@pytest.mark.slow  # a second or so
 def test_a_model_the_chain_cannot_hold_is_refused_in_one_line_with_exit_code_2(tmp_path):
     free = tmp_path / "free.xml"
     free.write_text('<mujoco><worldbody><body><freejoint/><geom size="0.1"/></body></worldbody></mujoco>')
@@ -127,6 +128,7 @@ def test_evolve_on_the_panda_logs_its_model_urdf_and_frames_and_mujoco_validates
     assert frames > 10 and (np.abs(frame.astype(int) - frame[0, 0]).sum(axis=-1) > 60).mean() > 0.02
 
 
+@pytest.mark.slow  # a second or so
 def test_a_chain_from_a_user_file_runs_by_its_path_and_its_log_replays_without_the_file(tmp_path):
     model = tmp_path / "my-arm.xml"
     model.write_text(planar_chain_xml(4))

@@ -46,6 +46,7 @@ def test_every_chain_instance_starts_at_home_and_its_target_is_reached_within_th
         assert len(q) and ((q >= arm.lower - 1e-12) & (q <= arm.upper + 1e-12)).all()
 
 
+@pytest.mark.slow  # a second or so
 def test_a_chain_instance_offers_the_report_and_constrained_formulations_and_refuses_exact():
     assert formulation_on("exact", spec("ikb-chain-1/12")) == "report"
     assert formulation_on("exact", spec(0)) == "exact"
