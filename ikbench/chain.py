@@ -110,28 +110,45 @@ class Chain:
                 )
             )
         self.links = links
-        # the constants of the dynamics (each link's frame, about its anchor): the lever from the parent's
-        # anchor to this one's (fixed in the parent's frame) and the centre of mass from the anchor
-        self._lever = [
-            (link.offset + link.rotation @ link.anchor - (links[link.parent].anchor if link.parent >= 0 else 0.0))[
-                :, None
+        # the constants of the dynamics, each in its link's frame and about its hinge's anchor (fixed in the
+        # parent's frame): the lever from the parent's anchor to this one's (in the parent's frame), the centre of
+        # mass from the anchor, the axis, the inertia about the centre of mass, the mass
+        self._lever = np.array(
+            [
+                link.offset + link.rotation @ link.anchor - (links[link.parent].anchor if link.parent >= 0 else 0.0)
+                for link in links
             ]
-            for link in links
-        ]
-        self._rho = [(link.com - link.anchor)[:, None] for link in links]
-        # each hinge's rotation in its parent's frame is fixed + S sin q + C (1 - cos q): S and C; and as the
-        # anchor stays where it is, the link's origin moves in the parent's frame by -(S a) sin q - (C a) (1 - cos q)
+        )
+        self._rho = np.array([link.com - link.anchor for link in links])
+        self._axis = np.array([link.axis for link in links])
+        self._inertia = np.array([link.inertia for link in links])
+        self._mass = np.array([link.mass for link in links])[:, None, None]
+        # each hinge's rotation in its parent's frame is fixed @ (I + K sin q + K^2 (1 - cos q)), K = [axis]x
         crosses = [_cross_matrix(link.axis) for link in links]
         # a cross product by a link's constant (its lever, its centre of mass, its axis) as one 3 x 3 product:
-        # c x v = C v and v x c = C^T v (a few times fewer numpy calls than a general cross product)
-        self._lever_x = [_cross_matrix(lever[:, 0]) for lever in self._lever]
-        self._rho_x = [_cross_matrix(rho[:, 0]) for rho in self._rho]
+        # c x v = C v and v x c = C^T v (for :meth:`torques`, link by link)
+        self._lever_x = [_cross_matrix(lever) for lever in self._lever]
+        self._rho_x = [_cross_matrix(rho) for rho in self._rho]
         self._axis_x = crosses
-        self._turns = [(link.rotation @ k, link.rotation @ k @ k) for link, k in zip(links, crosses, strict=True)]
-        self._shifts = [
-            (-(s @ link.anchor)[:, None], -(c @ link.anchor)[:, None])
-            for link, (s, c) in zip(links, self._turns, strict=True)
-        ]
+        self._fixed = np.array([link.rotation for link in links])[..., None]
+        self._turn_s = np.array([link.rotation @ k for link, k in zip(links, crosses, strict=True)])[..., None]
+        self._turn_c = np.array([link.rotation @ k @ k for link, k in zip(links, crosses, strict=True)])[..., None]
+        # the tree as matrices over the links: a sum over each link's path from the root (ancestry[k, j] = 1 for j
+        # on it, k included) and its parent (parent_of[k, parent] = 1; roots' rows zero). With them the
+        # recursions of Newton-Euler become a few whole-batch products, and only the rotations stay a loop.
+        n = len(links)
+        self._ancestry = np.zeros((n, n))
+        self._parent_of = np.zeros((n, n))
+        for k in range(n):
+            j = k
+            while j >= 0:
+                self._ancestry[k, j] = 1.0
+                j = links[j].parent
+            if links[k].parent >= 0:
+                self._parent_of[k, links[k].parent] = 1.0
+        self._descendants = np.ascontiguousarray(self._ancestry.T)
+        self._children = np.ascontiguousarray(self._parent_of.T)
+        self._parents = np.array([link.parent + 1 for link in links])  # in a list with the world first
         if effector is None:  # the first of the usual names
             try:
                 site = effector_site(model)
@@ -153,7 +170,7 @@ class Chain:
             if p >= 0:
                 ends[p] = links[k].offset + links[k].rotation @ links[k].anchor
         ends[self.effector_link] = self.effector_point
-        self._ends = [e[:, None] for e in ends]
+        self._ends = np.array(ends) - np.array([link.anchor for link in links])  # from each anchor
         self.masses = np.array([link.mass for link in links])
         root = [k for k, link in enumerate(links) if link.parent < 0]
         self.base = links[root[0]].offset + links[root[0]].rotation @ links[root[0]].anchor  # first anchor, world m
@@ -192,35 +209,34 @@ class Chain:
             raise InputError(f"MuJoCo refuses the model: {str(exc)[:300]}") from None
         return cls(model, effector, xml, name)
 
-    # The batch is the last axis inside (vectors (3, B), rotations (3, 3, B)): each product below is a few
-    # whole-batch operations on contiguous rows, where (B, 3, 3) arrays would spend the time on their tiny
-    # last axes (measured on 60,000 samples of the Panda: 9.4 us a sample that way).
-    def _frames(self, q: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        """Each link's world rotation ``(3, 3, B)`` and origin ``(3, B)`` for ``q`` ``(n, B)``."""
-        rotations: list[np.ndarray] = []
-        origins: list[np.ndarray] = []
-        sines, versines = np.sin(q), 1.0 - np.cos(q)
-        for k, link in enumerate(self.links):
-            s, c1 = sines[k], versines[k]
-            local = self._local(k, s, c1)
-            shift_s, shift_c = self._shifts[k]
-            hinge = shift_s * s + shift_c * c1  # (3, B)
-            if link.parent < 0:
-                rotations.append(local)
-                origins.append(link.offset[:, None] + hinge)
-            else:
-                r_p, o_p = rotations[link.parent], origins[link.parent]
-                rotations.append(np.einsum("ikb,kjb->ijb", r_p, local))
-                origins.append(o_p + _apply(r_p, link.offset[:, None] + hinge))
-        return rotations, origins
+    # Inside, the links are the first axis and the batch the last: vectors (n, 3, B), rotations (n, 3, 3, B).
+    # A step is then one operation over every link and sample at once, and a recursion along the tree one
+    # product by an (n, n) matrix of it; only the rotations' product is a loop over the links. (Measured on the
+    # Panda: (B, 3, 3) arrays spend the time on their tiny last axes, 9.4 us a sample; a loop over the links
+    # on numpy's cost per call, 1.7 ms for the 20-sample value and gradient against 0.75 this way.)
+    def _frames(self, q2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For ``q2`` ``(n, B)``: each hinge's rotation in its parent's frame and each link's in the world
+        ``(n, 3, 3, B)``; each lever from the parent's anchor to the link's in the world and each anchor's world
+        position ``(n, 3, B)`` m."""
+        local = (
+            self._fixed + self._turn_s * np.sin(q2)[:, None, None] + self._turn_c * (1.0 - np.cos(q2))[:, None, None]
+        )
+        frames = np.empty((len(local) + 1, *local.shape[1:]), dtype=local.dtype)  # the world's first, then each link's
+        frames[0] = np.eye(3)[..., None]
+        for k, p in enumerate(self._parents):
+            np.einsum("ikb,kjb->ijb", frames[p], local[k], out=frames[k + 1])
+        lever = _turn(frames.take(self._parents, axis=0), self._lever)
+        return local, frames[1:], lever, _along(self._ancestry, lever)
+
+    def _effector_at(self, world: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+        k = self.effector_link
+        return anchors[k] + np.einsum("ijb,j->ib", world[k], self.effector_point - self.links[k].anchor)
 
     def effector(self, q: np.ndarray) -> np.ndarray:
         """The effector site's world position ``(..., 3)`` m."""
         q = np.asarray(q, dtype=float)
-        rotations, origins = self._frames(q.reshape(-1, q.shape[-1]).T)
-        k = self.effector_link
-        x = origins[k] + _apply(rotations[k], self.effector_point[:, None])
-        return x.T.reshape(*q.shape[:-1], 3)
+        _, world, _, anchors = self._frames(q.reshape(-1, q.shape[-1]).T)
+        return self._effector_at(world, anchors).T.reshape(*q.shape[:-1], 3)
 
     def _ancestors(self, k: int) -> list[int]:
         out = []
@@ -236,16 +252,11 @@ class Chain:
     def effector_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The effector ``(..., 3)`` m and its Jacobian ``(..., 3, n)``, from one pass over the frames."""
         q = np.asarray(q, dtype=float)
-        flat = q.reshape(-1, q.shape[-1]).T
-        rotations, origins = self._frames(flat)
-        k_eff = self.effector_link
-        x = origins[k_eff] + _apply(rotations[k_eff], self.effector_point[:, None])
-        out = np.zeros((3, self.joints, flat.shape[1]))
-        for k in self._ancestors(k_eff):
-            axis = _apply(rotations[k], self.links[k].axis[:, None])
-            anchor = origins[k] + _apply(rotations[k], self.links[k].anchor[:, None])
-            out[:, k] = _cross(axis, x - anchor)
-        return x.T.reshape(*q.shape[:-1], 3), out.transpose(2, 0, 1).reshape(*q.shape[:-1], 3, self.joints)
+        _, world, _, anchors = self._frames(q.reshape(-1, q.shape[-1]).T)
+        x = self._effector_at(world, anchors)
+        hangs_from = self._ancestry[self.effector_link][:, None, None]
+        columns = _cross(_turn(world, self._axis), x - anchors) * hangs_from  # (n, 3, B)
+        return x.T.reshape(*q.shape[:-1], 3), columns.transpose(2, 1, 0).reshape(*q.shape[:-1], 3, self.joints)
 
     # -- what every arm offers (as :class:`~ikbench.arm.Arm` does): the runs' inner loops call these ----------
     def effector_unchecked(self, q: np.ndarray) -> np.ndarray:
@@ -260,42 +271,23 @@ class Chain:
         """:meth:`torques` (the name the runs' inner loops call on any arm)."""
         return self.torques(q, qd, qdd)
 
-    def _anchors(self, rotations: list[np.ndarray], origins: list[np.ndarray]) -> list[np.ndarray]:
-        return [o + _apply(r, link.anchor[:, None]) for link, r, o in zip(self.links, rotations, origins, strict=True)]
-
     def joint_positions(self, q: object) -> np.ndarray:
         """Each hinge's anchor, then the effector, in the world (m): ``(..., n)`` -> ``(..., n + 1, 3)``."""
         q = np.asarray(q, dtype=float)
-        rotations, origins = self._frames(q.reshape(-1, q.shape[-1]).T)
-        k = self.effector_link
-        points = [*self._anchors(rotations, origins), origins[k] + _apply(rotations[k], self.effector_point[:, None])]
-        return np.stack(points).transpose(2, 0, 1).reshape(*q.shape[:-1], len(points), 3)
+        _, world, _, anchors = self._frames(q.reshape(-1, q.shape[-1]).T)
+        points = np.concatenate([anchors, self._effector_at(world, anchors)[None]])
+        return points.transpose(2, 0, 1).reshape(*q.shape[:-1], self.joints + 1, 3)
 
     def speeds_squared(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The squared speed (m^2/s^2) of each link's end (its child's anchor, the effector, a leaf's centre of
         mass): ``(..., n)`` -> ``(..., n)``, the world's velocities carried out from the base."""
         shape = np.shape(q)
         q2, qd2 = (np.asarray(a, dtype=float).reshape(-1, shape[-1]).T for a in (q, qd))
-        rotations, origins = self._frames(q2)
-        anchors = self._anchors(rotations, origins)
-        spin: list[np.ndarray] = []
-        speed: list[np.ndarray] = []  # of each anchor
-        out = np.empty_like(q2)
-        for k, link in enumerate(self.links):
-            axis = _apply(rotations[k], link.axis[:, None])
-            if link.parent < 0:
-                v = np.zeros_like(axis)
-                w = axis * qd2[k]
-            else:
-                p = link.parent
-                v = speed[p] + _cross(spin[p], anchors[k] - anchors[p])
-                w = spin[p] + axis * qd2[k]
-            spin.append(w)
-            speed.append(v)
-            end = origins[k] + _apply(rotations[k], self._ends[k])
-            v_end = v + _cross(w, end - anchors[k])
-            out[k] = (v_end * v_end).sum(axis=0)
-        return out.T.reshape(shape)
+        _, world, lever, _ = self._frames(q2)
+        spin = _along(self._ancestry, _turn(world, self._axis) * qd2[:, None])
+        anchor_speed = _along(self._ancestry, _cross(_along(self._parent_of, spin), lever))
+        end_speed = anchor_speed + _cross(spin, _turn(world, self._ends))
+        return (end_speed * end_speed).sum(axis=1).T.reshape(shape)
 
     def simple_energy_unchecked(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The simple energy (20) of trajectories ``(..., N, n)``: sum over samples and links of
@@ -333,11 +325,6 @@ class Chain:
                 f"it reaches {self.reach:.4g} m"
             )
 
-    def _local(self, k: int, sine: np.ndarray, versine: np.ndarray) -> np.ndarray:
-        """Link ``k``'s rotation in its parent's frame ``(3, 3, B)``: fixed @ (I + s K + (1 - c) K^2)."""
-        turn_s, turn_c = self._turns[k]
-        return self.links[k].rotation[:, :, None] + turn_s[:, :, None] * sine + turn_c[:, :, None] * versine
-
     def home(self) -> np.ndarray:
         """A start configuration ``(n,)`` rad within the limits: the model's keyframe ``home`` if it has one,
         else its ``qpos0`` clipped into the limits (InputError if the keyframe is outside them)."""
@@ -372,37 +359,30 @@ class Chain:
 
     def torques(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Joint torques ``(..., n)`` N m of motions ``q, qd, qdd`` ``(..., n)`` (rad, rad/s, rad/s^2): recursive
-        Newton-Euler, every sample of the batch at once (the value of :meth:`torques_vjp`)."""
-        return self.torques_vjp(q, qd, qdd, pullback=False)[0]
+        Newton-Euler, every sample of the batch at once, link by link in each link's frame.
 
-    def torques_vjp(
-        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, pullback: bool = True
-    ) -> tuple[np.ndarray, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]]:
-        """Torques ``(..., n)`` N m and their pullback: ``pull(g)`` gives the gradients in q, qd, qdd of
-        sum(g * tau), each ``(..., n)`` (reverse mode, written by hand; the value is complex-safe).
-
-        Each link's quantities are in its own frame and about its hinge's anchor, which is fixed in the
-        parent's frame: the lever from the parent's anchor, the centre of mass, the axis and the inertia are
-        then constants, and only the hinge rotations vary with the batch."""
+        This is the value alone, for big batches (a population's fitness): each step is one link's ``(3, B)``
+        rows, which stay in the cache, and a cross product by a link's constant (its lever, its centre of
+        mass, its axis) is one 3 x 3 product. :meth:`torques_vjp`, the value with its gradient, does the same
+        sums over all links at once in the world frame: fewer, bigger numpy calls, faster on the few dozen
+        samples of an optimiser's step and slower on thousands (the Panda: 0.75 against 1.7 ms for the value
+        and gradient of 76 samples; 2.1 against 1.3 us a sample for the value of 4,096). They agree to
+        round-off (``tests/test_chain.py``)."""
         dtype = np.result_type(q, qd, qdd, float)
         shape = np.shape(q)
-        q2, qd2, qdd2 = (
-            np.ascontiguousarray(np.asarray(a, dtype=dtype).reshape(-1, shape[-1]).T) for a in (q, qd, qdd)
-        )
-        n, batch = len(self.links), q2.shape[1]
+        q2, qd2, qdd2 = (np.asarray(a, dtype=dtype).reshape(-1, shape[-1]).T for a in (q, qd, qdd))
         sines, versines = np.sin(q2), 1.0 - np.cos(q2)
-        local = [self._local(k, sines[k], versines[k]) for k in range(n)]
+        n, batch = len(self.links), q2.shape[1]
+        local: list[np.ndarray] = []
         w: list[np.ndarray] = []
         wd: list[np.ndarray] = []
-        acc: list[np.ndarray] = []  # each anchor's linear acceleration, in its link's frame
-        moved: list[np.ndarray] = []  # the parent's anchor acceleration carried to this anchor (parent frame)
+        acc: list[np.ndarray] = []  # each anchor's acceleration, in its link's frame
         force: list[np.ndarray] = []
-        moment: list[np.ndarray] = []  # about each anchor
+        moment: list[np.ndarray] = []
         up = np.broadcast_to(-self.gravity[:, None], (3, batch))  # gravity as an upward acceleration of the world
-        zero = np.zeros((3, batch))
         for k, link in enumerate(self.links):
             lx, rx, ax, axis = self._lever_x[k], self._rho_x[k], self._axis_x[k], link.axis[:, None]
-            r = local[k]
+            r = self._fixed[k] + self._turn_s[k] * sines[k] + self._turn_c[k] * versines[k]
             if link.parent < 0:
                 w_k, wd_k, m_k = axis * qd2[k], axis * qdd2[k], up
             else:
@@ -411,81 +391,122 @@ class Chain:
                 wd_k = _apply_t(r, wd_p) + axis * qdd2[k] + (ax.T @ w_k) * qd2[k]  # + w x (axis qd)
                 m_k = acc[link.parent] + lx.T @ wd_p + _cross(w_p, lx.T @ w_p)  # + wd x lever + w x (w x lever)
             acc_k = _apply_t(r, m_k)
-            a_com = acc_k + rx.T @ wd_k + _cross(w_k, rx.T @ w_k)
-            f = link.mass * a_com
+            f = link.mass * (acc_k + rx.T @ wd_k + _cross(w_k, rx.T @ w_k))
+            local.append(r)
             w.append(w_k)
             wd.append(wd_k)
             acc.append(acc_k)
-            moved.append(m_k)
             force.append(f)
-            moment.append(link.inertia @ wd_k + _cross(w_k, link.inertia @ w_k) + rx @ f)
-        total_f, total_n = list(force), list(moment)
+            moment.append(link.inertia @ wd_k + _cross(w_k, link.inertia @ w_k) + rx @ f)  # about the anchor
         tau = np.empty((n, batch), dtype=dtype)
         for k in range(n - 1, -1, -1):
-            tau[k] = (self.links[k].axis[:, None] * total_n[k]).sum(axis=0)
+            tau[k] = (self.links[k].axis[:, None] * moment[k]).sum(axis=0)
             p = self.links[k].parent
             if p >= 0:
-                f_up = _apply(local[k], total_f[k])  # in the parent's frame
-                total_f[p] = total_f[p] + f_up
-                total_n[p] = total_n[p] + _apply(local[k], total_n[k]) + self._lever_x[k] @ f_up
-        value = tau.T.reshape(shape)
+                f_up = _apply(local[k], force[k])  # in the parent's frame
+                force[p] = force[p] + f_up
+                moment[p] = moment[p] + _apply(local[k], moment[k]) + self._lever_x[k] @ f_up
+        return tau.T.reshape(shape)
+
+    def torques_vjp(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, pullback: bool = True
+    ) -> tuple[np.ndarray, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+        """Torques ``(..., n)`` N m and their pullback: ``pull(g)`` gives the gradients in q, qd, qdd of
+        sum(g * tau), each ``(..., n)`` (reverse mode, written by hand; the value is complex-safe).
+
+        Newton-Euler in the world frame, each link about its hinge's anchor: the spins, accelerations and
+        anchor accelerations are sums along each link's path from the root, the forces and moments a link
+        carries sums over its descendants, each one product by the tree's ancestry matrix."""
+        dtype = np.result_type(q, qd, qdd, float)
+        shape = np.shape(q)
+        q2, qd2, qdd2 = (
+            np.ascontiguousarray(np.asarray(a, dtype=dtype).reshape(-1, shape[-1]).T) for a in (q, qd, qdd)
+        )
+        up, down = self._ancestry, self._descendants  # sums along the path from the root; over the subtree
+        local, world, lever, anchor = self._frames(q2)
+        axis = _turn(world, self._axis)  # (n, 3, B), world
+        rho = _turn(world, self._rho)  # anchor to centre of mass
+        com = anchor + rho
+        turn = axis * qd2[:, None]
+        spin = _along(up, turn)
+        spun = axis * qdd2[:, None] + _cross(spin, turn)  # each joint's own part of the angular acceleration
+        spin_d = _along(up, spun)
+        spin_p, spin_dp = _along(self._parent_of, spin), _along(self._parent_of, spin_d)  # the parents' (a root: 0)
+        whirl_p = _cross(spin_p, lever)
+        carried = _cross(spin_dp, lever) + _cross(spin_p, whirl_p)  # each anchor's acceleration from its parent's
+        accel = _along(up, carried) - self.gravity[:, None]  # of each anchor, gravity as the world rising
+        whirl = _cross(spin, rho)
+        force = self._mass * (accel + _cross(spin_d, rho) + _cross(spin, whirl))
+        body_w, body_wd = _rotate_back(world, spin), _rotate_back(world, spin_d)  # in each link's frame
+        inertia_w, inertia_wd = self._inertia @ body_w, self._inertia @ body_wd
+        moment_w, moment_wd = _rotate(world, inertia_w), _rotate(world, inertia_wd)  # I w, I wd in the world
+        moment = moment_wd + _cross(spin, moment_w) + _cross(com, force)  # about the world's origin
+        total_f = _along(down, force)
+        total_n = _along(down, moment) - _cross(anchor, total_f)  # about each anchor
+        value = (axis * total_n).sum(axis=1).T.reshape(shape)
         if not pullback:
             return value, _no_pullback
 
         def pull(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            g2 = np.ascontiguousarray(np.asarray(g).reshape(-1, n).T)
-            bar_l = [np.zeros((3, 3, batch), dtype=dtype) for _ in range(n)]  # d/d local[k]
-            bar_nt, bar_ft = [zero] * n, [zero] * n
-            # the backward recursion's adjoint, root first (a parent's adjoint is whole before its children's)
-            for k, link in enumerate(self.links):
-                p = link.parent
-                bar_nt[k] = link.axis[:, None] * g2[k]
-                if p >= 0:
-                    bar_y = bar_ft[p] + self._lever_x[k].T @ bar_nt[p]  # of f_up = local[k] total_f[k]
-                    bar_nt[k] = bar_nt[k] + _apply_t(local[k], bar_nt[p])
-                    bar_ft[k] = _apply_t(local[k], bar_y)
-                    bar_l[k] += bar_nt[p][:, None] * total_n[k][None] + bar_y[:, None] * total_f[k][None]
-            bar_w = [np.zeros((3, batch), dtype=dtype) for _ in range(n)]
-            bar_wd = [np.zeros((3, batch), dtype=dtype) for _ in range(n)]
-            bar_acc = [np.zeros((3, batch), dtype=dtype) for _ in range(n)]
-            bar_q, bar_qd, bar_qdd = (np.zeros((n, batch), dtype=dtype) for _ in range(3))
-            # the forward recursion's adjoint, leaves first
-            for k in range(n - 1, -1, -1):
-                link = self.links[k]
-                lx, rx, ax, axis, inertia = (
-                    self._lever_x[k],
-                    self._rho_x[k],
-                    self._axis_x[k],
-                    link.axis[:, None],
-                    link.inertia,
-                )
-                w_k, r = w[k], local[k]
-                bar_n, bar_f = bar_nt[k], bar_ft[k] + rx.T @ bar_nt[k]  # n = ... + rho x f
-                iw = inertia @ w_k
-                bar_wd[k] += inertia @ bar_n
-                bar_w[k] += _cross(iw, bar_n) + inertia @ _cross(bar_n, w_k)
-                bar_ac = link.mass * bar_f
-                bar_acc[k] += bar_ac
-                bar_wd[k] += rx @ bar_ac
-                t = rx.T @ w_k  # w x rho
-                bar_w[k] += _cross(t, bar_ac) + rx @ _cross(bar_ac, w_k)
-                bar_m = _apply(r, bar_acc[k])  # acc = local^T m
-                bar_l[k] += moved[k][:, None] * bar_acc[k][None]
-                bar_qdd[k] += (axis * bar_wd[k]).sum(axis=0)
-                bar_w[k] += (ax @ bar_wd[k]) * qd2[k]  # of w x (axis qd), in w
-                bar_qd[k] += (bar_wd[k] * (ax.T @ w_k)).sum(axis=0) + (axis * bar_w[k]).sum(axis=0)
-                p = link.parent
-                if p >= 0:
-                    w_p, wd_p = w[p], wd[p]
-                    bar_acc[p] += bar_m
-                    bar_wd[p] += lx @ bar_m + _apply(r, bar_wd[k])
-                    t = lx.T @ w_p  # w x lever
-                    bar_w[p] += _cross(t, bar_m) + lx @ _cross(bar_m, w_p) + _apply(r, bar_w[k])
-                    bar_l[k] += wd_p[:, None] * bar_wd[k][None] + w_p[:, None] * bar_w[k][None]
-                s_mat, c_mat = self._turns[k]
-                dl = s_mat[:, :, None] * (1.0 - versines[k]) + c_mat[:, :, None] * sines[k]  # d local / dq
-                bar_q[k] = (bar_l[k] * dl).sum(axis=(0, 1))
-            return tuple(a.T.reshape(shape) for a in (bar_q, bar_qd, bar_qdd))  # type: ignore[return-value]
+            g2 = np.ascontiguousarray(np.asarray(g).reshape(-1, q2.shape[0]).T)[:, None]
+            bar_axis = g2 * total_n
+            bar_total_n = g2 * axis
+            bar_anchor = _cross(bar_total_n, total_f)
+            bar_moment = _along(up, bar_total_n)
+            bar_force = _along(up, _cross(anchor, bar_total_n)) + _cross(bar_moment, com)
+            bar_com = _cross(force, bar_moment)
+            bar_spin = _cross(moment_w, bar_moment)
+            bar_moment_w = _cross(bar_moment, spin)
+            # through I w = R (I (R^T w)), and the same for wd
+            bar_inertia_w, bar_inertia_wd = _rotate_back(world, bar_moment_w), _rotate_back(world, bar_moment)
+            bar_body_w, bar_body_wd = self._inertia @ bar_inertia_w, self._inertia @ bar_inertia_wd
+            bar_spin += _rotate(world, bar_body_w)
+            bar_spin_d = _rotate(world, bar_body_wd)
+            bar_world = (
+                bar_moment_w[:, :, None] * inertia_w[:, None]
+                + bar_moment[:, :, None] * inertia_wd[:, None]
+                + spin[:, :, None] * bar_body_w[:, None]
+                + spin_d[:, :, None] * bar_body_wd[:, None]
+            )
+            bar_accel = self._mass * bar_force
+            bar_spin_d += _cross(rho, bar_accel)
+            bar_rho = _cross(bar_accel, spin_d) + bar_com
+            bar_spin += _cross(whirl, bar_accel)
+            bar_whirl = _cross(bar_accel, spin)
+            bar_spin += _cross(rho, bar_whirl)
+            bar_rho += _cross(bar_whirl, spin)
+            bar_carried = _along(down, bar_accel)
+            bar_spin_dp = _cross(lever, bar_carried)
+            bar_lever = _cross(bar_carried, spin_dp)
+            bar_spin_p = _cross(whirl_p, bar_carried)
+            bar_whirl_p = _cross(bar_carried, spin_p)
+            bar_spin_p += _cross(lever, bar_whirl_p)
+            bar_lever += _cross(bar_whirl_p, spin_p)
+            bar_spin += _along(self._children, bar_spin_p)
+            bar_spin_d += _along(self._children, bar_spin_dp)
+            bar_spun = _along(down, bar_spin_d)
+            bar_axis += bar_spun * qdd2[:, None]
+            bar_spin += _cross(turn, bar_spun)
+            bar_turn = _cross(bar_spun, spin) + _along(down, bar_spin)
+            bar_axis += bar_turn * qd2[:, None]
+            bar_anchor += bar_com
+            bar_lever += _along(down, bar_anchor)
+            bar_world += bar_axis[:, :, None] * self._axis[:, None, :, None]
+            bar_world += bar_rho[:, :, None] * self._rho[:, None, :, None]
+            bar_world += _along(self._children, bar_lever[:, :, None] * self._lever[:, None, :, None])
+            bar_local = np.empty_like(local)  # the rotations' product, leaves first
+            for k in range(len(self.links) - 1, -1, -1):
+                p = self.links[k].parent
+                if p < 0:
+                    bar_local[k] = bar_world[k]
+                else:
+                    bar_local[k] = np.einsum("kib,kjb->ijb", world[p], bar_world[k])
+                    bar_world[p] += np.einsum("ikb,jkb->ijb", bar_world[k], local[k])
+            bar_s, bar_c = (bar_local * self._turn_s).sum(axis=(1, 2)), (bar_local * self._turn_c).sum(axis=(1, 2))
+            bar_q = bar_s * np.cos(q2) + bar_c * np.sin(q2)  # through sin q and 1 - cos q
+            bar_qd = (bar_turn * axis).sum(axis=1)
+            bar_qdd = (bar_spun * axis).sum(axis=1)
+            return bar_q.T.reshape(shape), bar_qd.T.reshape(shape), bar_qdd.T.reshape(shape)
 
         return value, pull
 
@@ -495,7 +516,7 @@ def _no_pullback(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _apply(r: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotations ``(3, 3, B)`` times vectors ``(3, B)`` (or a constant ``(3, 1)``)."""
+    """Rotations ``(3, 3, B)`` times vectors ``(3, B)``."""
     return r[:, 0] * v[0] + r[:, 1] * v[1] + r[:, 2] * v[2]
 
 
@@ -504,10 +525,30 @@ def _apply_t(r: np.ndarray, v: np.ndarray) -> np.ndarray:
     return r[0] * v[0] + r[1] * v[1] + r[2] * v[2]
 
 
+def _along(m: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Links' quantities ``(n, ...)`` combined by a matrix over the links ``(n, n)``: m x, as one product."""
+    return (m @ x.reshape(len(x), -1)).reshape(x.shape)
+
+
+def _rotate(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Each link's rotation ``(n, 3, 3, B)`` times its vector ``(n, 3, B)``."""
+    return np.einsum("kijb,kjb->kib", r, v)
+
+
+def _rotate_back(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Each link's rotation ``(n, 3, 3, B)`` transposed, times its vector ``(n, 3, B)``."""
+    return np.einsum("kjib,kjb->kib", r, v)
+
+
+def _turn(r: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Each link's rotation ``(n, 3, 3, B)`` times its constant vector ``(n, 3)``."""
+    return np.einsum("kijb,kj->kib", r, c)
+
+
 _NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross products of vectors ``(3, B)``, row by row: (a_y b_z - a_z b_y, ...) as two products of rolled
-    copies (2-3x faster than stacking three rows on a few dozen samples; the same numbers)."""
-    return a.take(_NEXT, 0) * b.take(_AFTER, 0) - a.take(_AFTER, 0) * b.take(_NEXT, 0)
+    """Cross products along the second last axis (``(..., 3, B)``): (a_y b_z - a_z b_y, ...) as two
+    products of rolled copies (2-3x faster than stacking three rows on a few dozen samples; the same numbers)."""
+    return a.take(_NEXT, -2) * b.take(_AFTER, -2) - a.take(_AFTER, -2) * b.take(_NEXT, -2)

@@ -1,5 +1,6 @@
 """A chain of hinge joints from any MJCF (issue 34, first step): its kinematics, effector Jacobian and
-batched Newton-Euler torques against MuJoCo's own (mj_kinematics, mj_jacSite, mj_inverse) on random
+batched Newton-Euler torques (both formulations: link by link, and all links at once with the gradient)
+against MuJoCo's own (mj_kinematics, mj_jacSite, mj_inverse) on random
 in-range states of the 4-DOF arm, the Franka Panda, the UR5e and planar chains of 2 to 40 joints."""
 
 from pathlib import Path
@@ -37,7 +38,10 @@ def test_kinematics_jacobian_and_torques_match_mujoco(xml, site):
     qd, qdd = rng.normal(0.0, 2.0, (20, n)), rng.normal(0.0, 5.0, (20, n))
     tau, x, jac = chain.torques(q, qd, qdd), chain.effector(q), chain.jacobian(q)
     reference = inverse_dynamics(rigid, q, qd, qdd)
-    assert (np.abs(tau - reference).max(axis=1) <= 1e-12 * np.maximum(1.0, np.abs(reference).max(axis=1))).all()
+    scale = 1e-12 * np.maximum(1.0, np.abs(reference).max(axis=1))
+    assert (np.abs(tau - reference).max(axis=1) <= scale).all()
+    # the world-frame formulation the gradient comes with, a second algorithm for the same torques
+    assert (np.abs(chain.torques_vjp(q, qd, qdd, pullback=False)[0] - reference).max(axis=1) <= scale).all()
     sid = mujoco.mj_name2id(rigid, mujoco.mjtObj.mjOBJ_SITE, site)
     for b in range(len(q)):
         data.qpos[:] = q[b]
