@@ -203,6 +203,11 @@ class Arm:
         return self.params.masses
 
     @property
+    def end_masses(self) -> np.ndarray:
+        """The masses (kg) that weigh :meth:`speeds_squared`'s columns in the simple energy: m2..m4."""
+        return self.params.masses[1:]
+
+    @property
     def lower(self) -> np.ndarray:
         """Lower joint limits (rad)."""
         return self.params.lower

@@ -172,6 +172,7 @@ class Chain:
         ends[self.effector_link] = self.effector_point
         self._ends = np.array(ends) - np.array([link.anchor for link in links])  # from each anchor
         self.masses = np.array([link.mass for link in links])
+        self.end_masses = self.masses  # weighing :meth:`speeds_squared`'s columns in the simple energy, kg
         root = [k for k, link in enumerate(links) if link.parent < 0]
         self.base = links[root[0]].offset + links[root[0]].rotation @ links[root[0]].anchor  # first anchor, world m
         path = self._ancestors(self.effector_link)
@@ -228,6 +229,31 @@ class Chain:
         lever = _turn(frames.take(self._parents, axis=0), self._lever)
         return local, frames[1:], lever, _along(self._ancestry, lever)
 
+    def _frames_pull(
+        self,
+        q2: np.ndarray,
+        local: np.ndarray,
+        world: np.ndarray,
+        bar_world: np.ndarray,
+        bar_lever: np.ndarray,
+        bar_anchor: np.ndarray | None,
+    ) -> np.ndarray:
+        """The gradient in ``q2`` ``(n, B)`` of a function of :meth:`_frames`' world rotations, levers and
+        anchors, given its gradients in them (``bar_world`` is consumed); the reverse of :meth:`_frames`."""
+        if bar_anchor is not None:
+            bar_lever = bar_lever + _along(self._descendants, bar_anchor)
+        bar_world += _along(self._children, bar_lever[:, :, None] * self._lever[:, None, :, None])
+        bar_local = np.empty_like(local)  # the rotations' product, leaves first
+        for k in range(len(self.links) - 1, -1, -1):
+            p = self.links[k].parent
+            if p < 0:
+                bar_local[k] = bar_world[k]
+            else:
+                bar_local[k] = np.einsum("kib,kjb->ijb", world[p], bar_world[k])
+                bar_world[p] += np.einsum("ikb,jkb->ijb", bar_world[k], local[k])
+        bar_s, bar_c = (bar_local * self._turn_s).sum(axis=(1, 2)), (bar_local * self._turn_c).sum(axis=(1, 2))
+        return bar_s * np.cos(q2) + bar_c * np.sin(q2)  # through sin q and 1 - cos q
+
     def _effector_at(self, world: np.ndarray, anchors: np.ndarray) -> np.ndarray:
         k = self.effector_link
         return anchors[k] + np.einsum("ijb,j->ib", world[k], self.effector_point - self.links[k].anchor)
@@ -281,13 +307,35 @@ class Chain:
     def speeds_squared(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The squared speed (m^2/s^2) of each link's end (its child's anchor, the effector, a leaf's centre of
         mass): ``(..., n)`` -> ``(..., n)``, the world's velocities carried out from the base."""
+        return self.speeds_squared_vjp(q, qd)[0]
+
+    def speeds_squared_vjp(
+        self, q: np.ndarray, qd: np.ndarray
+    ) -> tuple[np.ndarray, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]]:
+        """:meth:`speeds_squared` and its pullback: ``pull(g)`` gives the gradients in q and qd of
+        sum(g * v^2), each ``(..., n)`` (reverse mode, by hand; the value is complex-safe)."""
+        dtype = np.result_type(q, qd, float)
         shape = np.shape(q)
-        q2, qd2 = (np.asarray(a, dtype=float).reshape(-1, shape[-1]).T for a in (q, qd))
-        _, world, lever, _ = self._frames(q2)
-        spin = _along(self._ancestry, _turn(world, self._axis) * qd2[:, None])
-        anchor_speed = _along(self._ancestry, _cross(_along(self._parent_of, spin), lever))
-        end_speed = anchor_speed + _cross(spin, _turn(world, self._ends))
-        return (end_speed * end_speed).sum(axis=1).T.reshape(shape)
+        q2, qd2 = (np.ascontiguousarray(np.asarray(a, dtype=dtype).reshape(-1, shape[-1]).T) for a in (q, qd))
+        local, world, lever, _ = self._frames(q2)
+        axis = _turn(world, self._axis)
+        spin = _along(self._ancestry, axis * qd2[:, None])
+        spin_p = _along(self._parent_of, spin)
+        end = _turn(world, self._ends)  # from each anchor
+        end_speed = _along(self._ancestry, _cross(spin_p, lever)) + _cross(spin, end)
+        value = (end_speed * end_speed).sum(axis=1).T.reshape(shape)
+
+        def pull(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            bar_speed = 2.0 * np.ascontiguousarray(np.asarray(g).reshape(-1, q2.shape[0]).T)[:, None] * end_speed
+            bar_carried = _along(self._descendants, bar_speed)  # of each spin_p x lever
+            bar_spin = _cross(end, bar_speed) + _along(self._children, _cross(lever, bar_carried))
+            bar_turn = _along(self._descendants, bar_spin)  # of each axis * qd
+            bar_world = bar_turn[:, :, None] * qd2[:, None, None] * self._axis[:, None, :, None]
+            bar_world += _cross(bar_speed, spin)[:, :, None] * self._ends[:, None, :, None]
+            bar_q = self._frames_pull(q2, local, world, bar_world, _cross(bar_carried, spin_p), None)
+            return bar_q.T.reshape(shape), (bar_turn * axis).sum(axis=1).T.reshape(shape)
+
+        return value, pull
 
     def simple_energy_unchecked(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The simple energy (20) of trajectories ``(..., N, n)``: sum over samples and links of
@@ -490,20 +538,9 @@ class Chain:
             bar_turn = _cross(bar_spun, spin) + _along(down, bar_spin)
             bar_axis += bar_turn * qd2[:, None]
             bar_anchor += bar_com
-            bar_lever += _along(down, bar_anchor)
-            bar_world += bar_axis[:, :, None] * self._axis[:, None, :, None]
+            bar_world = bar_world + bar_axis[:, :, None] * self._axis[:, None, :, None]
             bar_world += bar_rho[:, :, None] * self._rho[:, None, :, None]
-            bar_world += _along(self._children, bar_lever[:, :, None] * self._lever[:, None, :, None])
-            bar_local = np.empty_like(local)  # the rotations' product, leaves first
-            for k in range(len(self.links) - 1, -1, -1):
-                p = self.links[k].parent
-                if p < 0:
-                    bar_local[k] = bar_world[k]
-                else:
-                    bar_local[k] = np.einsum("kib,kjb->ijb", world[p], bar_world[k])
-                    bar_world[p] += np.einsum("ikb,jkb->ijb", bar_world[k], local[k])
-            bar_s, bar_c = (bar_local * self._turn_s).sum(axis=(1, 2)), (bar_local * self._turn_c).sum(axis=(1, 2))
-            bar_q = bar_s * np.cos(q2) + bar_c * np.sin(q2)  # through sin q and 1 - cos q
+            bar_q = self._frames_pull(q2, local, world, bar_world, bar_lever, bar_anchor)
             bar_qd = (bar_turn * axis).sum(axis=1)
             bar_qdd = (bar_spun * axis).sum(axis=1)
             return bar_q.T.reshape(shape), bar_qd.T.reshape(shape), bar_qdd.T.reshape(shape)

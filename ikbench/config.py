@@ -27,7 +27,7 @@ from ikbench.errors import InputError
 from ikbench.evaluation import check_budget
 from ikbench.fitness import FITNESSES
 from ikbench.optimize import DEFAULT_STARTS
-from ikbench.problem import ENERGIES, Problem, check_joint_count, check_optimisable, check_problem
+from ikbench.problem import ENERGIES, Problem, check_joint_count, check_problem
 from ikbench.robot import DEFAULT_MODEL, MODEL_CHOICES, load_arm
 from ikbench.schemas import Schema, integer, joint_vector, num, run_config_schema, text, vector
 from ikbench.solvers import DEFAULT_ALGORITHM, NAMES, registry
@@ -318,8 +318,6 @@ def make_config(settings: Mapping[str, object], arm: AnyArm | None = None) -> Ru
         check_joint_count(start, Arm.joints, DEFAULT_MODEL)
     if arm is not None:
         check_reach(cfg.reach, arm)
-        if cfg.algorithm == OPTIMIZE:
-            check_optimisable(problem, arm)
         check_problem(problem, arm, exact_reach=cfg.exact_reach)
     return cfg
 

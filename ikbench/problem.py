@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ikbench.arm import Arm, torque_rms_of
+from ikbench.arm import torque_rms_of
 from ikbench.errors import InputError
 
 if TYPE_CHECKING:
@@ -96,16 +96,6 @@ def check_problem(problem: Problem, arm: AnyArm, exact_reach: bool = False) -> N
             )
 
 
-def check_optimisable(problem: Problem, arm: AnyArm) -> None:
-    """InputError unless the reference optimiser can solve ``problem`` on ``arm`` (its E*, for optimize and
-    for grading): on a chain, the torque RMS only (the simple energy's exact gradient is the 4-DOF arm's)."""
-    if not arm.closed_form and not problem.energy_kind.least_squares:
-        raise InputError(
-            f"the reference optimiser minimises the torque RMS on {arm.name} (energy = torque-rms): "
-            "the simple energy's exact gradient is the 4-DOF arm's"
-        )
-
-
 # The gradient of an energy's objective in q, qd and qdd at the grid points (qdd None: it does not enter).
 Gradients = tuple[np.ndarray, np.ndarray, np.ndarray | None]
 
@@ -174,11 +164,8 @@ class SimpleEnergy(Energy):
         self, arm: AnyArm, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, weights: np.ndarray, width: float | None
     ) -> tuple[float, Gradients]:
         assert width is not None, "the simple energy's objective is smoothed"
-        assert isinstance(arm, Arm), (
-            "the simple energy's gradient is the 4-DOF arm's (a chain's transcription refuses it)"
-        )
-        m = arm.masses[1:]
-        v2, pull = arm.speeds_squared_vjp(q, qd)  # v2 (M, 3)
+        m = arm.end_masses
+        v2, pull = arm.speeds_squared_vjp(q, qd)  # v2 (M, links whose end moves)
         d = np.diff(v2, axis=0)
         root = np.sqrt(d * d + width * width)
         slope = m * d / root  # d E / d d, (M-1, 3)
@@ -189,7 +176,7 @@ class SimpleEnergy(Energy):
         return float((m * root).sum()), (gq, gqd, None)
 
     def widths(self, scale: float, arm: AnyArm) -> tuple[float | None, ...]:
-        m_total = float(arm.masses[1:].sum())
+        m_total = float(arm.end_masses.sum())
         return tuple(e * scale / m_total for e in _SMOOTHING)
 
 

@@ -19,7 +19,7 @@ from ikbench.config import RunConfig
 from ikbench.errors import InputError
 from ikbench.evaluation import EvaluatedProblem, Evaluations, Observer
 from ikbench.fitness import dense_torque_rms
-from ikbench.problem import FEASIBLE_M, check_optimisable, check_problem, distance_mm
+from ikbench.problem import FEASIBLE_M, check_problem, distance_mm
 from ikbench.robot import load_arm
 from ikbench.runlog import (
     TOPIC_START,
@@ -178,8 +178,6 @@ def evolve(
     budget = cfg.evaluation_budget
     with plotting_beside(figures) as painter:
         arm = arm or load_arm(cfg.model)
-        if reference:
-            check_optimisable(cfg.problem, arm)  # grading needs its E*
         check_problem(cfg.problem, arm, exact_reach=cfg.exact_reach or reference)  # grading needs E*
         log_path = claim_log(cfg, out_dir)
         with open_run_log(log_path, arm, cfg, command_line) as log:

@@ -47,7 +47,6 @@ def test_a_shipped_model_gives_its_home_start_and_a_default_target_it_reaches():
         ({"model": "panda", "target": [2, 2, 2]}, "from the first joint of panda; it reaches 0.986"),
         ({"model": "panda", "start": [0, 0, 0, 0, 0, 0, 0]}, "start angle 4 = 0 deg is outside the joint limits"),
         ({"model": "ur5e", "reach": "exact"}, "reach = exact needs the 4-DOF arm's closed-form IK set; on ur5e"),
-        ({"model": "planar-3", "algorithm": "optimize"}, "minimises the torque RMS on planar-3"),
         ({"model": "/nowhere/arm.xml"}, "model file not found: /nowhere/arm.xml"),
         ({"model": 3}, "model must be a name or a file path, got 3"),
     ],

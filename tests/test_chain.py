@@ -104,6 +104,22 @@ def test_the_reverse_pass_is_the_gradient_by_complex_steps(xml, site):
         assert np.sum(grad * direction) == pytest.approx(step, rel=1e-10, abs=1e-10)
 
 
+@pytest.mark.parametrize(("xml", "site"), [*_models()[:4], *_models()[-2:]])
+def test_the_link_speeds_pullback_is_their_gradient_by_complex_steps(xml, site):
+    """speeds_squared_vjp (the simple energy's gradient on a chain) against complex steps through its value."""
+    chain = Chain.from_xml(xml, site)
+    rng = np.random.default_rng(13)
+    n, h = chain.joints, 1e-30
+    q, qd, g = (rng.normal(0.0, 1.0, (2, 5, n)) for _ in range(3))
+    gradients = chain.speeds_squared_vjp(q, qd)[1](g)
+    for which, grad in enumerate(gradients):
+        direction = rng.normal(0.0, 1.0, q.shape)
+        args = [q.astype(complex), qd.astype(complex)]
+        args[which] = args[which] + 1j * h * direction
+        step = float(np.sum(g * chain.speeds_squared(*args)).imag / h)
+        assert np.sum(grad * direction) == pytest.approx(step, rel=1e-10, abs=1e-10)
+
+
 @pytest.mark.parametrize(("xml", "site"), [*_models()[-2:], _models()[4], _models()[6]])  # Panda, UR5e, planar 10, 40
 def test_numerical_ik_reaches_targets_the_arm_reaches_within_its_limits(xml, site):
     chain = Chain.from_xml(xml, site)

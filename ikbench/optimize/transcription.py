@@ -26,7 +26,7 @@ from scipy.optimize import LinearConstraint, NonlinearConstraint, minimize
 from ikbench.arm import torque_rms_of
 from ikbench.errors import InputError
 from ikbench.evaluation import BudgetExhausted, Evaluations
-from ikbench.problem import Problem, check_optimisable
+from ikbench.problem import Problem
 from ikbench.trajectory import EvaluationGrid, evaluation_grid
 
 if TYPE_CHECKING:
@@ -37,7 +37,6 @@ class Transcription:
     """The transcribed problem on any arm of n joints: x = samples q_1..q_{N-1} flattened ``(n (N - 1),)``."""
 
     def __init__(self, arm: AnyArm, problem: Problem, counter: Evaluations | None = None) -> None:
-        check_optimisable(problem, arm)
         self.arm, self.problem, self.joints = arm, problem, arm.joints
         self.counter = counter if counter is not None else Evaluations()  # every objective() is claimed from it
         self.energy_kind = problem.energy_kind
@@ -209,7 +208,7 @@ def refine(
     once per smoothing width (continuation), each stage from the previous result.
     """
     settings = (tolerance, epsilon, precondition)
-    if tr.arm.closed_form:
+    if tr.arm.closed_form or not tr.energy_kind.least_squares:  # rounds renew a preconditioner: none here
         return _one_round(tr, samples0, max_iterations, settings)
     spent, total = 0, CHAIN_ITERATIONS * max_iterations
     while True:
