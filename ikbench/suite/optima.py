@@ -59,12 +59,15 @@ VERIFY_RTOL = 1e-3  # a recomputed E* within 0.1% of the shipped one agrees
 
 def chain_searches(joints: int) -> tuple[Search, ...]:
     """The searches of an ``ikb-chain-1`` instance on an arm of ``joints`` joints: optimize searches whose
-    starts shrink as a refinement's cost grows (a planar-40 refinement takes minutes on one core). Up to 7
-    joints (planar 2-5, the Panda, the UR5e), two of 48 starts after one of 8: ``ikbench-optimize``'s suite
-    runs (48 starts, seeds 0 and 1) found optima up to 4.4% below the 8-start search's on 5 of those 14."""
-    if joints <= 7:
+    starts shrink as a refinement's cost grows (a planar-40 refinement takes minutes on one core). Up to 10
+    joints (planar 2-10, the Panda, the UR5e), two of 48 starts after one of 8: ``ikbench-optimize``'s suite
+    runs (48 starts, seeds 0 and 1) found optima up to 4.7% below the 8-start search's on 6 of those 16;
+    on planar-20, one of 8 after one of 2."""
+    if joints <= 10:
         return (("optimize", 8, 0), ("optimize", 48, 0), ("optimize", 48, 1))
-    return (("optimize", 8 if joints <= 10 else 2 if joints <= 20 else 1, 0),)
+    if joints <= 20:
+        return (("optimize", 2, 0), ("optimize", 8, 0))
+    return (("optimize", 1, 0),)
 
 
 def searches_of(spec: InstanceSpec) -> tuple[Search, ...]:
