@@ -418,7 +418,9 @@ class Chain:
         round-off (``tests/test_chain.py``)."""
         dtype = np.result_type(q, qd, qdd, float)
         shape = np.shape(q)
-        q2, qd2, qdd2 = (np.asarray(a, dtype=dtype).reshape(-1, shape[-1]).T for a in (q, qd, qdd))
+        q2, qd2, qdd2 = (  # contiguous rows: sin and cos of a strided view take several times as long
+            np.ascontiguousarray(np.asarray(a, dtype=dtype).reshape(-1, shape[-1]).T) for a in (q, qd, qdd)
+        )
         sines, versines = np.sin(q2), 1.0 - np.cos(q2)
         n, batch = len(self.links), q2.shape[1]
         local: list[np.ndarray] = []
