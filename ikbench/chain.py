@@ -414,7 +414,7 @@ class Chain:
         mass, its axis) is one 3 x 3 product. :meth:`torques_vjp`, the value with its gradient, does the same
         sums over all links at once in the world frame: fewer, bigger numpy calls, faster on the few dozen
         samples of an optimiser's step and slower on thousands (the Panda: 0.75 against 1.7 ms for the value
-        and gradient of 76 samples; 2.1 against 1.3 us a sample for the value of 4,096). They agree to
+        and gradient of 76 samples; 2.1 against 1.0 us a sample for the value of 4,096). They agree to
         round-off (``tests/test_chain.py``)."""
         dtype = np.result_type(q, qd, qdd, float)
         shape = np.shape(q)

@@ -7,8 +7,13 @@ from pathlib import Path
 import pytest
 from commands import cli
 
+from ikbench.chain import Chain
+from ikbench.config import make_config
+from ikbench.errors import InputError
 from ikbench.figures import sweep_figure
+from ikbench.optimize import optimize
 from ikbench.plot import draw
+from ikbench.runlog import read_run
 from ikbench.sweep import builtin_grids, load_grid, run_dir, sweep
 
 GRID = """
@@ -212,3 +217,55 @@ def test_failed_runs_on_a_dask_cluster_are_one_line_and_their_tracebacks_go_to_t
             run_on_dask([(0, (0,)), (1, (1,))], _fails, cluster.scheduler_address, lambda: False, print, log)
         assert "Traceback" not in capfd.readouterr().err  # the worker's "Compute Failed" is in the log
     assert "broke" in log.read_text()
+
+
+CHAIN_GRID = """
+[base]
+model = "planar-3"
+algorithm = "cga"
+population = 20
+generations = 3
+samples = 6
+energy = "torque-rms"
+boundary = "rest"
+quadrature = 4
+starts = 2
+
+[axes]
+lambda = [0.1, 0.01]
+
+[run]
+seeds = [1]
+"""
+
+
+@pytest.mark.slow  # a few seconds
+def test_a_sweep_runs_on_the_arm_its_base_names_and_grades_against_that_arms_optimum(tmp_path):
+    path = tmp_path / "chain.toml"
+    path.write_text(CHAIN_GRID)
+    grid = load_grid(str(path))
+    assert grid.model == "planar-3"
+    result = sweep(grid, tmp_path / "out", workers=1)
+    assert result["runs"] == 2
+    chain = Chain.shipped("planar-3")
+    for cell in grid.cells():
+        run = read_run(run_dir(tmp_path / "out", cell, 1) / "run.mcap")
+        assert run.config["model"] == "planar-3" and run.model_xml == chain.xml
+    settings = grid.settings(grid.cells()[0], 1)
+    reference = optimize(chain, make_config(settings, chain).problem, starts=2).energy
+    assert [c["reference_energy"] for c in result["cells"]] == pytest.approx([reference] * 2, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (CHAIN_GRID.replace("lambda = [0.1, 0.01]", 'model = ["panda", "ur5e"]'), "give model in [base]"),
+        (CHAIN_GRID.replace("[run]", '[run]\nreport_table = "4.2"'), "this grid's model is 'planar-3'"),
+        (CHAIN_GRID.replace('model = "planar-3"', 'model = "kuka"'), "no shipped arm 'kuka'"),
+    ],
+)
+def test_a_grids_model_is_one_arm_in_its_base_and_checked(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        load_grid(str(path))

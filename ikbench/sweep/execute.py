@@ -17,11 +17,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ikbench import __version__
-from ikbench.arm import Arm
 from ikbench.config import RunConfig, make_config
 from ikbench.errors import InputError
 from ikbench.figures import sweep_figure
 from ikbench.files import exclusive, inside, prepare_out_dir
+from ikbench.robot import DEFAULT_MODEL, load_arm
 from ikbench.run import evolve
 from ikbench.runlog import read_run
 from ikbench.runwriter import RUN_LOG_NAME
@@ -73,9 +73,10 @@ def reusable_result(log: Path, cfg: RunConfig, arm: AnyArm) -> dict | None:
 
 
 @cache
-def default_arm() -> AnyArm:
-    """The bundled arm, loaded once per process: a sweep's runs all use it (a load is a model compile)."""
-    return Arm.load()
+def arm_of(model: str) -> AnyArm:
+    """A sweep's arm by its model setting, loaded once per process: its runs all use it (a load is a model
+    compile)."""
+    return load_arm(model)
 
 
 def run_one(settings: dict, out_dir: str, should_stop: Callable[[], bool] | None = None) -> dict:
@@ -86,7 +87,8 @@ def run_one(settings: dict, out_dir: str, should_stop: Callable[[], bool] | None
     out = Path(out_dir)
     if out.exists():
         shutil.rmtree(out)
-    done = evolve(make_config(settings), out, arm=default_arm(), figures=False, should_stop=should_stop)
+    arm = arm_of(settings.get("model", DEFAULT_MODEL))
+    done = evolve(make_config(settings, arm), out, arm=arm, figures=False, should_stop=should_stop)
     return _row(done, out / RUN_LOG_NAME, False)
 
 
@@ -166,7 +168,7 @@ def _sweep(
     should_stop: Callable[[], bool] | None,
     painter: Standby,
 ) -> dict:
-    arm = default_arm()
+    arm = arm_of(grid.model)
     runs = grid.runs
     rows: list[dict | None] = [None] * len(runs)
     tasks: list[tuple[int, dict, str]] = []

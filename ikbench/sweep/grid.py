@@ -23,6 +23,7 @@ from ikbench.errors import InputError
 from ikbench.files import parse_toml, read_text
 from ikbench.problem import Problem, check_problem
 from ikbench.report import report_tables
+from ikbench.robot import DEFAULT_MODEL, load_arm
 
 if TYPE_CHECKING:
     from ikbench.robot import AnyArm
@@ -41,6 +42,11 @@ class Grid:
     seeds: list[int]
     report_table: str | None = None
     variants: dict[str, dict] = field(default_factory=dict)  # [variants.<name>]: settings taken together
+
+    @property
+    def model(self) -> str:
+        """The arm every run of the grid uses (its [base] model setting; the report's arm by default)."""
+        return self.base.get("model", DEFAULT_MODEL)
 
     def settings(self, cell: dict, seed: int) -> dict:
         """The run settings of a cell: base, then the cell's variant, then its axis values, and the seed."""
@@ -109,10 +115,9 @@ def load_grid(name_or_path: str, arm: AnyArm | None = None) -> Grid:
             )
     if "seed" in base or "seed" in axes:
         raise InputError(f"grid {name_or_path}: give seeds as [run] seeds = [...], not as a setting")
-    if any("model" in table for table in (base, axes, *variants.values())):
+    if any("model" in table for table in (axes, *variants.values())):
         raise InputError(
-            f"grid {name_or_path}: a sweep runs on the report's 4-DOF arm (its tables' cells); "
-            "run another arm with evolve --model or the suite's ikb-chain-1 family"
+            f"grid {name_or_path}: a sweep runs on one arm: give model in [base], not as an axis or a variant"
         )
     for key, values in axes.items():
         if not isinstance(values, list) or not values:
@@ -142,6 +147,11 @@ def load_grid(name_or_path: str, arm: AnyArm | None = None) -> Grid:
         raise InputError(
             f"grid {name_or_path}: report_table {table!r} is not one of {', '.join(report_tables()['tables'])}"
         )
+    if table is not None and base.get("model", DEFAULT_MODEL) != DEFAULT_MODEL:
+        raise InputError(
+            f"grid {name_or_path}: report_table sets the report's figures beside ours, and they are of its 4-DOF "
+            f"arm; this grid's model is {str(base['model'])[:80]!r}"
+        )
     if variants:
         axes = {"variant": list(variants), **axes}
     size = len(seeds) * math.prod(len(v) for v in axes.values())
@@ -156,7 +166,11 @@ def load_grid(name_or_path: str, arm: AnyArm | None = None) -> Grid:
                 f"grid {name_or_path}: cells {other} and {cell} would share the run folder {cell_key(cell)!r}; "
                 "make the axis values differ in their first 6 significant digits"
             )
-    arm = arm or Arm.load()  # a sweep's arm: the report's (a model setting is refused above)
+    if arm is None:  # the grid's [base] model (checked by make_config below; loaded first for its message)
+        try:
+            arm = load_arm(grid.model) if isinstance(grid.model, str) else Arm.load()
+        except InputError as exc:
+            raise InputError(f"grid {name_or_path}: {exc}") from None
     checked: set[Problem] = set()  # the problems found sound: a grid's runs share a few (each check solves the IK)
     for cell, seed in grid.runs:
         try:
