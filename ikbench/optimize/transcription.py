@@ -200,7 +200,7 @@ def refine(
     precondition: bool | None = None,
 ) -> LocalResult:
     """SLSQP from samples ``(N, n)``: least energy subject to exact reach (or to e <= ``epsilon`` m^2,
-    the epsilon-constraint of a front), within the limits; on a chain in rounds (:data:`CHAIN_ROUND`).
+    the epsilon-constraint of a front), within the limits; on a chain, the torque RMS in rounds (:data:`CHAIN_ROUND`).
 
     A least-squares energy (the torque RMS) is solved in preconditioned variables if
     ``precondition`` (default: on a quadrature grid; :func:`_preconditioner`, the joint limits
