@@ -19,6 +19,26 @@ MODELS = Path(__file__).resolve().parents[1] / "models"  # the Panda and the UR5
 REAL = ("panda", "ur5e")
 
 
+# A tree, not a chain: a torso on a hinge with two arms, rotated bodies, a hinge off its body's origin, an
+# unlimited one, and a leaf without a joint (welded to its parent): the sums along the tree of
+# Chain.torques_vjp are products by its ancestry matrix, which a serial chain alone does not test.
+TREE = """<mujoco model="tree"><option gravity="0 0 -9.81"/><worldbody>
+<body name="torso" pos="0 0 0.5" quat="0.9 0.1 0.2 0.1"><joint name="waist" axis="0 0 1" pos="0 0 -0.05"/>
+ <geom type="box" size="0.1 0.2 0.1" mass="3"/>
+ <body name="left" pos="0 0.25 0.1"><joint name="l1" axis="0 1 0" range="-90 90"/>
+  <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1"/>
+  <body name="lfore" pos="0.3 0 0" quat="0.7 0 0.7 0"><joint name="l2" axis="1 0.3 0" pos="0.01 0 0" range="-120 120"/>
+   <geom type="capsule" fromto="0 0 0 0.25 0 0" size="0.02" mass="0.6"/>
+   <body name="lhand" pos="0.25 0 0"><geom type="sphere" size="0.04" mass="0.2"/><site name="effector" pos="0.05 0 0"/>
+   </body></body></body>
+ <body name="right" pos="0 -0.25 0.1"><joint name="r1" axis="0 1 0" range="-90 90"/>
+  <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1.2"/>
+  <body name="rfore" pos="0.3 0 0"><joint name="r2" axis="0 0 1"/>
+   <geom type="capsule" fromto="0 0 0 0.2 0.05 0" size="0.02" mass="0.5"/></body></body>
+</body></worldbody></mujoco>"""
+TREE_PARAM = pytest.param(TREE, "effector", id="tree")
+
+
 def _models() -> list:
     out = [pytest.param(Arm.load().xml, "effector", id="arm4dof")]
     out += [pytest.param(planar_chain_xml(n), "effector", id=f"planar-{n}") for n in (2, 3, 5, 10, 20, 40)]
@@ -26,7 +46,7 @@ def _models() -> list:
     return out
 
 
-@pytest.mark.parametrize(("xml", "site"), _models())
+@pytest.mark.parametrize(("xml", "site"), [*_models(), TREE_PARAM])
 def test_kinematics_jacobian_and_torques_match_mujoco(xml, site):
     model = mujoco.MjModel.from_xml_string(xml)
     chain = Chain(model, site)
@@ -87,7 +107,7 @@ def test_a_missing_effector_site_and_a_bad_planar_size_are_refused():
         planar_chain_xml(0)
 
 
-@pytest.mark.parametrize(("xml", "site"), [*_models()[:4], *_models()[-2:]])
+@pytest.mark.parametrize(("xml", "site"), [*_models()[:4], *_models()[-2:], TREE_PARAM])
 def test_the_reverse_pass_is_the_gradient_by_complex_steps(xml, site):
     chain = Chain.from_xml(xml, site)
     rng = np.random.default_rng(11)
@@ -104,7 +124,7 @@ def test_the_reverse_pass_is_the_gradient_by_complex_steps(xml, site):
         assert np.sum(grad * direction) == pytest.approx(step, rel=1e-10, abs=1e-10)
 
 
-@pytest.mark.parametrize(("xml", "site"), [*_models()[:4], *_models()[-2:]])
+@pytest.mark.parametrize(("xml", "site"), [*_models()[:4], *_models()[-2:], TREE_PARAM])
 def test_the_link_speeds_pullback_is_their_gradient_by_complex_steps(xml, site):
     """speeds_squared_vjp (the simple energy's gradient on a chain) against complex steps through its value."""
     chain = Chain.from_xml(xml, site)
