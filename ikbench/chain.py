@@ -1,5 +1,6 @@
-"""A chain of hinge joints read from any MJCF model: batched kinematics, the effector site and its Jacobian,
-and batched inverse dynamics by the recursive Newton-Euler algorithm (a first step of issue 34).
+"""A chain (any tree) of hinge joints read from any MJCF model: batched kinematics, the effector site and its
+Jacobian, batched inverse dynamics by the recursive Newton-Euler algorithm, the links' speeds (the simple
+energy), and the reverse passes of the torques and of the speeds, written by hand.
 
 Every parameter comes from the compiled ``MjModel`` (body poses, hinge axes and anchors, masses, centres of
 mass, inertias, gravity), as :mod:`ikbench.parameters` does for the 4-DOF arm. The dynamics are the rigid
@@ -214,7 +215,8 @@ class Chain:
     # A step is then one operation over every link and sample at once, and a recursion along the tree one
     # product by an (n, n) matrix of it; only the rotations' product is a loop over the links. (Measured on the
     # Panda: (B, 3, 3) arrays spend the time on their tiny last axes, 9.4 us a sample; a loop over the links
-    # on numpy's cost per call, 1.7 ms for the 20-sample value and gradient against 0.75 this way.)
+    # on numpy's cost per call, 1.7 ms for the 20-sample value and gradient against 0.83 this way. Only
+    # :meth:`torques`, the value alone on big batches, keeps that loop: there it is the faster.)
     def _frames(self, q2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """For ``q2`` ``(n, B)``: each hinge's rotation in its parent's frame and each link's in the world
         ``(n, 3, 3, B)``; each lever from the parent's anchor to the link's in the world and each anchor's world
