@@ -140,6 +140,7 @@ def test_worker_processes_give_the_same_optimum_and_log_every_refinement(arm):
     assert sorted(i for i, _ in seen) == list(range(two.refinements))
 
 
+@pytest.mark.slow  # a few seconds: the fast subset keeps its margin under 60 s on a loaded machine
 def test_free_optimum_is_far_below_rest(arm, rest_optimum):
     """The report's free boundary lets the arm start moving: its optimum is not physical (SPEC)."""
     free = optimize(arm, _problem(boundary="free"), starts=4)
@@ -167,6 +168,7 @@ def test_baseline_is_the_best_interpolated_ik_configuration(arm):
         assert tr.energy(candidate) >= b.energy - 1e-12
 
 
+@pytest.mark.slow  # a few seconds: the fast subset keeps its margin under 60 s on a loaded machine
 def test_reference_cache_is_keyed_by_every_problem_setting_and_the_model(arm, tmp_path, monkeypatch):
     monkeypatch.setenv("IKBENCH_CACHE", str(tmp_path / "cache"))
     p = _problem()
@@ -212,6 +214,7 @@ def test_evolve_reference_grades_the_run(arm, tmp_path, monkeypatch):
     assert read_run(summary["log"]).result["reference"]["optimality_ratio"] == ref["optimality_ratio"]
 
 
+@pytest.mark.slow  # a few seconds: the fast subset keeps its margin under 60 s on a loaded machine
 @pytest.mark.parametrize("quadrature", [0, 4])
 def test_optimize_run_logs_like_evolve_and_validates(arm, tmp_path, quadrature):
     cfg = make_config(

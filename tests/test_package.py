@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from commands import cli
 
 
@@ -20,6 +21,7 @@ def test_model_is_found_from_another_folder(tmp_path):
     assert path.is_file() and path.name == "arm4dof.xml"
 
 
+@pytest.mark.slow  # a few seconds: the fast subset keeps its margin under 60 s on a loaded machine
 def test_bench_prints_one_json_object(tmp_path):
     out = cli("bench", "--json", "--quick", cwd=tmp_path, check=True)
     figures = json.loads(out.stdout)
@@ -45,6 +47,7 @@ def test_version_has_one_source():
         assert tomllib.loads(pyproject.read_text())["project"]["version"] == ikbench.__version__
 
 
+@pytest.mark.slow  # a few seconds: the fast subset keeps its margin under 60 s on a loaded machine
 def test_the_readme_python_examples_run_as_written(tmp_path):
     """Every ```python block of the README, in order, in one fresh interpreter (in a scratch folder)."""
     import re
