@@ -24,7 +24,7 @@ import numpy as np
 
 from ikbench.errors import InputError
 from ikbench.mjcf import planar_chain_xml, refuse_unsupported
-from ikbench.model import body_inertia, effector_site, rotation_of
+from ikbench.model import body_inertia, effector_site, planar_joints, rotation_of
 
 
 def _cross_matrix(axis: np.ndarray) -> np.ndarray:
@@ -195,9 +195,9 @@ class Chain:
 
         if name in SHIPPED_ARMS:
             return cls.from_xml(default_model_path(f"{name}.xml").read_text(), None, name)
-        joints = name.removeprefix("planar-")
-        if name.startswith("planar-") and joints.isascii() and joints.isdigit() and len(joints) <= 2:
-            return cls.from_xml(planar_chain_xml(int(joints)), name=name)
+        joints = planar_joints(name)
+        if joints is not None:
+            return cls.from_xml(planar_chain_xml(joints), name=name)
         raise InputError(
             f"no shipped arm {name[:40]!r}; the shipped: {', '.join(SHIPPED_ARMS)}, planar-N (N = 1 to 64)"
         )

@@ -18,6 +18,16 @@ MAX_JOINTS = 64  # an arm's joints (a chain's, :mod:`ikbench.chain`; the suite's
 
 
 SHIPPED_ARMS = ("arm4dof", "panda", "ur5e")  # models/<name>.xml; each effector by EFFECTOR_SITES
+PLANAR = "planar-"  # a generated planar chain's name: planar-N (:func:`ikbench.mjcf.planar_chain_xml`)
+
+
+def planar_joints(name: str) -> int | None:
+    """N of a planar chain's name ``planar-N`` (one or two digits; the generator checks its range), None for
+    any other name."""
+    digits = name.removeprefix(PLANAR)
+    if name.startswith(PLANAR) and digits.isascii() and digits.isdigit() and len(digits) <= 2:
+        return int(digits)
+    return None
 
 
 def default_model_path(name: str = MODEL_NAME) -> Path:

@@ -38,6 +38,7 @@ import numpy as np
 from ikbench.arm import Arm
 from ikbench.errors import InputError
 from ikbench.inverse import ik_set
+from ikbench.model import planar_joints
 from ikbench.problem import Problem
 
 if TYPE_CHECKING:
@@ -127,7 +128,7 @@ def second_configuration(arm: Chain) -> np.ndarray:
     150 degree curl downwards; a real arm's home +- :data:`SECOND_OFFSET_RAD` on alternate joints; within the
     limits."""
     n = arm.joints
-    if arm.name.startswith("planar-"):
+    if planar_joints(arm.name) is not None:
         q = np.radians([20.0, *([-150.0 / (n - 1)] * (n - 1))]) if n > 1 else np.radians([20.0])
     else:
         q = arm.home() + SECOND_OFFSET_RAD * np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
@@ -142,7 +143,7 @@ def _chain_specs() -> tuple[InstanceSpec, ...]:
         arm = Chain.shipped(name)
         start = tuple(float(a) for a in arm.home())
         targets = {"a": arm.home_target(), "b": arm.effector(second_configuration(arm))}
-        durations = (1.0,) if name.startswith("planar-") else REAL_DURATIONS
+        durations = (1.0,) if planar_joints(name) is not None else REAL_DURATIONS
         for label, point in targets.items():
             x, y, z = (round(float(v), 6) for v in point)
             for duration in durations:

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ikbench.files import write_atomic
+from ikbench.model import planar_joints
 from ikbench.suite.instances import CHAIN_SUITE, SUITE, InstanceSpec, optimum, spec
 
 FIXED_BUDGETS = (1_000, 5_000, 15_300)
@@ -34,8 +35,8 @@ ALPHA = 0.05  # the rank-sum tests' level, after Holm's correction
 GROUPS: dict[str, Callable[[InstanceSpec], bool]] = {
     "named targets": lambda s: s.suite == SUITE and not s.name.startswith("spiral"),
     "spiral targets": lambda s: s.suite == SUITE and s.name.startswith("spiral"),
-    "planar chains": lambda s: s.suite == CHAIN_SUITE and s.model.startswith("planar-"),
-    "real arms": lambda s: s.suite == CHAIN_SUITE and not s.model.startswith("planar-"),
+    "planar chains": lambda s: s.suite == CHAIN_SUITE and planar_joints(s.model) is not None,
+    "real arms": lambda s: s.suite == CHAIN_SUITE and planar_joints(s.model) is None,
 }
 
 
@@ -354,8 +355,8 @@ def plot_scaling(path: Path, rows: Sequence[dict]) -> Path:
         at = [r for r in rows if r["precision"] == precision]
         for k, name in enumerate(names):
             mine = [r for r in at if r["algorithm"] == name and r["ert"] is not None]
-            planar = sorted((r for r in mine if r["model"].startswith("planar-")), key=lambda r: r["dimension"])
-            real = [r for r in mine if not r["model"].startswith("planar-")]
+            planar = sorted((r for r in mine if planar_joints(r["model"]) is not None), key=lambda r: r["dimension"])
+            real = [r for r in mine if planar_joints(r["model"]) is None]
             colour = f"C{k % 10}"
             ax.plot([r["dimension"] for r in planar], [r["ert"] for r in planar], "o-", color=colour, label=name)
             ax.plot([r["dimension"] for r in real], [r["ert"] for r in real], "s", color=colour, mfc="none")
