@@ -219,8 +219,9 @@ def arm_figure(run: RunLog, arm: AnyArm) -> ArmFigure:
     msg = run.latest_trajectory()
     q = sampled(msg, int(run.config["samples"]))[1]
     target = np.asarray(run.config["target"], dtype=float)
-    # the side view's plane: the 4-DOF arm's own (theta_1); a chain's, the vertical plane through the target
-    plane = q[:, 0] if arm.closed_form else np.full(len(q), np.arctan2(target[1], target[0]))
+    from ikbench.robot import side_headings
+
+    plane = side_headings(arm, q, target)  # the side view's plane at each sample
     return ArmFigure(
         distance_mm=distance_mm(msg["error"]),
         start=_views(arm.joint_positions(q[0]), plane[0]),

@@ -21,6 +21,7 @@ import numpy as np
 from ikbench.errors import InputError
 from ikbench.files import current_umask, writable_file
 from ikbench.model import STICK_RADIUS_M, STICK_RGBA, effector_site
+from ikbench.robot import side_headings
 
 if TYPE_CHECKING:
     from ikbench.chain import Chain
@@ -102,8 +103,7 @@ def _frames(
     site = effector_site(model)
     joints = arm.joint_positions(q)
     points = np.concatenate([joints.reshape(-1, 3), np.asarray(target, dtype=float)[None]])
-    heading = float(np.mean(q[:, 0])) if arm.closed_form else float(np.arctan2(target[1], target[0]))
-    camera = _camera(points, heading)
+    camera = _camera(points, float(np.mean(side_headings(arm, q, target))))
     plane = mujoco.mjtGeom.mjGEOM_PLANE
     drawn = any(model.geom_group[g] <= 2 and model.geom_type[g] != plane for g in range(model.ngeom))
     segments = [] if drawn or arm.closed_form else _segments(arm)  # type: ignore[arg-type]

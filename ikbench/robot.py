@@ -12,6 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from ikbench.arm import Arm
 from ikbench.model import SHIPPED_ARMS
 
@@ -24,6 +26,14 @@ if TYPE_CHECKING:
 
 DEFAULT_MODEL = "arm4dof"
 MODEL_CHOICES = f"{', '.join(SHIPPED_ARMS)}, planar-N (N = 1 to 64) or an MJCF file (.xml)"
+
+
+def side_headings(arm: AnyArm, q: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """For each configuration of ``q`` ``(K, n)``, the heading (rad from x) of the vertical plane a side view
+    looks across: the 4-DOF arm's own plane (its base angle theta_1); a chain's, the plane through its target."""
+    if arm.closed_form:
+        return np.asarray(q[:, 0], dtype=float)
+    return np.full(len(q), float(np.arctan2(target[1], target[0])))
 
 
 def load_arm(model: str = DEFAULT_MODEL) -> AnyArm:
